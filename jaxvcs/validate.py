@@ -109,11 +109,14 @@ def validate_path(params: Params, config: Config):
     must be reachable and stay away from singular Jacobians."""
     jac = _jitted_jacobian()
     q = np.asarray(params.q0, float)
+    # the forward kinematics run in the robot's precision: 1e-9 m is out of float32's reach
+    eps = float(jnp.finfo(params.robot.dh.dtype).eps)
     for t in np.linspace(0.0, config.horizon, PATH_SAMPLES):
         x = np.asarray(desired(params.task, t)[0], float)
         _require(bool(np.all(np.isfinite(x))), "task", x, "the path must be finite")
         try:
-            q = inverse_kinematics(params.robot, x, q, tol=1e-9 * max(1.0, np.abs(x).max()))
+            q = inverse_kinematics(params.robot, x, q,
+                                   tol=max(1e-9, 50 * eps) * max(1.0, np.abs(x).max()))
         except ValueError:
             raise InputError(f"task: Xd(t={t:.3f} s) = {x.round(4).tolist()} m is outside "
                              "the workspace (inverse kinematics from the previous path "
