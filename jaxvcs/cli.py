@@ -85,6 +85,10 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="seed of the Legendre controller's random P(0)")
     p.add_argument("--chunk", type=_positive_int, default=256,
                    help="scenarios per compiled call (a multiple of the device count)")
+    p.add_argument("--host-devices", type=_positive_int, default=None, metavar="N",
+                   help="on a CPU, split each chunk over N host devices, one per core "
+                        "(default: the cores this process may use; ignored when "
+                        "XLA_FLAGS already sets a host device count)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
                    help="floating point precision of the simulation")
     p.add_argument("--dt", type=_positive_float, default=None,
@@ -160,6 +164,8 @@ def _first_positional(argv):
 def main(argv=None) -> int:
     """Entry point of the ``jaxvcs`` console script; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    from jaxvcs.xla_flags import use_host_devices, use_multi_output_fusion
+    use_multi_output_fusion(warn=False)   # ~3x throughput; a running JAX keeps its flags
     try:
         command = _first_positional(argv)
         if command == "tune":
@@ -176,6 +182,8 @@ def main(argv=None) -> int:
             return EXIT_USAGE
         if args.command == "tune":
             return int(tune.run(args) or 0)
+        # one host device per core: the chunk is sharded, ~2x on 2 cores (PERFORMANCE.md)
+        use_host_devices(args.host_devices, warn=False)
         return run_montecarlo(args)
     except UsageError as e:
         print(str(e), file=sys.stderr)

@@ -317,6 +317,18 @@ def _max_abs(v: list):
     return functools.reduce(jnp.maximum, [jnp.abs(a) for a in v])
 
 
+def _stage_carry(config: Config) -> str:
+    """Config.stage_carry with ``auto`` resolved for an unbatched rollout (``packed``);
+    batched callers (montecarlo, tuning) resolve it to ``tree`` via :func:`batched`."""
+    return "packed" if config.stage_carry == "auto" else config.stage_carry
+
+
+def batched(config: Config) -> Config:
+    """config for use under ``jax.vmap``: ``stage_carry='auto'`` becomes ``tree``, the
+    layout that is fast when every state scalar is a batch vector."""
+    return config.replace(stage_carry="tree") if config.stage_carry == "auto" else config
+
+
 def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
     """One step on a scalar-form State; returns (state, samples at t as lists)."""
     n = len(state.q)
@@ -333,7 +345,10 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
     def f(x, t):
         return _rhs_sf(config, params, prep, x, t, state.ia_dot_meas, noise, phi)
 
-    x_next, s = SCHEMES[config.integrator](f, x, t, config.dt)
+    if config.integrator == "rk4":
+        x_next, s = SCHEMES["rk4"](f, x, t, config.dt, carry=_stage_carry(config))
+    else:
+        x_next, s = SCHEMES[config.integrator](f, x, t, config.dt)
     v_max = prep.v_max
     saturated = functools.reduce(
         jnp.logical_or, [jnp.abs(v) > vm for v, vm in zip(s["v_cmd"], v_max)]).astype(dtype)
@@ -378,7 +393,42 @@ def step(params: Params, state: State, t, config: Config = Config()):
     return _state_arrays(new, state), _outputs(s0, s, t, state.ctrl)
 
 
-def _rollout(params: Params, config: Config) -> Rollout:
+def checkpoint_segment(n_steps: int) -> int:
+    """The divisor of n_steps closest to sqrt(n_steps): the segment length of two-level
+    checkpointing with the least memory and no remainder scan (a remainder would compile
+    the step once more)."""
+    root = n_steps ** 0.5
+    divisors = [d for d in range(1, int(root) + 1) if n_steps % d == 0]
+    divisors += [n_steps // d for d in divisors]
+    best = min(divisors, key=lambda d: (abs(d - root), d))
+    return best if best >= root / 4 else max(1, round(root))  # few divisors: take a tail
+
+
+def _scan_steps(body, state0, n_steps: int, segment: int | None):
+    """lax.scan of body over step indices 0..n_steps-1.
+
+    segment: for reverse mode, checkpoint in two levels (Griewank's sqrt(N) scheme): an
+    outer scan over segments of ``segment`` steps whose body is rematerialized, each step
+    inside rematerialized too, so the backward pass stores about n_steps / segment + segment
+    carries instead of every step's intermediates.
+    """
+    ks = jnp.arange(n_steps)
+    if segment is None or segment >= n_steps:
+        body_ = body if segment is None else jax.checkpoint(body)
+        return jax.lax.scan(body_, state0, ks)
+    n_seg, tail = divmod(n_steps, segment)
+    step = jax.checkpoint(body)
+    seg = jax.checkpoint(lambda st, kk: jax.lax.scan(step, st, kk))
+    state, ys = jax.lax.scan(seg, state0, ks[:n_seg * segment].reshape(n_seg, segment))
+    ys = jax.tree_util.tree_map(lambda y: y.reshape((n_seg * segment,) + y.shape[2:]), ys)
+    if tail:
+        state, ys_tail = jax.lax.scan(step, state, ks[n_seg * segment:])
+        ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), ys, ys_tail)
+    return state, ys
+
+
+def _rollout(params: Params, config: Config, checkpoint_segment: int | None = None
+             ) -> Rollout:
     state0 = initial_state(params, config)
     dtype = state0.cf.dtype
     prep = _prepare(params)
@@ -388,7 +438,7 @@ def _rollout(params: Params, config: Config) -> Rollout:
         new, s = _step_sf(config, params, prep, state, t)
         return new, (_outputs(state, s, t, state0.ctrl) if config.record == "full" else None)
 
-    final, traj = jax.lax.scan(body, _state_sf(state0), jnp.arange(config.n_steps))
+    final, traj = _scan_steps(body, _state_sf(state0), config.n_steps, checkpoint_segment)
     final = _state_arrays(final, state0)
     x_end = forward_kinematics(true_plant(params)[0], final.q)
     xd_end, _ = desired(params.task, jnp.asarray(config.horizon, dtype))
@@ -396,12 +446,15 @@ def _rollout(params: Params, config: Config) -> Rollout:
                    final_state=final, trajectory=traj)
 
 
-rollout = jax.jit(_rollout, static_argnames="config")
+rollout = jax.jit(_rollout, static_argnames=("config", "checkpoint_segment"))
 rollout.__doc__ = """Simulate the closed loop over config.horizon: one jitted lax.scan.
 
 Args:
   params: :class:`~jaxvcs.params.Params` (all traced: a new gain never recompiles).
   config: static :class:`~jaxvcs.params.Config`.
+  checkpoint_segment: optional (static) segment length for reverse-mode
+    differentiation with two-level checkpointing (memory ~ n_steps / segment + segment
+    carries; about sqrt(n_steps) is best). None: plain scan (forward mode, no grad).
 
 Returns:
   :class:`Rollout` with Cf (SPEC eq. 44, integrated as a state), running stats, the
@@ -409,6 +462,9 @@ Returns:
 """
 
 
-def cost(params: Params, config: Config) -> jax.Array:
-    """Cf = int_0^T ||X~|| dt, m s (not jitted itself: compose with jit / grad / vmap)."""
-    return _rollout(params, config).cf
+def cost(params: Params, config: Config, checkpoint_segment: int | None = None) -> jax.Array:
+    """Cf = int_0^T ||X~|| dt, m s (not jitted itself: compose with jit / grad / vmap).
+
+    checkpoint_segment: see :data:`rollout`; use it under ``jax.grad`` (reverse mode).
+    """
+    return _rollout(params, config, checkpoint_segment).cf

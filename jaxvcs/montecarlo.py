@@ -63,7 +63,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxvcs.closed_loop import rollout
+from jaxvcs.closed_loop import batched, rollout
 from jaxvcs.io import atomic_write_text, jsonable
 from jaxvcs.params import Config, Gains, Params, Scenario, tree_astype
 from jaxvcs.scenarios import batch_size, has_noise
@@ -137,7 +137,8 @@ class ResumeMismatch(ValueError):
 # ----------------------------------------------------------------------------- kernel
 
 def _pair_metrics(template: Params, gains: Gains, scenario: Scenario, config: Config):
-    r = rollout(template._replace(gains=gains, scenario=scenario), config)
+    # batched(): the RK4 stage layout that is fast under vmap (same numbers)
+    r = rollout(template._replace(gains=gains, scenario=scenario), batched(config))
     st = r.stats
     return dict(cf=r.cf, v_cmd_peak=st.v_cmd_peak, v_peak=st.v_peak,
                 saturated_fraction=st.saturated_steps / config.n_steps,

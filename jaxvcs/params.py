@@ -20,9 +20,16 @@ from jaxvcs.robot import Robot
 
 CONTROLLERS = ("conventional", "legendre", "none", "adaptive_jacobian")
 IA_DOT_MODES = ("previous_step", "algebraic")
+IA_DOT_SOLVERS = ("newton", "fixed_point")
+# Iterations of each algebraic-loop solver when Config.ia_dot_iterations is None: from
+# the cold start at t = 0 (dIa/dt = 0) Newton is exact to 1e-12 V after 6 steps on the
+# paper's case; the plain fixed-point iteration contracts by ~0.7 there and 30 steps
+# leave 1.5e-4 V (experiments/PERFORMANCE.md).
+DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
 INTEGRATORS = ("rk4", "heun", "euler")
 RECORDS = ("full", "summary")
+STAGE_CARRIES = ("auto", "packed", "tree")
 
 # Default integration step per controller, s (experiments/convergence.py, 6 s task,
 # error against a Richardson reference): legendre / none -5e-10 / +3e-10 at 1 ms, and
@@ -48,19 +55,29 @@ class Config:
       integrator: ``rk4`` (default), ``heun`` or ``euler``; Cf is a state of it.
       ia_dot: how the conventional controller gets dIa/dt (SPEC [choice]):
         ``algebraic`` (default) the algebraic loop (dIa/dt depends on v, which depends
-        on dIa/dt through eta) solved by ``ia_dot_iterations`` fixed-point iterations
-        at every evaluation, warm-started from the previous step's value: the
+        on dIa/dt through eta) solved at every evaluation (``ia_dot_solver``),
+        warm-started from the previous step's value: the
         continuous-time system, whose Cf converges as dt -> 0 (and matches the SciPy
         baseline); ``previous_step`` the value measured one step earlier (SPEC's
         suggestion): a one-step delay, so Cf depends on dt to first order (0.85 % at
         dt = 2 ms, 0.2 % at 1 ms, measured by experiments/convergence.py).
-      ia_dot_iterations: fixed-point iterations for ``algebraic``.
+      ia_dot_solver: how ``algebraic`` solves the loop, a scalar equation eta = G(eta)
+        for the conventional bound: ``newton`` (default; G' by forward mode, a plain
+        fixed-point step where 1 - G' is not safely positive) or ``fixed_point``.
+      ia_dot_iterations: iterations of that solver (None: 6 Newton steps, 30
+        fixed-point iterations; DEFAULT_IA_DOT_ITERATIONS).
       kinematic_bound: the conventional bound's term ||Kr J^-1 - Krhat Jhat^-1||
         (SPEC [choice]): ``true_jacobian`` evaluates it with the true J at the current
         q (default, favours the controller); ``triangle`` uses only what the
         controller knows, the conservative 2 ||Krhat Jhat^-1||.
       record: ``full`` returns the trajectory; ``summary`` only the scalar metrics.
       noise: static switch for measurement noise (the levels are traced, in Scenario).
+      stage_carry: memory layout of the RK4 stage loop, a speed choice only (results
+        equal to rounding): ``packed`` flat vectors (fast for one rollout), ``tree`` one
+        buffer per state scalar (fast under vmap), ``auto`` (default) packed for
+        :func:`~jaxvcs.closed_loop.rollout` and tree in Monte-Carlo and tuning
+        batches. Pass ``tree`` (or :func:`jaxvcs.closed_loop.batched`) when you vmap
+        a rollout yourself.
     """
 
     controller: str = "legendre"
@@ -70,19 +87,26 @@ class Config:
     horizon: float = 6.0
     integrator: str = "rk4"
     ia_dot: str = "algebraic"
-    ia_dot_iterations: int = 30
+    ia_dot_iterations: int | None = None
     kinematic_bound: str = "true_jacobian"
     record: str = "full"
     noise: bool = False
+    ia_dot_solver: str = "newton"
+    stage_carry: str = "auto"
 
     def __post_init__(self):
         if self.controller in DEFAULT_DT and self.dt is None:
             object.__setattr__(self, "dt", DEFAULT_DT[self.controller])
+        if self.ia_dot_iterations is None and self.ia_dot_solver in DEFAULT_IA_DOT_ITERATIONS:
+            object.__setattr__(self, "ia_dot_iterations",
+                               DEFAULT_IA_DOT_ITERATIONS[self.ia_dot_solver])
         checks = [("controller", self.controller, CONTROLLERS),
                   ("ia_dot", self.ia_dot, IA_DOT_MODES),
+                  ("ia_dot_solver", self.ia_dot_solver, IA_DOT_SOLVERS),
                   ("kinematic_bound", self.kinematic_bound, KINEMATIC_BOUNDS),
                   ("integrator", self.integrator, INTEGRATORS),
-                  ("record", self.record, RECORDS)]
+                  ("record", self.record, RECORDS),
+                  ("stage_carry", self.stage_carry, STAGE_CARRIES)]
         for name, value, allowed in checks:
             if value not in allowed:
                 raise ValueError(f"Config.{name} = {value!r}: must be one of {allowed}")

@@ -37,7 +37,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxvcs.closed_loop import initial_state, step, true_plant
+from jaxvcs.closed_loop import batched, initial_state, step, true_plant
 from jaxvcs.controllers.common import safe_norm
 from jaxvcs.kinematics import link_frames
 from jaxvcs.params import Config, Params, Scenario
@@ -151,6 +151,7 @@ def batch_metrics(z, space: GainSpace, template: Params, scenarios: Scenario,
                   config: Config, sharpness: float = 4.0, remat: bool = False) -> Metrics:
     """:class:`Metrics` of every scenario (leading axis B) with the gains decode(z)."""
     params = template._replace(gains=space.decode(z, template.gains))
+    config = batched(config)   # the RK4 stage layout that is fast under vmap
     return jax.vmap(lambda sc: scenario_metrics(params._replace(scenario=sc), config,
                                                 sharpness, remat))(scenarios)
 

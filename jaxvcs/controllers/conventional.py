@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 from jaxvcs.controllers.common import (Measurement, Model, meas_to_lists, model_to_lists,
                                        mu_vector_sf, nominal_voltage_sf, robust_term_sf)
-from jaxvcs.smallmat import sinv3, smul, snorm, sspectral_norm3, vadd, vsub
+from jaxvcs.smallmat import materialize, sinv3, smul, snorm, sspectral_norm3, vadd, vsub
 
 NEEDS_IA_DOT = True
 
@@ -79,9 +79,10 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
 
     dIa/dt depends on v (through ``response``: v_cmd -> (v, dIa/dt), the motors'
     electrical equation), v on eta, and eta on the measured dIa/dt. Only eta carries the
-    loop: eta = a + l_bound ||dIa/dt + noise||, everything else (the kinematic bound,
-    the nominal voltage, mu) is computed once. ``meas.ia_dot`` is not used; the iteration
-    starts from ia_dot_guess (the previous step's value).
+    loop: eta = G(eta) = a + l_bound ||dIa/dt(eta) + noise||, everything else (the
+    kinematic bound, the nominal voltage, mu) is computed once. ``meas.ia_dot`` is not
+    used; the solver (Config.ia_dot_solver, ia_dot_iterations) starts from ia_dot_guess
+    (the previous step's value).
 
     Returns (v_cmd, v, ctrl_dot, aux, ia_dot), lists.
     """
@@ -100,23 +101,21 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
         return v_cmd, v, ia_dot
 
     def fixed_point_map(eta):
-        return eta_of(loop(eta)[2])
+        return eta_of(materialize(loop(eta)[2]))
 
     eta = eta_of(ia_dot_guess)
-    import os
-    if os.environ.get("NEWTON"):
-        # Newton on h(eta) = G(eta) - eta with G' by forward mode; where 1 - G' is not
-        # safely positive (G not a contraction there) take the plain fixed-point step.
-        def newton(_, e):
-            g, dg = jax.jvp(fixed_point_map, (e,), (jnp.ones_like(e),))
+    if config.ia_dot_solver == "newton":
+        # Newton on G(eta) - eta = 0, G' by forward mode. Where 1 - G' is not safely
+        # positive (G no contraction there) take the plain fixed-point step.
+        def newton(_, eta):
+            g_eta, dg = jax.jvp(fixed_point_map, (eta,), (jnp.ones_like(eta),))
             denom = 1.0 - dg
             ok = denom > 0.05
-            return jnp.where(ok, e + (g - e) / jnp.where(ok, denom, 1.0), g)
-        for k in range(int(os.environ["NEWTON"])):
-            eta = newton(k, eta)
+            return jnp.where(ok, eta + (g_eta - eta) / jnp.where(ok, denom, 1.0), g_eta)
+        eta = jax.lax.fori_loop(0, config.ia_dot_iterations, newton, eta)
     else:
         # Fixed-point iteration on the scalar eta (a fori_loop: the map is compiled once).
-        eta = jax.lax.fori_loop(0, config.ia_dot_iterations, lambda _, e: fixed_point_map(e),
-                                eta)
+        eta = jax.lax.fori_loop(0, config.ia_dot_iterations,
+                                lambda _, e: fixed_point_map(e), eta)
     v_cmd, v, ia_dot = loop(eta)
     return v_cmd, v, (), dict(eta=eta), ia_dot

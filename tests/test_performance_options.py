@@ -1,0 +1,126 @@
+"""The speed choices change speed only: every layout, solver and checkpointing scheme
+gives the same numbers as its plain counterpart (short horizons: the identities do not
+need 6 s)."""
+
+import json
+import os
+import subprocess
+import sys
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxvcs
+from jaxvcs.closed_loop import batched, checkpoint_segment
+from jaxvcs.params import Gains
+from jaxvcs.scenarios import sample_scenarios
+
+
+def _cf(cfg, p):
+    return float(jaxvcs.rollout(p, cfg).cf)
+
+
+def test_stage_carry_layouts_give_the_same_rollout():
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.2, record="summary")
+    p = jaxvcs.paper_params(cfg)
+    packed = jaxvcs.rollout(p, cfg.replace(stage_carry="packed"))
+    tree = jaxvcs.rollout(p, cfg.replace(stage_carry="tree"))
+    for a, b in zip(jax.tree_util.tree_leaves(packed), jax.tree_util.tree_leaves(tree)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-15)
+    assert batched(cfg).stage_carry == "tree"
+    assert batched(cfg.replace(stage_carry="packed")).stage_carry == "packed"  # user's choice
+    with pytest.raises(ValueError, match="stage_carry"):
+        jaxvcs.Config(stage_carry="diagonal")
+
+
+def test_newton_and_fixed_point_solve_the_same_algebraic_loop():
+    """The conventional controller's dIa/dt loop: 6 Newton steps (default) vs a fixed-point
+    iteration run far past convergence give the same Cf and voltages."""
+    cfg = jaxvcs.Config(controller="conventional", horizon=0.1)
+    assert cfg.ia_dot_solver == "newton" and cfg.ia_dot_iterations == 6
+    p = jaxvcs.paper_params(cfg)
+    newton = jaxvcs.rollout(p, cfg)
+    fixed = jaxvcs.rollout(p, cfg.replace(ia_dot_solver="fixed_point", ia_dot_iterations=200))
+    np.testing.assert_allclose(float(newton.cf), float(fixed.cf), rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(newton.trajectory.v_cmd),
+                               np.asarray(fixed.trajectory.v_cmd), rtol=0, atol=1e-8)
+    # the default fixed-point count is 30 (the previous default)
+    assert jaxvcs.Config(controller="conventional",
+                         ia_dot_solver="fixed_point").ia_dot_iterations == 30
+
+
+@pytest.mark.parametrize("n", [1, 7, 12, 100, 6000, 97])
+def test_checkpoint_segment_is_near_sqrt(n):
+    s = checkpoint_segment(n)
+    assert 1 <= s <= n
+    if n % s == 0:
+        assert abs(s - n ** 0.5) <= max(2.0, 0.75 * n ** 0.5)
+    else:  # a prime-ish n: round(sqrt(n)) with a tail scan
+        assert s == max(1, round(n ** 0.5))
+
+
+@pytest.mark.parametrize("horizon", [0.1, 0.097])  # 100 steps (no tail), 97 (a tail)
+def test_checkpointed_reverse_gradient_equals_forward_mode(horizon):
+    cfg = batched(jaxvcs.Config(controller="legendre", horizon=horizon, record="summary"))
+    tpl = jaxvcs.paper_params(cfg)
+    sc = jax.tree_util.tree_map(jnp.asarray, sample_scenarios("robustness", 2, seed=3))
+    g0 = jnp.stack([getattr(tpl.gains, f) for f in Gains._fields])
+    seg = checkpoint_segment(cfg.n_steps)
+
+    def loss(gv, segment=None):
+        p = tpl._replace(gains=Gains(*gv))
+        return jnp.mean(jax.vmap(
+            lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment))(sc))
+
+    fwd = np.asarray(jax.jit(jax.jacfwd(loss))(g0))
+    rev = np.asarray(jax.jit(jax.grad(lambda g: loss(g, seg)))(g0))
+    assert np.count_nonzero(fwd) >= 5      # the test can fail: several gains move Cf
+    np.testing.assert_allclose(rev, fwd, rtol=1e-9, atol=1e-12 * np.abs(fwd).max())
+    # the checkpointed rollout is the plain one
+    np.testing.assert_allclose(float(loss(g0, seg)), float(loss(g0)), rtol=1e-14)
+
+
+def test_xla_flag_helpers_refuse_once_jax_runs_and_never_combine():
+    from jaxvcs import xla_flags
+    jnp.zeros(1).block_until_ready()            # the backend is running now
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert xla_flags.use_host_devices(3, warn=False) is False
+        assert xla_flags.use_fast_compile() is True     # conftest set them: nothing to do
+    with pytest.warns(RuntimeWarning, match="before JAX starts"):
+        assert xla_flags.use_host_devices(3) is False
+    # conftest's compile-fast flags are set: multi-output fusion is refused (they crash
+    # XLA:CPU together)
+    with pytest.warns(RuntimeWarning, match="crash XLA"):
+        assert xla_flags.use_multi_output_fusion() is False
+
+
+def _cf_by_scenario(path):
+    body = json.loads(path.read_text())
+    res = body["controllers"]["legendre"]
+    return np.asarray(res["metrics"]["cf"], float)
+
+
+def test_montecarlo_command_uses_every_core_by_default(tmp_path):
+    """``jaxvcs montecarlo`` in a fresh process: multi-output fusion on, one host device
+    per core, the chunk sharded over them; the same Cf as this process's plain run."""
+    from jaxvcs.cli import main
+    args = ["montecarlo", "--n", "4", "--chunk", "4", "--horizon", "0.05"]
+    fresh, plain = tmp_path / "fresh.json", tmp_path / "plain.json"
+    code = ("import os, sys; from jaxvcs.cli import main;"
+            f"rc = main({args + ['--host-devices', '2', '--out', str(fresh)]!r});"
+            "print('FLAGS', os.environ['XLA_FLAGS']); sys.exit(rc)")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "xla_cpu_use_multi_output_fusion" in r.stdout
+    assert "--xla_force_host_platform_device_count=2" in r.stdout
+    assert json.loads(fresh.read_text())["n_devices"] == 2
+    assert main(args + ["--out", str(plain)]) == 0      # this process: 1 device, no fusion
+    a, b = _cf_by_scenario(fresh), _cf_by_scenario(plain)
+    assert a.shape == (4,) and np.all(a > 0)
+    np.testing.assert_allclose(a, b, rtol=2e-5)         # float32 runs: rounding only
