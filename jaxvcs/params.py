@@ -24,7 +24,9 @@ IA_DOT_SOLVERS = ("newton", "fixed_point")
 # Iterations of each algebraic-loop solver when Config.ia_dot_iterations is None: from
 # the cold start at t = 0 (dIa/dt = 0) Newton is exact to 1e-12 V after 6 steps on the
 # paper's case; the plain fixed-point iteration contracts by ~0.7 there and 30 steps
-# leave 1.5e-4 V (experiments/PERFORMANCE.md).
+# leave 1.5e-4 V, warm-started later on far less. Paper case, 6 s: Cf of 30 fixed-point
+# iterations within 1.3e-9 of the converged loop, 10 % faster than 6 Newton steps
+# (experiments/ablations.py), hence the default.
 DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
 INTEGRATORS = ("rk4", "heun", "euler")
@@ -62,10 +64,11 @@ class Config:
         suggestion): a one-step delay, so Cf depends on dt to first order (0.85 % at
         dt = 2 ms, 0.2 % at 1 ms, measured by experiments/convergence.py).
       ia_dot_solver: how ``algebraic`` solves the loop, a scalar equation eta = G(eta)
-        for the conventional bound: ``newton`` (default; G' by forward mode, a plain
-        fixed-point step where 1 - G' is not safely positive) or ``fixed_point``.
-      ia_dot_iterations: iterations of that solver (None: 6 Newton steps, 30
-        fixed-point iterations; DEFAULT_IA_DOT_ITERATIONS).
+        for the conventional bound: ``fixed_point`` (default) or ``newton`` (G' by
+        forward mode, a plain fixed-point step where 1 - G' is not safely positive;
+        exact to rounding, 10 % slower).
+      ia_dot_iterations: iterations of that solver (None: 30 fixed-point iterations,
+        6 Newton steps; DEFAULT_IA_DOT_ITERATIONS).
       kinematic_bound: the conventional bound's term ||Kr J^-1 - Krhat Jhat^-1||
         (SPEC [choice]): ``true_jacobian`` evaluates it with the true J at the current
         q (default, favours the controller); ``triangle`` uses only what the
@@ -91,7 +94,7 @@ class Config:
     kinematic_bound: str = "true_jacobian"
     record: str = "full"
     noise: bool = False
-    ia_dot_solver: str = "newton"
+    ia_dot_solver: str = "fixed_point"
     stage_carry: str = "auto"
 
     def __post_init__(self):

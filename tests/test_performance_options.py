@@ -37,19 +37,20 @@ def test_stage_carry_layouts_give_the_same_rollout():
 
 
 def test_newton_and_fixed_point_solve_the_same_algebraic_loop():
-    """The conventional controller's dIa/dt loop: 6 Newton steps (default) vs a fixed-point
-    iteration run far past convergence give the same Cf and voltages."""
+    """The conventional controller's dIa/dt loop: 6 Newton steps, a fixed-point iteration
+    run far past convergence and the default (30 fixed-point iterations) agree."""
     cfg = jaxvcs.Config(controller="conventional", horizon=0.1)
-    assert cfg.ia_dot_solver == "newton" and cfg.ia_dot_iterations == 6
+    assert cfg.ia_dot_solver == "fixed_point" and cfg.ia_dot_iterations == 30
+    newton_cfg = cfg.replace(ia_dot_solver="newton", ia_dot_iterations=None)
+    assert newton_cfg.ia_dot_iterations == 6
     p = jaxvcs.paper_params(cfg)
-    newton = jaxvcs.rollout(p, cfg)
-    fixed = jaxvcs.rollout(p, cfg.replace(ia_dot_solver="fixed_point", ia_dot_iterations=200))
+    newton = jaxvcs.rollout(p, newton_cfg)
+    fixed = jaxvcs.rollout(p, cfg.replace(ia_dot_iterations=200))
+    default = jaxvcs.rollout(p, cfg)
     np.testing.assert_allclose(float(newton.cf), float(fixed.cf), rtol=1e-10)
     np.testing.assert_allclose(np.asarray(newton.trajectory.v_cmd),
                                np.asarray(fixed.trajectory.v_cmd), rtol=0, atol=1e-8)
-    # the default fixed-point count is 30 (the previous default)
-    assert jaxvcs.Config(controller="conventional",
-                         ia_dot_solver="fixed_point").ia_dot_iterations == 30
+    np.testing.assert_allclose(float(default.cf), float(fixed.cf), rtol=1e-7)
 
 
 @pytest.mark.parametrize("n", [1, 7, 12, 100, 6000, 97])
@@ -62,25 +63,28 @@ def test_checkpoint_segment_is_near_sqrt(n):
         assert s == max(1, round(n ** 0.5))
 
 
-@pytest.mark.parametrize("horizon", [0.1, 0.097])  # 100 steps (no tail), 97 (a tail)
-def test_checkpointed_reverse_gradient_equals_forward_mode(horizon):
+def test_checkpointed_reverse_gradient_equals_forward_mode(horizon=0.097):
+    """<grad, v> from two-level-checkpointed reverse mode equals the forward-mode
+    directional derivative along a random direction v over all gains (one jvp: an
+    identity that fails for any wrong cotangent, at a fraction of jacfwd's compile).
+    97 steps: segments of 10 and a tail scan of 7, so both paths are differentiated."""
     cfg = batched(jaxvcs.Config(controller="legendre", horizon=horizon, record="summary"))
     tpl = jaxvcs.paper_params(cfg)
     sc = jax.tree_util.tree_map(jnp.asarray, sample_scenarios("robustness", 2, seed=3))
     g0 = jnp.stack([getattr(tpl.gains, f) for f in Gains._fields])
     seg = checkpoint_segment(cfg.n_steps)
+    v = jnp.asarray(np.random.default_rng(0).normal(size=g0.shape)) * g0
 
     def loss(gv, segment=None):
         p = tpl._replace(gains=Gains(*gv))
         return jnp.mean(jax.vmap(
             lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment))(sc))
 
-    fwd = np.asarray(jax.jit(jax.jacfwd(loss))(g0))
-    rev = np.asarray(jax.jit(jax.grad(lambda g: loss(g, seg)))(g0))
-    assert np.count_nonzero(fwd) >= 5      # the test can fail: several gains move Cf
-    np.testing.assert_allclose(rev, fwd, rtol=1e-9, atol=1e-12 * np.abs(fwd).max())
-    # the checkpointed rollout is the plain one
-    np.testing.assert_allclose(float(loss(g0, seg)), float(loss(g0)), rtol=1e-14)
+    value, directional = jax.jit(lambda g: jax.jvp(loss, (g,), (v,)))(g0)
+    value_ckpt, grad = jax.jit(jax.value_and_grad(lambda g: loss(g, seg)))(g0)
+    assert np.count_nonzero(np.asarray(grad)) >= 5   # the test can fail: gains move Cf
+    np.testing.assert_allclose(float(grad @ v), float(directional), rtol=1e-9)
+    np.testing.assert_allclose(float(value_ckpt), float(value), rtol=1e-14)
 
 
 def test_xla_flag_helpers_refuse_once_jax_runs_and_never_combine():
@@ -124,3 +128,21 @@ def test_montecarlo_command_uses_every_core_by_default(tmp_path):
     a, b = _cf_by_scenario(fresh), _cf_by_scenario(plain)
     assert a.shape == (4,) and np.all(a > 0)
     np.testing.assert_allclose(a, b, rtol=2e-5)         # float32 runs: rounding only
+
+
+@pytest.mark.parametrize("group", [1, 3, 4, 10, 16])   # 10 = 3 + 3 + 3 + 1 padded, ...
+def test_grouped_forward_jacobian_equals_jacfwd(group):
+    from jaxvcs.autodiff import value_and_jacfwd
+
+    def fun(x):
+        return jnp.sin(x) @ jnp.cos(x[::-1]) * x[0], dict(square=x ** 2)
+
+    x = jnp.linspace(0.1, 2.0, 10)
+    (value, aux), jac = jax.jit(lambda z: value_and_jacfwd(fun, z, group, has_aux=True))(x)
+    np.testing.assert_allclose(jac, jax.jacfwd(lambda z: fun(z)[0])(x), rtol=1e-13)
+    np.testing.assert_allclose(value, fun(x)[0], rtol=1e-15)
+    np.testing.assert_allclose(aux["square"], x ** 2, rtol=1e-15)
+    v2, jac2 = value_and_jacfwd(lambda z: jnp.outer(z, z), x, group)   # matrix output
+    np.testing.assert_allclose(jac2, jax.jacfwd(lambda z: jnp.outer(z, z))(x), rtol=1e-15)
+    with pytest.raises(ValueError, match="group"):
+        value_and_jacfwd(fun, x, 0)

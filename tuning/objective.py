@@ -37,6 +37,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxvcs.autodiff import value_and_jacfwd
 from jaxvcs.closed_loop import batched, initial_state, step, true_plant
 from jaxvcs.controllers.common import safe_norm
 from jaxvcs.kinematics import link_frames
@@ -221,19 +222,15 @@ def make_value_and_grad(space: GainSpace, template: Params, config: Config,
 
     if mode == "forward":
         def vg(z, scenarios):
-            grad, (loss, aux) = jax.jacfwd(lambda zz: _with_value(fun, zz, scenarios),
-                                           has_aux=True)(z)
+            # groups of <= 6 tangent directions (jaxvcs.autodiff: faster beyond 6 gains)
+            (loss, aux), grad = value_and_jacfwd(lambda zz: fun(zz, scenarios), z,
+                                                 has_aux=True)
             return loss, grad, aux
     else:
         def vg(z, scenarios):
             (loss, aux), grad = jax.value_and_grad(fun, has_aux=True)(z, scenarios)
             return loss, grad, aux
     return jax.jit(vg)
-
-
-def _with_value(fun, z, scenarios):
-    loss, aux = fun(z, scenarios)
-    return loss, (loss, aux)
 
 
 def make_evaluator(space: GainSpace, template: Params, config: Config, spec: ObjectiveSpec):

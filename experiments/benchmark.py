@@ -1,0 +1,491 @@
+"""Benchmark suite: speed of the closed loop against the targets of issue 6, accuracy first.
+
+    python -m experiments.benchmark [--quick] [--no-mof] [--devices N] [--out results/benchmark.json]
+
+In one run, on this machine:
+
+* a single 6 s rollout (float64, the paper's Legendre and conventional cases): run time;
+* batched Monte-Carlo throughput (``jit(vmap(rollout))``, the kernel of
+  :func:`jaxvcs.montecarlo.run_batch`) for B = 1, 64, 1024 robustness scenarios in float32
+  and float64: scenario-runs/s and scenario-steps/s;
+* the compile time of each program;
+* the gradient of the batch-mean Cf with respect to all gains (``jax.jacfwd``, and reverse
+  mode with two-level checkpointing): run time as a ratio to the forward pass of the same
+  batch, XLA's temporary-buffer size and the process's peak resident memory while it runs,
+  at two horizons (memory independent of the horizon or not);
+* the NumPy/SciPy baseline (:mod:`experiments.scipy_baseline`, LSODA rtol 1e-6) on the
+  paper's cases: its time per scenario and its Cf against jaxvcs (must agree to 1e-4);
+* for every timed configuration its Cf error against a converged reference (RK4, float64,
+  a quarter of the step; each Monte-Carlo size on its first 64 scenarios): only
+  configurations within 0.1 % count.
+
+Times are CPU seconds of this process (``time.process_time``) and wall seconds, the best
+of ``--repeat`` runs (the machine is shared: wall includes other users' load). It writes
+``results/benchmark.json`` atomically and prints a table with each target met or its
+shortfall.
+
+``--no-mof``: by default the XLA:CPU multi-output fusion pass is switched on for this
+process (:func:`jaxvcs.xla_flags.use_multi_output_fusion`, i.e. ``XLA_FLAGS=
+--xla_backend_extra_options=xla_cpu_use_multi_output_fusion`` before JAX starts; it
+cannot be set per program): it lets one kernel compute the shared
+subexpressions of many outputs, the remedy for the scalar-form closed loop's duplicated
+work (experiments/PERFORMANCE.md). ``--devices N`` splits each batch over N host devices
+(``--xla_force_host_platform_device_count``), one per core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import threading
+import time
+
+CONVERGED_FRACTION = 4          # reference step = default step / this
+ACCURACY_LIMIT = 1e-3           # 0.1 %
+SCIPY_AGREEMENT = 1e-4
+GRAD_BATCH = 64                 # gradient target rows at B = 64 and (full run) 256
+GRAD_BATCH_LARGE = 256          # jaxvcs tune's default --train
+MEMORY_GROWTH_LIMIT = 1.10      # "independent of the horizon": < 10 % more at 2x horizon
+TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
+               grad_ratio=4.0, compile_forward_s=10.0, compile_grad_s=20.0)
+
+
+def _set_xla_flags(mof: bool, devices: int) -> None:
+    if mof:
+        from jaxvcs.xla_flags import use_multi_output_fusion
+        use_multi_output_fusion()
+    flags = os.environ.get("XLA_FLAGS", "")
+    if devices > 1 and "xla_force_host_platform_device_count" not in flags:
+        flags += f" --xla_force_host_platform_device_count={devices}"
+    os.environ["XLA_FLAGS"] = flags.strip()
+
+
+class PeakRSS:
+    """Peak resident memory of this process while the block runs, sampled every 5 ms."""
+
+    def __enter__(self):
+        self.base = self.peak = self._rss()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._rss())
+
+    def _sample(self):
+        while not self._stop.wait(0.005):
+            self.peak = max(self.peak, self._rss())
+
+    @staticmethod
+    def _rss() -> int:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+    @property
+    def delta_mb(self) -> float:
+        return (self.peak - self.base) / 1e6
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="jaxvcs benchmark suite (issue 6)")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and cases (~2 min)")
+    ap.add_argument("--no-mof", action="store_true", help="XLA's default CPU fusion")
+    ap.add_argument("--devices", type=int, default=None,
+                    help="host devices to shard the batches over (default: the cores this "
+                         "process may use; batches also run on one device)")
+    ap.add_argument("--repeat", type=int, default=None, help="timed runs per config")
+    ap.add_argument("--out", default="results/benchmark.json")
+    ap.add_argument("--table", metavar="JSON", default=None,
+                    help="only print the table of a finished run's JSON (and refresh its "
+                         "table entry), running nothing")
+    args = ap.parse_args(argv)
+    if args.table:
+        import json
+        from jaxvcs.io import atomic_write_json
+        with open(args.table) as f:
+            results = json.load(f)
+        bench = _Bench.__new__(_Bench)
+        bench.results = results
+        bench.summarize()
+        atomic_write_json(args.table, results)
+        return
+    if args.devices is None:
+        args.devices = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+            else (os.cpu_count() or 1)
+    _set_xla_flags(not args.no_mof, args.devices)
+
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    bench = _Bench(args)
+    bench.run()
+
+
+class _Bench:
+    def __init__(self, args):
+        import jax
+        self.args = args
+        self.quick = args.quick
+        self.repeat = args.repeat or (2 if args.quick else 3)
+        self.results: dict = dict(targets=TARGETS, quick=self.quick, mof=not args.no_mof,
+                                  devices=len(jax.devices()), xla_flags=os.environ["XLA_FLAGS"])
+        self.t_start = time.perf_counter()
+
+    # ------------------------------------------------------------------ helpers
+    def log(self, msg):
+        print(f"[{time.perf_counter() - self.t_start:6.1f}s] {msg}", flush=True)
+
+    def compile(self, fn, *a):
+        c0, w0 = time.process_time(), time.perf_counter()
+        comp = fn.lower(*a).compile()
+        return comp, dict(cpu=time.process_time() - c0, wall=time.perf_counter() - w0)
+
+    def timed(self, comp, *a, repeat=None):
+        import jax
+        out = jax.block_until_ready(comp(*a))   # warm-up (first-call allocations)
+        cpu, wall = [], []
+        for _ in range(repeat or self.repeat):
+            c0, w0 = time.process_time(), time.perf_counter()
+            out = jax.block_until_ready(comp(*a))
+            cpu.append(time.process_time() - c0)
+            wall.append(time.perf_counter() - w0)
+        return out, dict(cpu=min(cpu), wall=min(wall), cpu_median=statistics.median(cpu),
+                         wall_median=statistics.median(wall))
+
+    # ------------------------------------------------------------------ sections
+    def run(self):
+        from jaxvcs.io import atomic_write_json, provenance
+        self.single()
+        self.batches()
+        self.gradients()
+        self.scipy()
+        self.summarize()
+        self.results["provenance"] = provenance(
+            command="python -m experiments.benchmark" + (" --quick" if self.quick else "")
+            + (" --no-mof" if self.args.no_mof else "")
+            + (f" --devices {self.args.devices}" if self.args.devices > 1 else ""),
+            seconds=time.perf_counter() - self.t_start)
+        atomic_write_json(self.args.out, self.results)
+        self.log(f"wrote {self.args.out}")
+
+    def reference_cf(self, cfg, params):
+        """Cf of the same case at a quarter of the step, float64 (the converged value)."""
+        import jax
+        import jaxvcs
+        ref_cfg = cfg.replace(dt=cfg.dt / CONVERGED_FRACTION, record="summary")
+        return float(jax.jit(lambda p: jaxvcs.cost(p, ref_cfg))(params))
+
+    def single(self):
+        import jax
+        import jaxvcs
+        self.log("single 6 s rollouts (float64)")
+        rows = []
+        for controller in ("legendre", "conventional"):
+            cfg = jaxvcs.Config(controller=controller, record="summary")
+            p = jaxvcs.paper_params(cfg)
+            comp, ct = self.compile(jax.jit(lambda p, cfg=cfg: jaxvcs.cost(p, cfg)), p)
+            cf, rt = self.timed(comp, p, repeat=self.repeat + 2)
+            ref = self.reference_cf(cfg, p)
+            rows.append(dict(controller=controller, dt=cfg.dt, n_steps=cfg.n_steps,
+                             compile=ct, run=rt, cf=float(cf), cf_reference=ref,
+                             cf_error=float(cf) / ref - 1))
+            self.log(f"  {controller:12s} run {rt['cpu']:.3f} cpu-s / {rt['wall']:.3f} wall-s, "
+                     f"compile {ct['cpu']:.1f} s, Cf {float(cf):.8f} (error {float(cf) / ref - 1:+.1e})")
+        self.results["single"] = rows
+
+    def _batch_fn(self, cfg, n_dev):
+        import jax
+        from jax.sharding import Mesh, PartitionSpec as P
+        import numpy as np
+        from jaxvcs.montecarlo import _pair_metrics
+
+        fn = jax.vmap(lambda p, g, s: _pair_metrics(p, g, s, cfg)["cf"], in_axes=(None, 0, 0))
+        if n_dev > 1:
+            mesh = Mesh(np.array(jax.devices()[:n_dev]), ("s",))
+            fn = jax.shard_map(fn, mesh=mesh, in_specs=(P(), P("s"), P("s")),
+                               out_specs=P("s"), check_vma=False)
+        return jax.jit(fn)
+
+    def batches(self):
+        import jax
+        import jax.numpy as jnp
+        import numpy as np
+        import jaxvcs
+        from jaxvcs.params import tree_astype
+        from jaxvcs.scenarios import sample_scenarios
+
+        self.log("batched Monte-Carlo throughput (robustness scenarios, Legendre)")
+        cfg = jaxvcs.Config(controller="legendre", record="summary")
+        n_ref = 64
+        all_sc = sample_scenarios("robustness", 1024, seed=0)
+        # converged reference of the first n_ref scenarios (float64, step / 4)
+        ref_cfg = cfg.replace(dt=cfg.dt / CONVERGED_FRACTION)
+        tpl64 = jaxvcs.paper_params(cfg, dtype=jnp.float64)
+        sc_ref = jax.tree_util.tree_map(lambda x: jnp.asarray(x[:n_ref]), all_sc)
+        g_ref = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_ref,)), tpl64.gains)
+        ref = np.asarray(self._batch_fn(ref_cfg, 1)(tpl64, g_ref, sc_ref))
+        rows = []
+        sizes = (1, 64, 1024)
+        n_all = len(jax.devices())
+        runs = [(dtype, B, n_dev) for dtype in (jnp.float32, jnp.float64) for B in sizes
+                for n_dev in sorted({1, n_all if B >= 64 and B % n_all == 0 else 1})
+                if not (self.quick and dtype == jnp.float64 and B == 1024)]
+        for dtype, B, n_dev in runs:
+            tpl = jaxvcs.paper_params(cfg, dtype=dtype)
+            sc = jax.tree_util.tree_map(jnp.asarray,
+                                        tree_astype(jax.tree_util.tree_map(
+                                            lambda x: x[:B], all_sc), dtype))
+            g = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,)), tpl.gains)
+            comp, ct = self.compile(self._batch_fn(cfg, n_dev), tpl, g, sc)
+            cf, rt = self.timed(comp, tpl, g, sc, repeat=self.repeat if B > 64 else
+                                self.repeat + 2)
+            cf = np.asarray(cf, float)
+            k = min(B, n_ref)
+            err = float(np.max(np.abs(cf[:k] / ref[:k] - 1)))
+            name = f"{np.dtype(dtype).name} B={B}" + (f" x{n_dev}dev" if n_dev > 1 else "")
+            row = dict(name=name, dtype=np.dtype(dtype).name, batch=B, devices=n_dev,
+                       n_steps=cfg.n_steps, compile=ct, run=rt,
+                       runs_per_s=B / rt["wall"], runs_per_cpu_s=B / rt["cpu"],
+                       steps_per_s=B * cfg.n_steps / rt["wall"],
+                       steps_per_cpu_s=B * cfg.n_steps / rt["cpu"],
+                       cf_max_error=err, cf_error_scenarios=k, accurate=err < ACCURACY_LIMIT)
+            rows.append(row)
+            self.log(f"  {name:14s} run {rt['cpu']:7.3f} cpu-s / {rt['wall']:7.3f} wall-s  "
+                     f"{row['runs_per_s']:8.1f} runs/s  {row['steps_per_s']:9.3g} steps/s  "
+                     f"compile {ct['cpu']:5.1f} s  max Cf error {err:.1e}")
+        self.results["batches"] = rows
+
+    def gradients(self):
+        import jax
+        import jax.numpy as jnp
+        import numpy as np
+        import jaxvcs
+        from jaxvcs.closed_loop import batched, checkpoint_segment
+        from jaxvcs.autodiff import value_and_jacfwd
+        from jaxvcs.params import Gains, tree_astype
+        from jaxvcs.scenarios import sample_scenarios
+        from tuning.params import DEFAULT_TUNED
+
+        # (batch, horizon s, timed?): the 3 s programs are compiled only, for memory vs
+        # horizon; B = 256 is the tuner's default batch, where the forward pass is no
+        # longer dominated by per-step overhead (the ratio grows with B).
+        cases = [(GRAD_BATCH, 6.0, True)] if self.quick else [
+            (GRAD_BATCH, 3.0, False), (GRAD_BATCH, 6.0, True), (GRAD_BATCH_LARGE, 6.0, True)]
+        self.log(f"gradient of the batch-mean Cf w.r.t. all {len(Gains._fields)} gains "
+                 f"(float32)")
+        dtype = jnp.float32
+        rows = []
+        for B, horizon, run_it in cases:
+            sc = jax.tree_util.tree_map(jnp.asarray, tree_astype(
+                sample_scenarios("robustness", B, seed=0), dtype))
+            cfg = batched(jaxvcs.Config(controller="legendre", horizon=horizon,
+                                        record="summary"))
+            tpl = jaxvcs.paper_params(cfg, dtype=dtype)
+            g0 = jnp.stack([getattr(tpl.gains, f) for f in Gains._fields])
+            segment = checkpoint_segment(cfg.n_steps)
+
+            def loss(gv, names=Gains._fields, segment=None, cfg=cfg, tpl=tpl, sc=sc):
+                p = tpl._replace(gains=tpl.gains._replace(**dict(zip(names, gv))))
+                return jnp.mean(jax.vmap(
+                    lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment))(sc))
+
+            tuned = DEFAULT_TUNED["legendre"]
+            sub = jnp.stack([getattr(tpl.gains, f) for f in tuned])
+            programs = dict(
+                forward=(jax.jit(loss), g0),
+                # the tuner's gradient: its 6 gains, forward mode (one group)
+                jacfwd_tuned=(jax.jit(lambda g: value_and_jacfwd(
+                    lambda z: loss(z, tuned), g)), sub),
+                # every Gains field, forward mode in groups of <= 6 directions
+                jacfwd_all=(jax.jit(lambda g: value_and_jacfwd(loss, g)), g0),
+                reverse_checkpointed=(jax.jit(jax.value_and_grad(
+                    lambda g: loss(g, segment=segment))), g0))
+            timing, grads, here = {}, {}, []
+            for mode, (fn, arg) in programs.items():
+                comp, ct = self.compile(fn, arg)
+                ma = comp.memory_analysis()
+                temp = int(getattr(ma, "temp_size_in_bytes", 0) or 0)
+                row = dict(mode=mode, horizon=horizon, batch=B, compile=ct, n_gains=int(arg.shape[0]),
+                           xla_temp_mb=temp / 1e6, segment=segment if "reverse" in mode else None)
+                if run_it:
+                    with PeakRSS() as mem:
+                        out, rt = self.timed(comp, arg, repeat=max(1, self.repeat - 1))
+                    row.update(run=rt, peak_rss_delta_mb=mem.delta_mb,
+                               n_gains=int(arg.shape[0]))
+                    timing[mode] = rt
+                    if mode != "forward":
+                        grads[mode] = np.asarray(out[1])
+                here.append(row)
+                self.log(f"  B={B:4d} T={horizon:.0f} s {mode:22s} compile {ct['cpu']:5.1f} s  "
+                         f"XLA temp {temp / 1e6:7.2f} MB" + (
+                             f"  run {rt['cpu']:.2f} cpu-s / {rt['wall']:.2f} wall-s"
+                             if run_it else ""))
+            for row in here:
+                if "run" in row:
+                    row["ratio_to_forward"] = dict(
+                        cpu=row["run"]["cpu"] / timing["forward"]["cpu"],
+                        wall=row["run"]["wall"] / timing["forward"]["wall"])
+            if len(grads) == 3:
+                a, b = grads["jacfwd_all"], grads["reverse_checkpointed"]
+                agree = float(np.max(np.abs(a - b)) / max(np.max(np.abs(a)), 1e-300))
+                self.log(f"  forward vs reverse gradient: max difference {agree:.1e} of the "
+                         "largest component")
+                for row in here:
+                    row["modes_agree"] = agree
+            rows += here
+        self.results["gradients"] = rows
+
+    def scipy(self):
+        import jax
+        import jaxvcs
+        from experiments import scipy_baseline as sb
+
+        self.log("SciPy baseline (solve_ivp LSODA, rtol 1e-6) on the paper's cases")
+        cases = sb.SCENARIOS if not self.quick else [c for c in sb.SCENARIOS
+                                                     if c[0].startswith(("conv", "legendre 11"))]
+        rows = []
+        for name, controller, kw, paper in cases:
+            c0, w0 = time.process_time(), time.perf_counter()
+            r = sb.simulate(controller, **kw)
+            cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+            cfg = jaxvcs.Config(controller=controller, record="summary")
+            gains = jaxvcs.paper_gains(**{k: v for k, v in kw.items() if k == "gamma"})
+            scen = jaxvcs.paper_scenario(**{k: v for k, v in kw.items()
+                                            if k in ("jhat_scale", "krhat_scale")})
+            p = jaxvcs.paper_params(cfg, gains=gains, scenario=scen)
+            ref = self.reference_cf(cfg, p)
+            cf_default = float(jax.jit(lambda p, cfg=cfg: jaxvcs.cost(p, cfg))(p))
+            rel = r["cf"] / ref - 1
+            rows.append(dict(case=name, controller=controller, cf_scipy=r["cf"],
+                             cf_jaxvcs_reference=ref, cf_jaxvcs_default_dt=cf_default,
+                             rel_diff=rel, agrees=abs(rel) <= SCIPY_AGREEMENT, cpu_s=cpu,
+                             wall_s=wall, n_rhs=r["n_rhs"]))
+            self.log(f"  {name:26s} SciPy Cf {r['cf']:.8f}  jaxvcs {ref:.8f}  rel {rel:+.1e} "
+                     f"({'agrees' if abs(rel) <= SCIPY_AGREEMENT else 'DISAGREES'})  "
+                     f"{wall:.2f} wall-s / {cpu:.2f} cpu-s")
+        self.results["scipy"] = rows
+
+    # ------------------------------------------------------------------ table
+    def summarize(self):
+        R = self.results
+        sp = R["scipy"]
+        scipy_wall = statistics.mean(r["wall_s"] for r in sp)
+        scipy_cpu = statistics.mean(r["cpu_s"] for r in sp)
+        big1 = next(r for r in R["batches"] if r["name"] == "float32 B=1024")
+        big = max((r for r in R["batches"] if r["dtype"] == "float32" and r["batch"] == 1024),
+                  key=lambda r: r["runs_per_s"])   # on all cores if that is faster
+        where = f"{big['devices']} device(s)"
+        leg = next(r for r in R["single"] if r["controller"] == "legendre")
+        fwd = [r for r in R["gradients"] if r["horizon"] == 6.0 and r["batch"] == GRAD_BATCH]
+        jf = next(r for r in fwd if r["mode"] == "jacfwd_tuned")
+        ja = next(r for r in fwd if r["mode"] == "jacfwd_all")
+        rv = next(r for r in fwd if r["mode"] == "reverse_checkpointed")
+        grad_rows = []
+        for r in R["gradients"]:
+            if "ratio_to_forward" not in r or r["mode"] == "forward":
+                continue
+            what = {"jacfwd_tuned": "6 tuned gains, jacfwd", "jacfwd_all": "all 10, jacfwd",
+                    "reverse_checkpointed": "all 10, reverse"}[r["mode"]]
+            ratio = r["ratio_to_forward"]
+            grad_rows.append((f"grad {what}, B={r['batch']} / fwd",
+                              f"<= {TARGETS['grad_ratio']:g}x", ratio["wall"], ratio["cpu"],
+                              ratio["wall"] <= TARGETS["grad_ratio"], "x"))
+        by_h = {}
+        for r in R["gradients"]:
+            if r["batch"] == GRAD_BATCH:
+                by_h.setdefault(r["mode"], {})[r["horizon"]] = r["xla_temp_mb"]
+        speedup = big["runs_per_s"] * scipy_wall
+        speedup_cpu = big["runs_per_cpu_s"] * scipy_cpu
+        accurate = all(r["accurate"] for r in R["batches"]) and all(
+            abs(r["cf_error"]) < ACCURACY_LIMIT for r in R["single"])
+
+        def mem_flat(mode):
+            h = by_h.get(mode, {})
+            if len(h) < 2:
+                return None
+            lo, hi = min(h), max(h)
+            return h[hi] <= MEMORY_GROWTH_LIMIT * h[lo]
+
+        rows = [
+            ("1024 x 6 s, f32, 1 device", f"<= {TARGETS['batch_wall_s']:g} s wall",
+             big1["run"]["wall"], big1["run"]["cpu"],
+             big1["run"]["wall"] <= TARGETS["batch_wall_s"], "s"),
+            (f"1024 x 6 s, f32, {where}", f"<= {TARGETS['batch_wall_s']:g} s wall",
+             big["run"]["wall"], big["run"]["cpu"], big["run"]["wall"] <= TARGETS["batch_wall_s"],
+             "s"),
+            (f"scenario-runs/s (B=1024 f32, {big['devices']} dev)", f">= {TARGETS['runs_per_s']:g}",
+             big["runs_per_s"], big["runs_per_cpu_s"], big["runs_per_s"] >= TARGETS["runs_per_s"],
+             "/s"),
+            ("speed-up vs SciPy (runs/s)", f">= {TARGETS['scipy_speedup']:g}x", speedup,
+             speedup_cpu, speedup >= TARGETS["scipy_speedup"], "x"),
+            ("single 6 s rollout, f64 Legendre", f"<= {TARGETS['single_s']:g} s",
+             leg["run"]["wall"], leg["run"]["cpu"], leg["run"]["wall"] <= TARGETS["single_s"], "s"),
+            *grad_rows,
+            (f"compile batched forward (B=1024, {big['devices']} dev)",
+             f"<= {TARGETS['compile_forward_s']:g} s",
+             big["compile"]["wall"], big["compile"]["cpu"],
+             big["compile"]["wall"] <= TARGETS["compile_forward_s"], "s"),
+            ("compile gradient (jacfwd, tuned)", f"<= {TARGETS['compile_grad_s']:g} s",
+             jf["compile"]["wall"], jf["compile"]["cpu"],
+             jf["compile"]["wall"] <= TARGETS["compile_grad_s"], "s"),
+            ("compile gradient (jacfwd, all)", f"<= {TARGETS['compile_grad_s']:g} s",
+             ja["compile"]["wall"], ja["compile"]["cpu"],
+             ja["compile"]["wall"] <= TARGETS["compile_grad_s"], "s"),
+            ("compile gradient (reverse, ckpt)", f"<= {TARGETS['compile_grad_s']:g} s",
+             rv["compile"]["wall"], rv["compile"]["cpu"],
+             rv["compile"]["wall"] <= TARGETS["compile_grad_s"], "s"),
+        ]
+        table = []
+        print("\n" + "=" * 100)
+        print(f"{'target':38s} {'goal':>14s} {'wall':>10s} {'cpu':>10s}  status")
+        print("-" * 100)
+        for name, goal, wall, cpu, ok, unit in rows:
+            if ok:
+                status = "met"
+            else:
+                lim = float(goal.split()[1].rstrip("sx"))
+                status = (f"SHORT: {wall / lim:.2f}x the limit" if goal.startswith("<=")
+                          else f"SHORT: {wall / lim:.2f} of the goal")
+            table.append(dict(target=name, goal=goal, wall=wall, cpu=cpu, met=bool(ok),
+                              status=status))
+            print(f"{name:38s} {goal:>14s} {wall:10.3g} {cpu:10.3g}  {status}")
+        for mode in ("jacfwd_tuned", "jacfwd_all", "reverse_checkpointed"):
+            flat = mem_flat(mode)
+            h = by_h.get(mode, {})
+            desc = ", ".join(f"{v:.2f} MB at {k:g} s" for k, v in sorted(h.items()))
+            if len(h) == 2:
+                desc += f" (x{h[max(h)] / h[min(h)]:.2f})"
+            status = ("met" if flat else "NOT met") if flat is not None else "not measured (--quick)"
+            table.append(dict(target=f"gradient memory vs horizon ({mode})", goal="independent",
+                              detail=desc, met=flat, status=status))
+            print(f"{'memory vs horizon (' + mode + ')':38s} {'independent':>14s} {desc:>34s}  "
+                  f"{status}")
+        scipy_ok = all(r["agrees"] for r in sp)
+        worst = max(abs(r["rel_diff"]) for r in sp)
+        print(f"{'SciPy agrees with jaxvcs':38s} {'<= 1e-4 rel':>14s} {worst:21.1e}  "
+              f"{'met' if scipy_ok else 'NOT met'}")
+        print(f"{'every timed config within 0.1 %':38s} {'< 1e-3':>14s} "
+              f"{max(r['cf_max_error'] for r in R['batches']):21.1e}  "
+              f"{'met' if accurate else 'NOT met'}")
+        for r in R["gradients"]:
+            if r["mode"] == "forward" and "run" in r:
+                print(f"  forward pass of the gradient rows, B={r['batch']}: "
+                      f"{r['run']['wall']:.2f} wall-s ({r['batch'] / r['run']['wall']:.0f} runs/s)")
+        print("-" * 100)
+        print(f"SciPy baseline: {scipy_wall:.2f} wall-s ({scipy_cpu:.2f} cpu-s) per scenario; "
+              f"jaxvcs B=1024 f32: {big['steps_per_s']:.3g} scenario-steps/s wall, "
+              f"{big['steps_per_cpu_s']:.3g} per cpu-s")
+        print("=" * 100)
+        table.append(dict(target="SciPy agrees with jaxvcs", goal="<= 1e-4", worst=worst,
+                          met=scipy_ok))
+        table.append(dict(target="every timed config within 0.1 %", goal="< 1e-3", met=accurate))
+        R["table"] = table
+        R["scipy_per_scenario"] = dict(wall_s=scipy_wall, cpu_s=scipy_cpu)
+        R["speedup_vs_scipy"] = dict(wall=speedup, cpu=speedup_cpu)
+
+
+if __name__ == "__main__":
+    main()
