@@ -165,7 +165,7 @@ def main(argv=None) -> int:
     """Entry point of the ``jaxvcs`` console script; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     from jaxvcs.xla_flags import use_host_devices, use_multi_output_fusion
-    use_multi_output_fusion(warn=False)   # ~3x throughput; a running JAX keeps its flags
+    use_multi_output_fusion(warn=False)   # ~2x throughput; a running JAX keeps its flags
     try:
         command = _first_positional(argv)
         if command == "tune":
@@ -182,7 +182,7 @@ def main(argv=None) -> int:
             return EXIT_USAGE
         if args.command == "tune":
             return int(tune.run(args) or 0)
-        # one host device per core: the chunk is sharded, ~2x on 2 cores (PERFORMANCE.md)
+        # one host device per core: the chunk is sharded, 2.5x on 2 cores (PERFORMANCE.md)
         use_host_devices(args.host_devices, warn=False)
         return run_montecarlo(args)
     except UsageError as e:

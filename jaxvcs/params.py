@@ -25,8 +25,9 @@ IA_DOT_SOLVERS = ("newton", "fixed_point")
 # the cold start at t = 0 (dIa/dt = 0) Newton is exact to 1e-12 V after 6 steps on the
 # paper's case; the plain fixed-point iteration contracts by ~0.7 there and 30 steps
 # leave 1.5e-4 V, warm-started later on far less. Paper case, 6 s: Cf of 30 fixed-point
-# iterations within 1.3e-9 of the converged loop, 10 % faster than 6 Newton steps
-# (experiments/ablations.py), hence the default.
+# iterations within 1.3e-9 of the converged loop, and as fast as 6 Newton steps within
+# this machine's noise (experiments/ablations.py: 0.85x and 1.2x in two runs); the
+# fixed point stays the default, as the reproduction was computed with it.
 DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
 INTEGRATORS = ("rk4", "heun", "euler")
@@ -66,7 +67,7 @@ class Config:
       ia_dot_solver: how ``algebraic`` solves the loop, a scalar equation eta = G(eta)
         for the conventional bound: ``fixed_point`` (default) or ``newton`` (G' by
         forward mode, a plain fixed-point step where 1 - G' is not safely positive;
-        exact to rounding, 10 % slower).
+        exact to rounding, about as fast).
       ia_dot_iterations: iterations of that solver (None: 30 fixed-point iterations,
         6 Newton steps; DEFAULT_IA_DOT_ITERATIONS).
       kinematic_bound: the conventional bound's term ||Kr J^-1 - Krhat Jhat^-1||

@@ -5,10 +5,10 @@
   shares subexpressions among many outputs; XLA:CPU by default fuses each output's
   expression into its own kernel and recomputes what they share; its multi-output
   fusion pass (off by default, settable only through ``XLA_FLAGS``) lets one kernel
-  compute them together. Measured: Monte-Carlo throughput ~3x, compile ~2x faster, Cf
-  equal to rounding (experiments/PERFORMANCE.md).
+  compute them together. Measured: Monte-Carlo throughput and one rollout ~2x,
+  compile ~2x faster, Cf equal to rounding (experiments/PERFORMANCE.md).
 * :func:`use_host_devices`, for batches on a CPU: XLA:CPU runs one program on about
-  one core; N host devices let a sharded batch use N cores (measured 2.6x on 2 cores).
+  one core; N host devices let a sharded batch use N cores (measured 2.5x on 2 cores).
 * :func:`use_fast_compile`, for programs that run once (tests, the reproduction): with
   the fusion emitters off and LLVM optimisation level 0 a single rollout compiles ~2x
   faster and runs about as fast.

@@ -1,10 +1,9 @@
 """The tuning objective: a risk measure of Cf over a batch of scenarios, plus a smooth
 penalty that keeps the peak *commanded* voltage under the motors' limit.
 
-Per scenario the rollout (:func:`scenario_metrics`, its own ``lax.scan`` of
-:func:`jaxvcs.closed_loop.step`, keeping only scalars in the carry, so memory does not
-grow with the horizon in forward mode) returns Cf and a *soft peak* of the commanded
-voltage,
+Per scenario the rollout (:func:`scenario_metrics`, the closed loop's own scalar-form
+step in a ``lax.scan`` with two more scalars in the carry, so memory does not grow with
+the horizon in forward mode) returns Cf and a *soft peak* of the commanded voltage,
 
     v_soft = (1 / kappa) log sum_{k, motor} exp(kappa |v_cmd,k|)          (V),
 
@@ -38,7 +37,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxvcs.autodiff import value_and_jacfwd
-from jaxvcs.closed_loop import batched, initial_state, step, true_plant
+from jaxvcs.closed_loop import (_prepare, _scan_steps, _state_arrays, _state_sf, _step_sf,
+                                batched, checkpoint_segment, initial_state, true_plant)
 from jaxvcs.controllers.common import safe_norm
 from jaxvcs.kinematics import link_frames
 from jaxvcs.params import Config, Params, Scenario
@@ -119,26 +119,31 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
                      remat: bool = False) -> Metrics:
     """Roll out one scenario and return its :class:`Metrics` (traceable, not jitted).
 
-    remat: wrap each step in ``jax.checkpoint``: reverse mode then stores only the scan
-      carry per step and recomputes the step's internals on the way back.
+    The scan is the one of :func:`jaxvcs.closed_loop.rollout` (scalar-form state, the
+    same step), plus the running log-sum-exp of |v_cmd|.
+    remat: for reverse mode, two-level (sqrt N) checkpointing of the scan
+      (:func:`jaxvcs.closed_loop.checkpoint_segment`): the backward pass stores about
+      2 sqrt(n_steps) carries and recomputes the steps.
     """
     state0 = initial_state(params, config)
     dtype = state0.cf.dtype
     kappa = jnp.asarray(sharpness, dtype)
+    prep = _prepare(params)
 
     def body(carry, k):
         state, m, s = carry
         t = k.astype(dtype) * config.dt
-        state, out = step(params, state, t, config)
-        a = kappa * jnp.abs(out.v_cmd)
-        m_new = jnp.maximum(m, jnp.max(a))
-        s = s * jnp.exp(m - m_new) + jnp.sum(jnp.exp(a - m_new))
+        state, out = _step_sf(config, params, prep, state, t)
+        a = [kappa * jnp.abs(v) for v in out["v_cmd"]]
+        m_new = functools.reduce(jnp.maximum, a, m)
+        s = s * jnp.exp(m - m_new) + functools.reduce(jnp.add, [jnp.exp(x - m_new) for x in a])
         return (state, m_new, s), None
 
-    if remat:
-        body = jax.checkpoint(body)
     zero = jnp.zeros((), dtype)
-    (final, m, s), _ = jax.lax.scan(body, (state0, zero, zero), jnp.arange(config.n_steps))
+    segment = checkpoint_segment(config.n_steps) if remat else None
+    (final, m, s), _ = _scan_steps(body, (_state_sf(state0), zero, zero), config.n_steps,
+                                   segment)
+    final = _state_arrays(final, state0)
     x_end = link_frames(true_plant(params)[0], final.q).origin[-1]
     xd_end, _ = desired(params.task, jnp.asarray(config.horizon, dtype))
     st = final.stats
@@ -210,8 +215,8 @@ def make_value_and_grad(space: GainSpace, template: Params, config: Config,
 
     mode ``forward``: ``jax.jacfwd`` pushes one tangent per tuned gain through the
     rollout alongside the primal; memory does not depend on the horizon.
-    mode ``reverse``: ``jax.value_and_grad`` through a scan whose steps are
-    ``jax.checkpoint``-ed; memory grows with the horizon by one carry per step.
+    mode ``reverse``: ``jax.value_and_grad`` through a two-level checkpointed scan;
+    memory grows with the square root of the horizon.
     """
     if mode not in GRAD_MODES:
         raise ValueError(f"gradient mode {mode!r}: must be one of {GRAD_MODES}")
