@@ -26,7 +26,7 @@ IA_DOT_SOLVERS = ("newton", "fixed_point")
 # paper's case; the plain fixed-point iteration contracts by ~0.7 there and 30 steps
 # leave 1.5e-4 V, warm-started later on far less. Paper case, 6 s: Cf of 30 fixed-point
 # iterations within 1.3e-9 of the converged loop, and as fast as 6 Newton steps within
-# this machine's noise (experiments/ablations.py: 0.85x and 1.2x in two runs); the
+# this machine's noise (experiments/ablations.py: 0.84x-1.2x over runs); the
 # fixed point stays the default, as the reproduction was computed with it.
 DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
