@@ -22,27 +22,9 @@ ROBOTS = {"scara": jaxvcs.scara(), "puma560": jaxvcs.puma560()}
 ROBOT_IDS = sorted(ROBOTS)
 
 
-def _fast_compile_options():
-    """XLA CPU options that cut compile time several-fold for these small unrolled graphs.
-
-    Test runtime is dominated by compiling the (reverse-mode, jacfwd, scan) graphs, not by
-    running them; no-fusion-emitter / -O0 code is slower to run but compiles 3-5x faster
-    and gives the same IEEE results up to reassociation. Falls back to the defaults on a
-    jaxlib that does not know these options.
-    """
-    options = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
-    try:
-        jax.jit(lambda x: x + 1.0).lower(1.0).compile(options)
-    except Exception:  # noqa: BLE001 - unknown option on another jaxlib
-        return {}
-    return options
-
-
-FAST = _fast_compile_options()
-
-
 def jit(fn, **kwargs):
-    return jax.jit(fn, compiler_options=FAST, **kwargs)
+    # the compile-fast XLA settings come from tests/conftest.py (process-wide)
+    return jax.jit(fn, **kwargs)
 
 
 mass_matrix = jit(jaxvcs.mass_matrix)
@@ -138,7 +120,6 @@ def test_christoffel_skew_symmetry(name):
 
 RK4_NODE = (0.0, 0.5, 0.5, 1.0)           # stage s evaluates f at x + NODE[s] dt k_{s-1}
 RK4_WEIGHT = (1 / 6, 2 / 6, 2 / 6, 1 / 6)  # x_next = x + dt sum_s WEIGHT[s] k_s
-SCAN_OPTIONS = {k: v for k, v in FAST.items() if k != "xla_backend_optimization_level"}
 
 
 def _free_arm(robot, x):
@@ -150,7 +131,7 @@ def _free_arm(robot, x):
     return jnp.concatenate([qd, qdd]), 0.5 * qd @ d @ qd, jaxvcs.potential_energy(robot, q)
 
 
-@functools.partial(jax.jit, static_argnums=(3,), compiler_options=SCAN_OPTIONS)
+@functools.partial(jax.jit, static_argnums=(3,))
 def energies_along_rk4(robot, x0, dt, steps):
     """(kinetic, potential) energy at t = 0, dt, ..., steps dt of classical RK4, fixed step.
 

@@ -19,25 +19,13 @@ N_SAMPLES = 20
 TOL = 1e-9
 
 
-def _fast_compile_options():
-    """XLA CPU options that compile these small unrolled graphs ~3-5x faster (the tests'
-    cost is compiling, not running); the same set as in test_dynamics_identities.py, so
-    the jitted library functions compiled there are reused here. {} on a jaxlib that
-    does not know them."""
-    options = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
-    try:
-        jax.jit(lambda x: x + 1.0).lower(1.0).compile(options)
-    except Exception:  # noqa: BLE001 - unknown option on another jaxlib
-        return {}
-    return options
-
-
-FAST = _fast_compile_options()
-mass_matrix = jax.jit(jaxvcs.mass_matrix, compiler_options=FAST)
-bias_forces = jax.jit(jaxvcs.bias_forces, compiler_options=FAST)
-inverse_dynamics = jax.jit(jaxvcs.inverse_dynamics, compiler_options=FAST)
-forward_kinematics = jax.jit(jaxvcs.forward_kinematics, compiler_options=FAST)
-jacobian = jax.jit(jaxvcs.jacobian, compiler_options=FAST)
+# The compile-fast XLA settings come from tests/conftest.py (process-wide), so these
+# jitted functions compile the same programs as test_dynamics_identities.py's.
+mass_matrix = jax.jit(jaxvcs.mass_matrix)
+bias_forces = jax.jit(jaxvcs.bias_forces)
+inverse_dynamics = jax.jit(jaxvcs.inverse_dynamics)
+forward_kinematics = jax.jit(jaxvcs.forward_kinematics)
+jacobian = jax.jit(jaxvcs.jacobian)
 
 
 def dh_se3(theta, d, a, alpha):
