@@ -22,9 +22,7 @@ ROBOTS = {"scara": jaxvcs.scara(), "puma560": jaxvcs.puma560()}
 ROBOT_IDS = sorted(ROBOTS)
 
 
-def jit(fn, **kwargs):
-    # the compile-fast XLA settings come from tests/conftest.py (process-wide)
-    return jax.jit(fn, **kwargs)
+jit = jax.jit   # the compile-fast XLA settings come from tests/conftest.py (process-wide)
 
 
 mass_matrix = jit(jaxvcs.mass_matrix)
