@@ -58,6 +58,32 @@ _positive_float = number_type(float, 0, strict=True)
 
 # ----------------------------------------------------------------------------- parser
 
+def output_paths(args) -> str | None:
+    """Check ``--out`` (a .json file) and ``--figure`` / ``--no-figure`` (shared by the
+    subcommands) and create their folders; returns the figure path (None: no figure).
+
+    Raises ValueError with the option at fault, before any computation starts.
+    """
+    if args.figure is not None and args.no_figure:
+        raise ValueError("--figure and --no-figure exclude each other")
+    if not args.out.endswith(".json"):
+        raise ValueError(f"--out {args.out!r}: must end with .json")
+    figure = None if args.no_figure else (args.figure or args.out[:-5] + ".png")
+    if figure is not None and os.path.splitext(figure)[1].lower() not in (".png", ".pdf",
+                                                                          ".svg"):
+        raise ValueError(f"--figure {figure!r}: must end with .png, .pdf or .svg")
+    for path in [args.out] + ([figure] if figure else []):
+        folder = os.path.dirname(os.path.abspath(path))
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as e:
+            raise ValueError(f"output folder {folder!r} cannot be created: {e.strerror}") \
+                from None
+        if not os.access(folder, os.W_OK):
+            raise ValueError(f"output folder {folder!r} is not writable")
+    return figure
+
+
 def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "montecarlo", help="batched Monte-Carlo robustness study",
@@ -300,23 +326,7 @@ def _prepare(args):
         raise ValueError("--check-f64 compares float32 with float64: use it with --dtype "
                          "float32")
     controllers = list(dict.fromkeys([args.controller] + list(args.compare)))
-    if args.figure is not None and args.no_figure:
-        raise ValueError("--figure and --no-figure exclude each other")
-    if not args.out.endswith(".json"):
-        raise ValueError(f"--out {args.out!r}: must end with .json")
-    figure = None if args.no_figure else (args.figure or args.out[:-5] + ".png")
-    if figure is not None and os.path.splitext(figure)[1].lower() not in (".png", ".pdf",
-                                                                          ".svg"):
-        raise ValueError(f"--figure {figure!r}: must end with .png, .pdf or .svg")
-    for path in [args.out] + ([figure] if figure else []):
-        folder = os.path.dirname(os.path.abspath(path))
-        try:
-            os.makedirs(folder, exist_ok=True)
-        except OSError as e:
-            raise ValueError(f"output folder {folder!r} cannot be created: {e.strerror}") \
-                from None
-        if not os.access(folder, os.W_OK):
-            raise ValueError(f"output folder {folder!r} is not writable")
+    figure = output_paths(args)
 
     import jax
     if args.distributed:

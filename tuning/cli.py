@@ -28,6 +28,7 @@ import sys
 import time
 
 from jaxvcs.cli import number_type as _type
+from jaxvcs.cli import output_paths
 
 CONTROLLERS = ("legendre", "conventional", "none")
 BASELINES = ("auto", "cmaes", "random", "none")
@@ -124,22 +125,7 @@ def _check_args(args):
     if args.train_seed == args.holdout_seed:
         raise ValueError(f"--train-seed and --holdout-seed are both {args.train_seed}: the "
                          "held-out scenarios must differ from the training ones")
-    if not args.out.endswith(".json"):
-        raise ValueError(f"--out {args.out!r}: must end with .json")
-    if args.figure is not None and args.no_figure:
-        raise ValueError("--figure and --no-figure exclude each other")
-    figure = None if args.no_figure else (args.figure or args.out[:-5] + ".png")
-    if figure and os.path.splitext(figure)[1].lower() not in (".png", ".pdf", ".svg"):
-        raise ValueError(f"--figure {figure!r}: must end with .png, .pdf or .svg")
-    for path in [args.out] + ([figure] if figure else []):
-        folder = os.path.dirname(os.path.abspath(path))
-        try:
-            os.makedirs(folder, exist_ok=True)
-        except OSError as e:
-            raise ValueError(f"output folder {folder!r} cannot be created: {e.strerror}") \
-                from None
-        if not os.access(folder, os.W_OK):
-            raise ValueError(f"output folder {folder!r} is not writable")
+    figure = output_paths(args)
     if not 0 < args.cvar_level < 1:
         raise ValueError(f"--cvar-level {args.cvar_level}: must be in (0, 1)")
     bounds = None
