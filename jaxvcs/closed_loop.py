@@ -393,6 +393,13 @@ def step(params: Params, state: State, t, config: Config = Config()):
     return _state_arrays(new, state), _outputs(s0, s, t, state.ctrl)
 
 
+def final_error(params: Params, config: Config, final: State) -> jax.Array:
+    """||Xd(horizon) - X(q(horizon))||, m: the task error at the end of a rollout."""
+    x_end = forward_kinematics(true_plant(params)[0], final.q)
+    xd_end, _ = desired(params.task, jnp.asarray(config.horizon, final.cf.dtype))
+    return safe_norm(xd_end - x_end)
+
+
 def checkpoint_segment(n_steps: int) -> int:
     """The divisor of n_steps closest to sqrt(n_steps): the segment length of two-level
     checkpointing with the least memory and no remainder scan (a remainder would compile
@@ -440,10 +447,9 @@ def _rollout(params: Params, config: Config, checkpoint_segment: int | None = No
 
     final, traj = _scan_steps(body, _state_sf(state0), config.n_steps, checkpoint_segment)
     final = _state_arrays(final, state0)
-    x_end = forward_kinematics(true_plant(params)[0], final.q)
-    xd_end, _ = desired(params.task, jnp.asarray(config.horizon, dtype))
-    return Rollout(cf=final.cf, stats=final.stats, final_error=safe_norm(xd_end - x_end),
-                   final_state=final, trajectory=traj)
+    return Rollout(cf=final.cf, stats=final.stats,
+                   final_error=final_error(params, config, final), final_state=final,
+                   trajectory=traj)
 
 
 rollout = jax.jit(_rollout, static_argnames=("config", "checkpoint_segment"))

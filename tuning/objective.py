@@ -38,11 +38,8 @@ import jax.numpy as jnp
 
 from jaxvcs.autodiff import value_and_jacfwd
 from jaxvcs.closed_loop import (_prepare, _scan_steps, _state_arrays, _state_sf, _step_sf,
-                                batched, checkpoint_segment, initial_state, true_plant)
-from jaxvcs.controllers.common import safe_norm
-from jaxvcs.kinematics import link_frames
+                                batched, checkpoint_segment, final_error, initial_state)
 from jaxvcs.params import Config, Params, Scenario
-from jaxvcs.reference import desired
 from tuning.params import GainSpace
 
 RISKS = ("mean", "cvar", "worst")
@@ -144,12 +141,10 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
     (final, m, s), _ = _scan_steps(body, (_state_sf(state0), zero, zero), config.n_steps,
                                    segment)
     final = _state_arrays(final, state0)
-    x_end = link_frames(true_plant(params)[0], final.q).origin[-1]
-    xd_end, _ = desired(params.task, jnp.asarray(config.horizon, dtype))
     st = final.stats
     return Metrics(cf=final.cf, v_soft=(m + jnp.log(s)) / kappa, v_cmd_peak=st.v_cmd_peak,
                    v_peak=st.v_peak, saturated_fraction=st.saturated_steps / config.n_steps,
-                   final_error=safe_norm(xd_end - x_end), err_peak=st.err_peak,
+                   final_error=final_error(params, config, final), err_peak=st.err_peak,
                    det_min=st.det_min, non_finite=st.failed)
 
 
