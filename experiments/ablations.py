@@ -83,7 +83,8 @@ def in_process_rows():
     import jaxvcs
     from jaxvcs.autodiff import value_and_jacfwd
     from jaxvcs.closed_loop import batched
-    from jaxvcs.params import Gains, tree_astype
+    from jaxvcs.named import leaf_names, named_leaves, replace_named
+    from jaxvcs.params import tree_astype
     from jaxvcs.scenarios import sample_scenarios
     rows = []
 
@@ -120,10 +121,11 @@ def in_process_rows():
     gtpl = jaxvcs.paper_params(gcfg, dtype=jnp.float32)
     gsc = jax.tree_util.tree_map(jnp.asarray, tree_astype(
         sample_scenarios("robustness", 64, seed=0), jnp.float32))
-    g0 = jnp.stack([getattr(gtpl.gains, f) for f in Gains._fields])
+    names = leaf_names(gtpl.gains)
+    g0 = jnp.stack([named_leaves(gtpl.gains)[f] for f in names])
 
     def loss(gv):
-        q = gtpl._replace(gains=Gains(*gv))
+        q = gtpl._replace(gains=replace_named(gtpl.gains, dict(zip(names, gv))))
         return jnp.mean(jax.vmap(lambda s: jaxvcs.cost(q._replace(scenario=s), gcfg))(gsc))
 
     a, ja = _best(jax.jit(lambda g: value_and_jacfwd(loss, g)[1]), g0, repeat=2)

@@ -200,9 +200,9 @@ class _Bench:
         import jax
         from jax.sharding import Mesh, PartitionSpec as P
         import numpy as np
-        from jaxvcs.montecarlo import _pair_metrics
+        from jaxvcs.montecarlo import pair_metrics
 
-        fn = jax.vmap(lambda p, g, s: _pair_metrics(p, g, s, cfg)["cf"], in_axes=(None, 0, 0))
+        fn = jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg)["cf"], in_axes=(None, 0, 0))
         if n_dev > 1:
             mesh = Mesh(np.array(jax.devices()[:n_dev]), ("s",))
             fn = jax.shard_map(fn, mesh=mesh, in_specs=(P(), P("s"), P("s")),
@@ -265,16 +265,18 @@ class _Bench:
         import jaxvcs
         from jaxvcs.closed_loop import batched, checkpoint_segment
         from jaxvcs.autodiff import value_and_jacfwd
-        from jaxvcs.params import Gains, tree_astype
+        from jaxvcs.named import leaf_names, named_leaves, replace_named
+        from jaxvcs.params import tree_astype
         from jaxvcs.scenarios import sample_scenarios
-        from tuning.params import DEFAULT_TUNED
+        from tuning.params import default_tuned
+        all_names = leaf_names(jaxvcs.paper_gains("legendre"))
 
         # (batch, horizon s, timed?): the 3 s programs are compiled only, for memory vs
         # horizon; B = 256 is the tuner's default batch, where the forward pass is no
         # longer dominated by per-step overhead (the ratio grows with B).
         cases = [(GRAD_BATCH, 6.0, True)] if self.quick else [
             (GRAD_BATCH, 3.0, False), (GRAD_BATCH, 6.0, True), (GRAD_BATCH_LARGE, 6.0, True)]
-        self.log(f"gradient of the batch-mean Cf w.r.t. all {len(Gains._fields)} gains "
+        self.log(f"gradient of the batch-mean Cf w.r.t. all {len(all_names)} gains "
                  f"(float32)")
         dtype = jnp.float32
         rows = []
@@ -284,22 +286,23 @@ class _Bench:
             cfg = batched(jaxvcs.Config(controller="legendre", horizon=horizon,
                                         record="summary"))
             tpl = jaxvcs.paper_params(cfg, dtype=dtype)
-            g0 = jnp.stack([getattr(tpl.gains, f) for f in Gains._fields])
+            leaves = named_leaves(tpl.gains)
+            g0 = jnp.stack([leaves[f] for f in all_names])
             segment = checkpoint_segment(cfg.n_steps)
 
-            def loss(gv, names=Gains._fields, segment=None, cfg=cfg, tpl=tpl, sc=sc):
-                p = tpl._replace(gains=tpl.gains._replace(**dict(zip(names, gv))))
+            def loss(gv, names=all_names, segment=None, cfg=cfg, tpl=tpl, sc=sc):
+                p = tpl._replace(gains=replace_named(tpl.gains, dict(zip(names, gv))))
                 return jnp.mean(jax.vmap(
                     lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment))(sc))
 
-            tuned = DEFAULT_TUNED["legendre"]
-            sub = jnp.stack([getattr(tpl.gains, f) for f in tuned])
+            tuned = default_tuned("legendre")
+            sub = jnp.stack([leaves[f] for f in tuned])
             programs = dict(
                 forward=(jax.jit(loss), g0),
                 # the tuner's gradient: its 6 gains, forward mode (one group)
                 jacfwd_tuned=(jax.jit(lambda g: value_and_jacfwd(
                     lambda z: loss(z, tuned), g)), sub),
-                # every Gains field, forward mode in groups of <= 6 directions
+                # every gain of the controller, forward mode in groups of <= 6 directions
                 jacfwd_all=(jax.jit(lambda g: value_and_jacfwd(loss, g)), g0),
                 reverse_checkpointed=(jax.jit(jax.value_and_grad(
                     lambda g: loss(g, segment=segment))), g0))
@@ -352,7 +355,8 @@ class _Bench:
             r = sb.simulate(controller, **kw)
             cpu, wall = time.process_time() - c0, time.perf_counter() - w0
             cfg = jaxvcs.Config(controller=controller, record="summary")
-            gains = jaxvcs.paper_gains(**{k: v for k, v in kw.items() if k == "gamma"})
+            gains = jaxvcs.paper_gains(controller, **{k: v for k, v in kw.items()
+                                                      if k == "gamma"})
             scen = jaxvcs.paper_scenario(**{k: v for k, v in kw.items()
                                             if k in ("jhat_scale", "krhat_scale")})
             p = jaxvcs.paper_params(cfg, gains=gains, scenario=scen)

@@ -33,7 +33,7 @@ class Case:
         return cfg.replace(**changes)
 
     def params(self, config: jaxvcs.Config, **kwargs) -> jaxvcs.Params:
-        return jaxvcs.paper_params(config, gains=jaxvcs.paper_gains(**dict(self.gains)),
+        return jaxvcs.paper_params(config, gains=dict(self.gains),
                                    scenario=jaxvcs.paper_scenario(**dict(self.scenario)),
                                    **kwargs)
 

@@ -8,10 +8,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxvcs.io import atomic_save_figure  # noqa: E402
-from jaxvcs.reference import kp_schedule  # noqa: E402
 
 
 def _save(fig, out_dir, number):
@@ -24,7 +24,7 @@ def _save(fig, out_dir, number):
 
 def fig_kp(out_dir, gains):
     t = np.linspace(0, 6, 601)
-    k = np.asarray(kp_schedule(float(gains.k0), float(gains.k1), float(gains.T), t))
+    k = np.asarray(gains.kp.evaluate(jnp.asarray(t)))
     fig, ax = plt.subplots(figsize=(5.5, 4))
     ax.plot(t, k)
     ax.set(xlabel="Time (s)", ylabel="Kp (1/s)", title="The proportional gain Kp(t) (46)")

@@ -29,7 +29,7 @@ def noise_study(progress=print, levels=LEVELS, seed=0):
         for level in levels:
             sc = jaxvcs.paper_scenario(seed=seed, **{k: v * level for k, v in BASE.items()},
                                        **dict(case.scenario))
-            params = jaxvcs.paper_params(cfg, gains=jaxvcs.paper_gains(**dict(case.gains)),
+            params = jaxvcs.paper_params(cfg, gains=dict(case.gains),
                                          scenario=sc)
             m, _ = run_case(case, cfg, params)
             rows.append(dict(case=name, level=level, cf=m["cf"], chatter_rms=m["chatter_rms"],

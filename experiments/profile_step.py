@@ -6,7 +6,7 @@ Float32, the Legendre controller (11 terms), ``batched(Config(record="summary"))
 Monte-Carlo kernel's layout: template unbatched, gains and B "robustness" scenarios batched.
 
 * step: a whole 6 s rollout (``jit(vmap(rollout))``, RK4) / (B * n_steps).
-* rhs: one right-hand side ``_rhs_sf`` (an RK4 step calls it 4 times), and its pieces,
+* rhs: one right-hand side ``rhs_scalar`` (an RK4 step calls it 4 times), and its pieces,
   each by the library's own scalar-form functions, in the order ``_rhs_sf_body`` calls them:
   kinematics (joint trig, frames, both Jacobians, X_dot), dynamics (D, C qd + G, the
   reflected inertia and the Cholesky solve for qdd), basis (``basis_sf``, 11 Legendre
@@ -35,8 +35,8 @@ import numpy as np  # noqa: E402
 
 import jaxvcs  # noqa: E402
 from jaxvcs.bases import basis_sf  # noqa: E402
-from jaxvcs.closed_loop import (Continuous, _prepare, _rhs_sf, _state_sf, _step_sf,  # noqa: E402
-                                batched, initial_state, rollout)
+from jaxvcs.closed_loop import (Continuous, batched, initial_state, prepare,  # noqa: E402
+                                rhs_scalar, rollout, scalar_state, step_scalar)
 from jaxvcs.controllers import basis_robust  # noqa: E402
 from jaxvcs.controllers.common import Measurement, Model  # noqa: E402
 from jaxvcs.dynamics import mass_matrix_sf, rnea_sf  # noqa: E402
@@ -45,7 +45,8 @@ from jaxvcs.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf 
 from jaxvcs.motor import (current_rate_sf, joint_force_rhs_sf, reflected_inertia_sf,  # noqa: E402
                           saturate_sf)
 from jaxvcs.params import tree_astype  # noqa: E402
-from jaxvcs.reference import desired_sf, disturbance_sf, kp_schedule  # noqa: E402
+from jaxvcs.reference import disturbance_sf  # noqa: E402
+from jaxvcs.smallmat import to_list  # noqa: E402
 from jaxvcs.scenarios import sample_scenarios  # noqa: E402
 from jaxvcs.smallmat import materialize, materialize_clock, mvec, scho_solve_spd, smul  # noqa: E402
 
@@ -100,24 +101,24 @@ def motor(p, prep, x, t):
 
 
 def rhs(p, prep, x, t):
-    return _rhs_sf(CFG, p, prep, x["x"], t, x["ia_dot_meas"], None, x["phi"])
+    return rhs_scalar(CFG, p, prep, x["x"], t, x["ia_dot_meas"], None, x["phi"])
 
 
 def step(p, prep, x, t):
-    return _step_sf(CFG, p, prep, x["state"], t)
+    return step_scalar(CFG, p, prep, x["state"], t)
 
 
 def setup(tpl, g, s, t):
     """Every piece's inputs at the initial state and t = T0, one scenario."""
     p = tpl._replace(gains=g, scenario=s)
-    prep = _prepare(p)
+    prep = prepare(p)
     assert prep.shared_trig  # what kinematics() above assumes, as _rhs_sf_body does
-    st = _state_sf(initial_state(p, CFG))
+    st = scalar_state(initial_state(p, CFG))
     kin = kinematics(p, prep, dict(q=st.q, qd=st.qd), t)
-    xd, xd_dot = desired_sf(p.task, t)
+    xd, xd_dot, xd_ddot = (to_list(v) for v in p.task.evaluate(t))
     model = Model(jhat=[[smul(s.jhat_scale, v) for v in row] for row in kin["j_nom"]],
                   krhat=prep.krhat, j_true=kin["j_true"], kr_true=prep.kr_true, xd=xd,
-                  xd_dot=xd_dot, kp=kp_schedule(g.k0, g.k1, g.T, t))
+                  xd_dot=xd_dot, xd_ddot=xd_ddot)
     meas = Measurement(t=None, q=st.q, qd=st.qd, x=kin["pos"], x_dot=kin["x_dot"], ia=st.ia,
                        ia_dot=None)   # t: the loop's clock, put in by controller()
     v_cmd = basis_robust.control_sf(CFG, p, st.ctrl, meas._replace(t=t), model)[0]
@@ -164,11 +165,11 @@ def total(tree):
 def programs(fn, rebuild_prep, rebuild_x, K):
     """(one vmapped call, K-iteration loop, the same loop without fn).
 
-    The loop is vmapped from outside, with _prepare per scenario before it, as the rollout
+    The loop is vmapped from outside, with prepare per scenario before it, as the rollout
     is: what does not depend on the scenario (the nominal tables, most inertials) stays
     unbatched, a scalar broadcast instead of a B-vector read (measured: the step 1.6x
     slower with every prep leaf batched). The single call, for flops only, takes the
-    prepared values as (batched) arguments so that _prepare's own work is not counted.
+    prepared values as (batched) arguments so that prepare's own work is not counted.
     """
     def one(tpl, g, s, prep, x, t):
         return array_leaves(fn(tpl._replace(gains=g, scenario=s), rebuild_prep(prep),
@@ -180,7 +181,7 @@ def programs(fn, rebuild_prep, rebuild_x, K):
         def run(tpl, g, s, x0, t0):
             def scenario(g, s, x0):
                 p = tpl._replace(gains=g, scenario=s)
-                prep = _prepare(p)
+                prep = prepare(p)
 
                 def body(_, carry):
                     t, x = carry
@@ -327,7 +328,7 @@ def main(argv=None):
                 r["fraction_of_peak"] = r["gflops"] / peak["peak_gflops"]
                 r["fraction_of_peak_256bit"] = r["gflops"] / peak["peak_gflops_256bit"]
 
-    labels = dict(step="(a) RK4 step (6 s rollout)", rhs="(b) rhs _rhs_sf",
+    labels = dict(step="(a) RK4 step (6 s rollout)", rhs="(b) rhs rhs_scalar",
                   kinematics="  (c) kinematics + Jacobians", dynamics="  (d) D, Cqd+G, solve",
                   basis="  (e) basis (11 Legendre)", controller="  (f) control law + dP/dt",
                   motor="  (g) motor electrical", sum_of_pieces="  sum (c)-(g)",

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxvcs
-from jaxvcs.reference import desired, kp_schedule
+from jaxvcs.reference import desired
 
 
 def robust_term_budget(params: jaxvcs.Params, traj) -> dict:
@@ -24,7 +24,7 @@ def robust_term_budget(params: jaxvcs.Params, traj) -> dict:
     krhat = np.asarray(sc.krhat_scale * params.motors.kr)
     xd, xd_dot = jax.vmap(lambda tt: desired(params.task, tt))(jnp.asarray(t))
     err = np.asarray(xd) - np.asarray(traj.x)
-    kp = np.asarray(kp_schedule(g.k0, g.k1, g.T, t))
+    kp = np.asarray(jax.vmap(g.kp.evaluate)(jnp.asarray(t)))
     w = np.asarray(xd_dot) + kp[:, None] * err
     nominal = krhat * np.linalg.solve(np.asarray(jhat), w[..., None])[..., 0]
     u_r = np.asarray(traj.v_cmd) - nominal

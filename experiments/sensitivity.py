@@ -44,8 +44,8 @@ def variants(case):
         out.append(("P(0) = 0", base, case.params(base, p0=np.zeros(case.n_terms))))
         gamma = dict(case.gains).get("gamma", 1000.0)
         out.append((f"hypothesis: gamma x 1000 (= {gamma * 1e3:g}, X~ in mm)", base,
-                    jaxvcs.paper_params(base, gains=jaxvcs.paper_gains(
-                        **{**dict(case.gains), "gamma": gamma * 1e3}),
+                    jaxvcs.paper_params(base, gains={
+                        **dict(case.gains), "gamma": gamma * 1e3},
                         scenario=jaxvcs.paper_scenario(**dict(case.scenario)))))
     if case.name in ("sim1_conventional", "sim2_legendre"):
         cfg = base.replace(dt=base.dt / 2)

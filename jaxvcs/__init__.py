@@ -4,25 +4,39 @@ of electrically driven robot manipulators (Khorashadizadeh & Fateh, Nonlinear Dy
 Float64 is not switched on here: call ``jax.config.update("jax_enable_x64", True)``.
 """
 
-from jaxvcs.closed_loop import (Outputs, Rollout, cost, derivatives, initial_state,
-                                rollout, step, true_plant)
+from jaxvcs import controllers, reference, schedules
+from jaxvcs.closed_loop import (Outputs, Prepared, Rollout, array_state, cost, derivatives,
+                                initial_state, prepare, rollout, scalar_state, scan_steps,
+                                step, step_scalar, true_plant)
+from jaxvcs.controllers import (AdaptiveJacobianParams, Controller, ConventionalGains,
+                                LegendreGains, Measurement, Model, NominalGains, register)
+from jaxvcs.named import leaf_names, named_leaves, replace_named
+from jaxvcs.reference import (Circle, FromFunction, Lissajous, Polyline, Spline, figure_eight,
+                              line)
+from jaxvcs.schedules import Smoothstep
 from jaxvcs.dynamics import (bias_forces, gravity_forces, inverse_dynamics,
                              kinetic_energy, mass_matrix, potential_energy)
 from jaxvcs.kinematics import forward_kinematics, inverse_kinematics, jacobian, link_frames
 from jaxvcs.motor import Motors, make_motors
-from jaxvcs.paper import paper_gains, paper_params, paper_scenario, random_p0
-from jaxvcs.params import Config, Gains, Params, Scenario, State, Stats
+from jaxvcs.paper import paper_circle, paper_gains, paper_params, paper_scenario, random_p0
+from jaxvcs.params import Config, Params, Scenario, State, Stats
 from jaxvcs.robot import Robot, make_robot, with_payload
 from jaxvcs.robots import puma560, scara
-from jaxvcs.validate import InputError, simulate, validate
+from jaxvcs.validation import InputError, simulate, validate
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Config", "Gains", "InputError", "Motors", "Outputs", "Params", "Robot", "Rollout", "Scenario",
-    "State", "Stats", "bias_forces", "cost", "derivatives", "forward_kinematics",
-    "gravity_forces", "initial_state", "inverse_dynamics", "inverse_kinematics",
-    "jacobian", "kinetic_energy", "link_frames", "make_motors", "make_robot",
-    "mass_matrix", "paper_gains", "paper_params", "paper_scenario", "potential_energy",
-    "puma560", "random_p0", "rollout", "scara", "simulate", "step", "true_plant", "validate", "with_payload",
+    "AdaptiveJacobianParams", "Circle", "Config", "Controller", "ConventionalGains",
+    "FromFunction", "InputError", "LegendreGains", "Lissajous", "Measurement", "Model",
+    "Motors", "NominalGains", "Outputs", "Params", "Polyline", "Prepared", "Robot", "Rollout",
+    "Scenario", "Smoothstep", "Spline", "State", "Stats", "array_state", "bias_forces",
+    "controllers", "cost", "derivatives", "figure_eight", "forward_kinematics",
+    "gravity_forces", "initial_state", "inverse_dynamics", "inverse_kinematics", "jacobian",
+    "kinetic_energy", "leaf_names", "line", "link_frames", "make_motors", "make_robot",
+    "mass_matrix", "named_leaves", "paper_circle", "paper_gains", "paper_params",
+    "paper_scenario", "potential_energy", "prepare", "puma560", "random_p0", "reference",
+    "register", "replace_named", "rollout", "scalar_state", "scan_steps", "scara",
+    "schedules", "simulate", "step", "step_scalar", "true_plant", "validate",
+    "with_payload",
 ]

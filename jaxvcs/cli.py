@@ -20,7 +20,17 @@ import sys
 import time
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-CONTROLLER_CHOICES = ("legendre", "conventional", "none", "adaptive_jacobian")
+CONTROLLER_HELP = ("a registered controller (built in: legendre, conventional, none, "
+                   "adaptive_jacobian) or a plug-in 'module:Class' / 'FILE.py:Class' "
+                   "(a jaxvcs.controllers.Controller subclass)")
+
+
+def check_controllers(names) -> None:
+    """Resolve each controller name in the registry (loading plug-ins); ValueError names
+    the registered ones."""
+    from jaxvcs import controllers
+    for name in names:
+        controllers.get(name)
 
 
 class UsageError(Exception):
@@ -92,15 +102,15 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                     "scenario's parameters and metrics to a JSON file and a figure. A "
                     "stopped run resumes from its finished chunks.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--controller", choices=CONTROLLER_CHOICES, default="legendre",
-                   help="controller to study")
-    p.add_argument("--compare", nargs="+", choices=CONTROLLER_CHOICES, default=[],
-                   metavar="CONTROLLER",
+    p.add_argument("--controller", default="legendre", metavar="CONTROLLER",
+                   help="controller to study: " + CONTROLLER_HELP)
+    p.add_argument("--compare", nargs="+", default=[], metavar="CONTROLLER",
                    help="more controllers run on the same scenarios, into the same file "
                         "and figure")
     p.add_argument("--gains", metavar="FILE",
-                   help="JSON / TOML of Gains overrides, e.g. {\"gamma\": 8000}; a table "
-                        "named after a controller applies to that controller only")
+                   help="JSON / TOML of overrides of the controller's own gains by name, "
+                        "e.g. {\"gamma\": 8000, \"k1\": 150}; a table named after a "
+                        "controller applies to that controller only")
     p.add_argument("--scenarios", default="robustness", metavar="FILE_OR_PRESET",
                    help="scenario distribution: preset paper | increased_uncertainty | "
                         "robustness, or a .json / .toml file (see jaxvcs.scenarios)")
@@ -226,19 +236,21 @@ def main(argv=None) -> int:
 
 # ----------------------------------------------------------------------------- montecarlo
 
-def _gains_overrides(path, controller):
+def _gains_overrides(path, controller, run_controllers=()):
     """{gain: value} for controller from a gains file (top-level numbers for all, a table
     named after a controller for that one)."""
     if path is None:
         return {}
+    from jaxvcs import controllers
     from jaxvcs.scenarios import load_table
     data = load_table(path, what="gains")
     out = {}
+    known = list(dict.fromkeys(list(run_controllers) + controllers.names()))
     for key, value in data.items():
         if isinstance(value, dict):
-            if key not in CONTROLLER_CHOICES:
+            if key not in known:
                 raise ValueError(f"gains file {path!r}: table {key!r} is not a controller "
-                                 f"{list(CONTROLLER_CHOICES)}")
+                                 f"{known}")
             continue
         out[key] = value
     out.update(data.get(controller, {}))
@@ -336,10 +348,10 @@ def _prepare(args):
     import jax.numpy as jnp
 
     from jaxvcs.montecarlo import FailureCriteria
-    from jaxvcs.paper import paper_gains, paper_params, paper_scenario
+    from jaxvcs.paper import paper_params, paper_scenario
     from jaxvcs.params import Config
     from jaxvcs.scenarios import has_noise, load_scenario_config, sample_scenarios
-    from jaxvcs.validate import validate
+    from jaxvcs.validation import validate
 
     criteria = FailureCriteria(det_threshold=args.det_threshold, err_bound=args.err_bound)
     dist = load_scenario_config(args.scenarios)
@@ -347,14 +359,14 @@ def _prepare(args):
     scenarios = sample_scenarios(dist, args.n, seed=seed, base=None)
     noise = has_noise(scenarios)
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
+    check_controllers(controllers)
     runs = {}
     for name in controllers:
-        overrides = _gains_overrides(args.gains, name)
-        gains = paper_gains(**overrides)
+        overrides = _gains_overrides(args.gains, name, controllers)
         step = {} if args.dt is None else dict(dt=args.dt)
         config = Config(controller=name, horizon=args.horizon, integrator=args.integrator,
                         record="summary", noise=noise, **step)
-        template = paper_params(config, dtype=dtype, gains=gains, p0_seed=args.p0_seed,
+        template = paper_params(config, dtype=dtype, gains=overrides, p0_seed=args.p0_seed,
                                 scenario=paper_scenario())
         validate(template, config)  # tables, gains, path, step: before any compilation
         runs[name] = dict(config=config, template=template, overrides=overrides)
@@ -438,9 +450,8 @@ def run_montecarlo(args) -> int:
         wall_s=wall, scenarios=to_columns(scenarios),
         controllers={
             name: dict(config=dataclasses.asdict(setup["runs"][name]["config"]),
-                       gains={f: float(np.asarray(getattr(
-                           setup["runs"][name]["template"].gains, f)))
-                           for f in jaxvcs.Gains._fields},
+                       gains={f: np.asarray(v).tolist() for f, v in jaxvcs.named_leaves(
+                           setup["runs"][name]["template"].gains).items()},
                        gains_overrides=setup["runs"][name]["overrides"],
                        summary=r.summary, timing=r.timing,
                        metrics=r.metrics, failed=r.failed,

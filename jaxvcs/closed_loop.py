@@ -26,7 +26,7 @@ from jaxvcs.kinematics import (dh_table, forward_kinematics, jacobian_sf, joint_
 from jaxvcs.motor import (Motors, current_rate_sf, joint_force_rhs_sf, motor_lists,
                           reflected_inertia_sf, saturate_sf)
 from jaxvcs.params import Config, Params, State, Stats
-from jaxvcs.reference import desired, desired_sf, disturbance, disturbance_sf, kp_schedule
+from jaxvcs.reference import desired, disturbance, disturbance_sf
 from jaxvcs.robot import Robot, with_payload
 from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec, scho_solve_spd, sdet3, smul, snorm,
                              to_list, vadd, vsub)
@@ -170,16 +170,6 @@ def _arrays(v, dtype):
     return as_scalar(v, dtype)
 
 
-def _control_via_arrays(ctrl_mod, config, params, ctrl, meas, model, dtype):
-    """A controller without a scalar form: stack its inputs, call control, split back."""
-    join = lambda v: jax.tree_util.tree_map(lambda u: _join(u, dtype), v,
-                                            is_leaf=lambda u: isinstance(u, list))
-    v_cmd, ctrl_dot, aux = ctrl_mod.control(config, params, join(ctrl),
-                                            Measurement(*(join(m) for m in meas)),
-                                            Model(*(join(m) for m in model)))
-    return to_list(v_cmd), _split_tree(ctrl_dot), aux
-
-
 def _rhs_sf(config: Config, params: Params, prep: _Prepared, x: Continuous, t,
             ia_dot_meas: list, noise, phi: list):
     """Time derivative of the continuous state and the samples at (x, t), scalar form."""
@@ -190,7 +180,7 @@ def _rhs_sf(config: Config, params: Params, prep: _Prepared, x: Continuous, t,
 def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     dtype = jnp.result_type(x.cf)
     jt = prep.joint_types
-    ctrl_mod = controllers.get(config.controller)
+    controller = controllers.get(config.controller)
     trig = materialize(joint_trig(jt, prep.table_nom, x.q))
     trig_true = trig if prep.shared_trig else joint_trig(jt, prep.table_true, x.q)
     rots = rotations_sf(prep.table_true, trig_true)
@@ -203,12 +193,11 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     rots_nom = rots if prep.shared_trig else rotations_sf(prep.table_nom, trig)
     j_nom = jacobian_sf(jt, rots_nom, origins_sf(prep.table_nom, trig, rots_nom))
     j_true, x_dot, j_nom = materialize((j_true, x_dot, j_nom))
-    xd, xd_dot = desired_sf(params.task, t)
-    g = params.gains
+    xd, xd_dot, xd_ddot = (to_list(v) for v in params.task.evaluate(t))
     sc = params.scenario
     model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in j_nom],
                   krhat=prep.krhat, j_true=j_true, kr_true=prep.kr_true, xd=xd,
-                  xd_dot=xd_dot, kp=kp_schedule(g.k0, g.k1, g.T, t))
+                  xd_dot=xd_dot, xd_ddot=xd_ddot)
     n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
     meas = Measurement(t=t, q=x.q, qd=x.qd, x=_plus(pos, n_x), x_dot=_plus(x_dot, n_xd),
                        ia=_plus(x.ia, n_ia), ia_dot=None)
@@ -220,24 +209,15 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
 
     def close_loop(ia_dot_seen):
         ms = meas._replace(ia_dot=_plus(ia_dot_seen, n_iad))
-        if hasattr(ctrl_mod, "control_sf"):
-            v_cmd, ctrl_dot, aux = ctrl_mod.control_sf(config, params, x.ctrl, ms, model)
-        else:
-            v_cmd, ctrl_dot, aux = _control_via_arrays(ctrl_mod, config, params, x.ctrl, ms,
-                                                       model, dtype)
+        v_cmd, ctrl_dot, aux = controller.control_sf(config, params, x.ctrl, ms, model)
         v, ia_dot = response(v_cmd)
         return v_cmd, v, ctrl_dot, aux, ia_dot
 
-    if config.ia_dot == "algebraic" and ctrl_mod.NEEDS_IA_DOT:
-        if hasattr(ctrl_mod, "solve_algebraic_sf"):
-            v_cmd, v, ctrl_dot, aux, ia_dot = ctrl_mod.solve_algebraic_sf(
-                config, params, x.ctrl, meas, model, response, ia_dot_meas, n_iad)
-        else:
-            # dIa/dt depends on v, which depends on dIa/dt: fixed-point iteration
-            # warm-started from the previous step's value.
-            r = jax.lax.fori_loop(0, config.ia_dot_iterations,
-                                  lambda _, r: _arrays(close_loop(r)[-1], dtype), ia_dot_meas)
-            v_cmd, v, ctrl_dot, aux, ia_dot = close_loop(r)
+    if config.ia_dot == "algebraic" and controller.needs_ia_dot:
+        # dIa/dt depends on v, which depends on dIa/dt: the controller closes the loop
+        # (warm-started from the previous step's value).
+        v_cmd, v, ctrl_dot, aux, ia_dot = controller.solve_algebraic_sf(
+            config, params, x.ctrl, meas, model, response, ia_dot_meas, n_iad)
     else:
         v_cmd, v, ctrl_dot, aux, ia_dot = close_loop(ia_dot_meas)
 
@@ -253,7 +233,7 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
                                                          is_leaf=lambda u: isinstance(u, list)),
                              cf=arr(err))
     samples = dict(x=arr(pos), xd=arr(xd), v_cmd=arr(v_cmd), v=arr(v), ia_dot=arr(ia_dot),
-                   err=arr(err), eta=arr(aux["eta"]), det_j=arr(sdet3(j_true)))
+                   err=arr(err), eta=arr(aux.get("eta", 0.0)), det_j=arr(sdet3(j_true)))
     return x_dot_state, samples
 
 
@@ -285,7 +265,7 @@ def initial_state(params: Params, config: Config = Config()) -> State:
     q = params.q0 + params.scenario.q0_offset
     dtype = q.dtype
     n = q.shape[0]
-    ctrl = controllers.get(config.controller).init_state(config, params)
+    ctrl = controllers.get(config.controller).init(config, params)
     zero = jnp.zeros((), dtype)
     stats = Stats(v_cmd_peak=zero, v_peak=zero, saturated_steps=zero, err_peak=zero,
                   det_min=jnp.asarray(jnp.inf, dtype), failed=zero,
@@ -450,6 +430,27 @@ def _rollout(params: Params, config: Config, checkpoint_segment: int | None = No
     return Rollout(cf=final.cf, stats=final.stats,
                    final_error=final_error(params, config, final), final_state=final,
                    trajectory=traj)
+
+
+# ---------------------------------------------------------------------------------------
+# Public names of the scalar-form loop, for callers that scan it with their own carry
+# (the tuner's objective, the benchmarks): prepare once, convert the state, step, convert
+# back. Same functions as the rollout uses.
+# ---------------------------------------------------------------------------------------
+
+Prepared = _Prepared
+prepare = _prepare
+prepare.__doc__ = """What a step needs that does not depend on the state (true plant tables, motor
+lists, Krhat), built once per rollout: :class:`Prepared`. plant: an explicit
+(robot, motors) true plant; None: ``true_plant(params)``."""
+scalar_state = _state_sf
+array_state = _state_arrays
+step_scalar = _step_sf
+rhs_scalar = _rhs_sf
+step_scalar.__doc__ = """One step on a scalar-form State (``scalar_state``) from time t (s):
+(next state, samples at t as lists: x, xd, v_cmd, v, ia_dot, err, eta, det_j). Arguments
+(config, params, prep, state, t) with prep = ``prepare(params)``."""
+scan_steps = _scan_steps
 
 
 rollout = jax.jit(_rollout, static_argnames=("config", "checkpoint_segment"))

@@ -65,7 +65,8 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxvcs.closed_loop import batched, rollout
 from jaxvcs.io import atomic_write_text, jsonable
-from jaxvcs.params import Config, Gains, Params, Scenario, tree_astype
+from jaxvcs.named import leaf_names, named_leaves, replace_named
+from jaxvcs.params import Config, Params, Scenario, tree_astype
 from jaxvcs.scenarios import batch_size, has_noise
 
 AXIS = "scenario"
@@ -136,7 +137,9 @@ class ResumeMismatch(ValueError):
 
 # ----------------------------------------------------------------------------- kernel
 
-def _pair_metrics(template: Params, gains: Gains, scenario: Scenario, config: Config):
+def pair_metrics(template: Params, gains, scenario: Scenario, config: Config) -> dict:
+    """The per-scenario metrics (METRICS) of one rollout of template with gains and
+    scenario replaced: the kernel every batch vmaps (public for benchmarks)."""
     # batched(): the RK4 stage layout that is fast under vmap (same numbers)
     r = rollout(template._replace(gains=gains, scenario=scenario), batched(config))
     st = r.stats
@@ -163,7 +166,7 @@ def _chunk_program(config: Config, mesh: Mesh | None, args):
     key = (config, mesh_key, tree, tuple((x.shape, str(x.dtype)) for x in leaves))
     if key in _COMPILED:
         return _COMPILED[key], 0.0
-    fn = jax.vmap(lambda p, g, s: _pair_metrics(p, g, s, config), in_axes=(None, 0, 0))
+    fn = jax.vmap(lambda p, g, s: pair_metrics(p, g, s, config), in_axes=(None, 0, 0))
     if mesh is not None:
         fn = jax.shard_map(fn, mesh=mesh,
                            in_specs=(PartitionSpec(), PartitionSpec(AXIS), PartitionSpec(AXIS)),
@@ -246,7 +249,7 @@ def _save_resume(path: str, fingerprint: str, n: int, chunk: int, done: dict) ->
     atomic_write_text(path, json.dumps(body, allow_nan=True))
 
 
-def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Config,
+def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
                chunk_size: int, criteria: FailureCriteria, resume_path: str | None,
                max_chunks: int | None, progress: Callable | None, devices) -> BatchResult:
     config = config.replace(record="summary")
@@ -319,12 +322,13 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
                        complete=complete, timing=timing)
 
 
-def _broadcast_gains(gains: Gains, n: int) -> Gains:
-    return jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (n,)), gains)
+def _broadcast_gains(gains, n: int):
+    return jax.tree_util.tree_map(
+        lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x)), gains)
 
 
 def run_batch(params_template: Params, scenarios: Scenario, config: Config,
-              chunk_size: int = 256, *, gains: Gains | None = None,
+              chunk_size: int = 256, *, gains=None,
               criteria: FailureCriteria = FailureCriteria(), resume_path: str | None = None,
               max_chunks: int | None = None, progress: Callable[[Progress], None] | None = None,
               devices: Sequence | None = None) -> BatchResult:
@@ -359,24 +363,26 @@ def run_batch(params_template: Params, scenarios: Scenario, config: Config,
                       resume_path, max_chunks, progress, devices)
 
 
-def gains_grid(base: Gains, **axes: Sequence[float]) -> tuple[Gains, list[dict]]:
-    """The Cartesian product of gain values: (Gains with leading axis G, G dicts).
+def gains_grid(base, **axes: Sequence[float]):
+    """The Cartesian product of gain values: (base's gains pytree with leading axis G on
+    every leaf, G dicts). Axes are gain names (:func:`jaxvcs.named.leaf_names` of base).
 
     Example: ``gains_grid(paper_gains(), gamma=[1e3, 8e3], k1=[100., 200.])`` -> G = 4.
     """
-    unknown = set(axes) - set(Gains._fields)
+    known = leaf_names(base)
+    unknown = set(axes) - set(known)
     if unknown:
-        raise ValueError(f"unknown gains {sorted(unknown)}: known are {list(Gains._fields)}")
+        raise ValueError(f"unknown gains {sorted(unknown)}: known are {list(known)}")
     names = list(axes)
     points = [dict(zip(names, vals)) for vals in itertools.product(*(axes[k] for k in names))]
     if not points:
         raise ValueError("gains_grid: every axis needs at least one value")
-    cols = {f: np.asarray([p.get(f, np.asarray(getattr(base, f))) for p in points], float)
-            for f in Gains._fields}
-    return Gains(**cols), points
+    cols = {f: np.asarray([p.get(f, np.asarray(v)) for p in points], float)
+            for f, v in named_leaves(base).items()}
+    return replace_named(base, cols), points
 
 
-def run_grid(params_template: Params, gains: Gains, scenarios: Scenario, config: Config,
+def run_grid(params_template: Params, gains, scenarios: Scenario, config: Config,
              chunk_size: int = 256, **kwargs) -> BatchResult:
     """Every (gains, scenario) pair of a gain grid (Gains with leading axis G) and a batch
     of S scenarios: vmapped together, chunked like :func:`run_batch` (same kwargs).
@@ -384,7 +390,7 @@ def run_grid(params_template: Params, gains: Gains, scenarios: Scenario, config:
     Returns a :class:`BatchResult` whose metrics / failed / reasons have shape (G, S) and
     whose summary is a list of G summaries (one per gain point).
     """
-    g_count = int(np.shape(np.asarray(gains.k0))[0])
+    g_count = int(np.shape(np.asarray(jax.tree_util.tree_leaves(gains)[0]))[0])
     s_count = batch_size(scenarios)
     pair_g = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), s_count, axis=0), gains)
     pair_s = Scenario(*(np.tile(np.asarray(x), (g_count,) + (1,) * (np.ndim(x) - 1))
@@ -474,7 +480,7 @@ def summarize(metrics: dict, failed: np.ndarray, reasons: dict | None = None) ->
 
 def precision_check(params_template: Params, scenarios: Scenario, config: Config,
                     chunk_size: int = 256, *, low=jnp.float32, high=jnp.float64,
-                    gains: Gains | None = None, low_result: BatchResult | None = None,
+                    gains=None, low_result: BatchResult | None = None,
                     devices=None) -> dict:
     """Cf in ``low`` minus Cf in ``high`` precision on the same scenarios.
 

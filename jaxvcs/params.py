@@ -14,11 +14,12 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from collections.abc import Mapping
+
+from jaxvcs import controllers
 from jaxvcs.motor import Motors
-from jaxvcs.reference import Circle
 from jaxvcs.robot import Robot
 
-CONTROLLERS = ("conventional", "legendre", "none", "adaptive_jacobian")
 IA_DOT_MODES = ("previous_step", "algebraic")
 IA_DOT_SOLVERS = ("newton", "fixed_point")
 # Iterations of each algebraic-loop solver when Config.ia_dot_iterations is None: from
@@ -34,14 +35,22 @@ INTEGRATORS = ("rk4", "heun", "euler")
 RECORDS = ("full", "summary")
 STAGE_CARRIES = ("auto", "packed", "tree")
 
-# Default integration step per controller, s (experiments/convergence.py, 6 s task,
-# error against a Richardson reference): legendre / none -5e-10 / +3e-10 at 1 ms, and
-# still < 1e-7 at 2 ms, but 2 ms is 0.9 of RK4's stability limit 2.785 L/R: 1 ms keeps
-# the margin for scenarios with L down to 0.45 L_nominal. The conventional bound feeds
-# dIa/dt back into v, which makes its electrical mode faster than L/R: -5.4e-4 at 1 ms,
-# unstable at 2 ms, -1.5e-5 at 0.5 ms.
-DEFAULT_DT = {"conventional": 5e-4, "legendre": 1e-3, "none": 1e-3,
-              "adaptive_jacobian": 1e-3}
+class _DefaultDt(Mapping):
+    """{controller: default integration step, s}, read from the controller registry
+    (each controller's ``default_dt``; experiments/convergence.py measured the built-in
+    ones: legendre / none 1 ms, conventional 0.5 ms)."""
+
+    def __getitem__(self, name):
+        return controllers.get(name).default_dt
+
+    def __iter__(self):
+        return iter(controllers.names())
+
+    def __len__(self):
+        return len(controllers.names())
+
+
+DEFAULT_DT = _DefaultDt()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,8 +58,10 @@ class Config:
     """Static structure of a simulation.
 
     Attributes:
-      controller: ``conventional`` (Sim 1), ``legendre`` (Sim 2; the basis is set by
-        ``basis``), ``none`` (nominal part only, u_r = 0), ``adaptive_jacobian`` (Sim 3).
+      controller: a name in the controller registry (:mod:`jaxvcs.controllers`):
+        ``conventional`` (Sim 1), ``legendre`` (Sim 2; the basis is set by ``basis``),
+        ``none`` (nominal part only, u_r = 0), ``adaptive_jacobian`` (Sim 3), one you
+        registered, or a plug-in ``module:Class`` / ``FILE.py:Class``.
       basis: ``legendre`` | ``chebyshev`` | ``fourier`` for the bound estimate.
       n_terms: number of basis functions (psi_0 .. psi_{n_terms-1}).
       dt: integration step, s (None: DEFAULT_DT of the controller). horizon:
@@ -99,13 +110,18 @@ class Config:
     stage_carry: str = "auto"
 
     def __post_init__(self):
-        if self.controller in DEFAULT_DT and self.dt is None:
-            object.__setattr__(self, "dt", DEFAULT_DT[self.controller])
+        try:
+            ctrl = controllers.get(self.controller)
+        except ValueError as e:
+            raise ValueError(f"Config.controller = {self.controller!r}: must be one of "
+                             f"{controllers.names()} or a plug-in 'module:Class' / "
+                             f"'FILE.py:Class' ({e})") from None
+        if self.dt is None:
+            object.__setattr__(self, "dt", ctrl.default_dt)
         if self.ia_dot_iterations is None and self.ia_dot_solver in DEFAULT_IA_DOT_ITERATIONS:
             object.__setattr__(self, "ia_dot_iterations",
                                DEFAULT_IA_DOT_ITERATIONS[self.ia_dot_solver])
-        checks = [("controller", self.controller, CONTROLLERS),
-                  ("ia_dot", self.ia_dot, IA_DOT_MODES),
+        checks = [("ia_dot", self.ia_dot, IA_DOT_MODES),
                   ("ia_dot_solver", self.ia_dot_solver, IA_DOT_SOLVERS),
                   ("kinematic_bound", self.kinematic_bound, KINEMATIC_BOUNDS),
                   ("integrator", self.integrator, INTEGRATORS),
@@ -131,27 +147,6 @@ class Config:
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
-
-
-class Gains(NamedTuple):
-    """Controller gains, all traced scalars.
-
-    k0, k1 (1/s), T (s): the Kp(t) smoothstep of SPEC (46). lam, beta (1/s): the
-    robust term's lambda e^{-beta t}. gamma: adaptation rate of (41). omega (rad/s):
-    x = sin(omega t) of the basis. r_bound (ohm), l_bound (H), phi_bound (V): the
-    conventional controller's bounds ||R||, ||L||, ||phi|| of (16).
-    """
-
-    k0: jax.Array
-    k1: jax.Array
-    T: jax.Array
-    lam: jax.Array
-    beta: jax.Array
-    gamma: jax.Array
-    omega: jax.Array
-    r_bound: jax.Array
-    l_bound: jax.Array
-    phi_bound: jax.Array
 
 
 class Scenario(NamedTuple):
@@ -191,19 +186,21 @@ class Params(NamedTuple):
     """Everything numeric of one closed-loop simulation.
 
     robot, motors: the nominal tables (the true plant is these modified by scenario).
-    task: desired path. gains, scenario: as above. q0: (n,) nominal initial joint
-    position (the plant starts at rest, Ia = 0). p0: (n_terms,) initial basis
-    coefficients P(0). ctrl: controller-specific parameters (pytree or ()).
+    task: the desired path, any trajectory pytree with ``evaluate(t) -> (xd, xd_dot,
+    xd_ddot)`` (:mod:`jaxvcs.reference`). gains: the controller's own gains pytree
+    (``controllers.get(name).default_gains(robot, motors)``; e.g.
+    :class:`~jaxvcs.controllers.LegendreGains`). scenario: as above. q0: (n,) nominal
+    initial joint position (the plant starts at rest, Ia = 0). p0: (n_terms,) initial
+    basis coefficients P(0) (read by the basis controllers only).
     """
 
     robot: Robot
     motors: Motors
-    task: Circle
-    gains: Gains
+    task: Any
+    gains: Any
     scenario: Scenario
     q0: jax.Array
     p0: jax.Array
-    ctrl: Any = ()
 
 
 class Stats(NamedTuple):

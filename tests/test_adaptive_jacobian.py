@@ -196,7 +196,7 @@ def _law(c, task, t, q, qd, x, thk, thd, w, h=1e-4):
 def test_control_and_one_adaptation_step_match_the_formulas():
     cfg = jaxvcs.Config(controller="adaptive_jacobian")
     params = jaxvcs.paper_params(cfg)
-    c, task = params.ctrl, params.task
+    c, task = params.gains, params.task
     rng = np.random.default_rng(7)
     est = aj.init_state(cfg, params)
     t = 0.7

@@ -21,8 +21,7 @@ def setup(controller="legendre", **kw):
 
 
 def with_gains(params, **g):
-    return params._replace(gains=params.gains._replace(
-        **{k: jnp.asarray(v, params.gains.k0.dtype) for k, v in g.items()}))
+    return params._replace(gains=jaxvcs.replace_named(params.gains, g))
 
 
 def test_initial_state_is_at_rest_at_circle_centre():
@@ -88,7 +87,7 @@ def test_new_gain_value_does_not_retrace():
 def _fd_check(controller, names):
     """Forward-mode derivative along each gain against central differences."""
     cfg, p = setup(controller)
-    base = jnp.array([float(getattr(p.gains, n)) for n in names])
+    base = jnp.array([float(jaxvcs.named.get_named(p.gains, n)) for n in names])
 
     def cf_of(theta):
         return _rollout(with_gains(p, **dict(zip(names, theta))), cfg).cf

@@ -153,7 +153,7 @@ def test_gain_grid(batch):
     res = mc.run_grid(TEMPLATE, grid, sc, CFG, CHUNK)   # 4 pairs: the same chunk program
     assert res.metrics["cf"].shape == (2, 2) and len(res.summary) == 2
     np.testing.assert_allclose(res.metrics["cf"][0], batch.metrics["cf"][:2], rtol=1e-12)
-    gains = TEMPLATE.gains._replace(k1=jnp.asarray(100.0, TEMPLATE.gains.k1.dtype))
+    gains = jaxvcs.replace_named(TEMPLATE.gains, dict(k1=100.0))
     for i in range(2):
         s = jax.tree_util.tree_map(jnp.asarray, scn.take(sc, i))
         single = jaxvcs.rollout(TEMPLATE._replace(gains=gains, scenario=s), CFG)

@@ -15,7 +15,7 @@ import pytest
 
 import jaxvcs
 from jaxvcs.closed_loop import batched, checkpoint_segment
-from jaxvcs.params import Gains
+from jaxvcs.named import leaf_names, named_leaves, replace_named
 from jaxvcs.scenarios import sample_scenarios
 
 
@@ -71,12 +71,13 @@ def test_checkpointed_reverse_gradient_equals_forward_mode(horizon=0.097):
     cfg = batched(jaxvcs.Config(controller="legendre", horizon=horizon, record="summary"))
     tpl = jaxvcs.paper_params(cfg)
     sc = jax.tree_util.tree_map(jnp.asarray, sample_scenarios("robustness", 2, seed=3))
-    g0 = jnp.stack([getattr(tpl.gains, f) for f in Gains._fields])
+    names = leaf_names(tpl.gains)
+    g0 = jnp.stack([named_leaves(tpl.gains)[f] for f in names])
     seg = checkpoint_segment(cfg.n_steps)
     v = jnp.asarray(np.random.default_rng(0).normal(size=g0.shape)) * g0
 
     def loss(gv, segment=None):
-        p = tpl._replace(gains=Gains(*gv))
+        p = tpl._replace(gains=replace_named(tpl.gains, dict(zip(names, gv))))
         return jnp.mean(jax.vmap(
             lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment))(sc))
 

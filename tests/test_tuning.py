@@ -16,6 +16,7 @@ from hypothesis import given, settings, strategies as st
 
 import jaxvcs
 from jaxvcs.montecarlo import cvar
+from jaxvcs.named import get_named
 from jaxvcs.scenarios import sample_scenarios
 from tuning import baseline
 from tuning.objective import ObjectiveSpec, make_value_and_grad, risk_measure
@@ -175,27 +176,29 @@ def test_parameterization_keeps_gains_positive_and_in_their_box(z):
     zp = SPACE.project(np.asarray(z))
     g = SPACE.decode(jnp.asarray(zp), jaxvcs.paper_gains())
     for i, n in enumerate(SPACE.names):
-        v = float(getattr(g, n))
+        v = float(get_named(g, n))
         assert v > 0 and math.isfinite(v)
         assert SPACE.lower[i] * (1 - 1e-12) <= v <= SPACE.upper[i] * (1 + 1e-12)
-    for n in set(jaxvcs.Gains._fields) - set(SPACE.names):   # untouched
-        assert float(getattr(g, n)) == float(getattr(jaxvcs.paper_gains(), n))
+    for n in set(jaxvcs.leaf_names(g)) - set(SPACE.names):   # untouched
+        assert float(get_named(g, n)) == float(get_named(jaxvcs.paper_gains(), n))
 
 
 def test_encode_decode_round_trip_and_bad_inputs():
     g = jaxvcs.paper_gains(k0=7.0, gamma=3000.0)
     back = SPACE.decode(jnp.asarray(SPACE.encode(g)), jaxvcs.paper_gains())
     for n in SPACE.names:
-        assert float(getattr(back, n)) == pytest.approx(float(getattr(g, n)), rel=1e-12)
+        assert float(get_named(back, n)) == pytest.approx(float(get_named(g, n)), rel=1e-12)
     with pytest.raises(ValueError, match="k1"):
-        SPACE.encode(jaxvcs.paper_gains()._replace(k1=jnp.asarray(-1.0)))
+        SPACE.encode(jaxvcs.replace_named(jaxvcs.paper_gains(), dict(k1=-1.0)))
     with pytest.raises(ValueError, match="outside its tuning box"):
         SPACE.encode(jaxvcs.paper_gains(gamma=1e7))
     with pytest.raises(ValueError, match="unknown gains"):
         GainSpace.create(["k0", "kappa"])
     with pytest.raises(ValueError, match="0 < lower < upper"):
         GainSpace.create(["k0"], {"k0": (0.0, 10.0)})
-    assert set(DEFAULT_BOUNDS) == set(jaxvcs.Gains._fields)
+    paper_names = set().union(*(jaxvcs.leaf_names(jaxvcs.paper_gains(c))
+                                for c in ("legendre", "conventional", "none")))
+    assert set(DEFAULT_BOUNDS) == paper_names
 
 
 def test_risk_measures_and_objective_spec_checks():

@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 import jaxvcs
 from jaxvcs.robot import make_robot
 from jaxvcs.robots.scara import DH, TABLE2, inertia_tensor
-from jaxvcs.validate import InputError, validate, validate_robot
+from jaxvcs.validation import InputError, validate, validate_robot
 
 
 @functools.lru_cache(maxsize=None)
@@ -25,13 +25,19 @@ def test_the_paper_case_is_valid():
 
 
 def _gains(p, **g):
-    return p._replace(gains=p.gains._replace(**{k: jnp.asarray(v) for k, v in g.items()}))
+    return p._replace(gains=jaxvcs.replace_named(p.gains, g))
+
+
+def _conventional(p, **g):
+    """The conventional controller's params: its own gains hold the bounds."""
+    return _gains(jaxvcs.paper_params(jaxvcs.Config(controller="conventional")), **g)
 
 
 CASES = {
     "negative gain": (lambda p: _gains(p, gamma=-5.0), r"gains\.gamma = -5\.0: must be > 0"),
     "zero kp": (lambda p: _gains(p, k1=0.0), r"gains\.k1 = 0\.0: must be > 0"),
-    "negative bound": (lambda p: _gains(p, l_bound=-1.0), r"gains\.l_bound = -1\.0: must be >= 0"),
+    "negative bound": (lambda p: _conventional(p, l_bound=-1.0),
+                       r"gains\.l_bound = -1\.0: must be >= 0"),
     "non-positive R": (lambda p: p._replace(motors=p.motors._replace(R=p.motors.R.at[0].set(0.0))),
                        r"motors\.R = \[0\.0, 1\.26, 1\.26\]: must be > 0"),
     "non-positive L": (lambda p: p._replace(motors=p.motors._replace(L=-p.motors.L)),
@@ -66,6 +72,8 @@ CASES = {
 def test_each_rule_names_field_value_and_rule(name):
     cfg, p = base()
     make_bad, message = CASES[name]
+    if name == "negative bound":
+        cfg = jaxvcs.Config(controller="conventional")
     with pytest.raises(InputError, match=message):
         validate(make_bad(p), cfg)
 

@@ -30,7 +30,6 @@ import time
 from jaxvcs.cli import number_type as _type
 from jaxvcs.cli import output_paths
 
-CONTROLLERS = ("legendre", "conventional", "none")
 BASELINES = ("auto", "cmaes", "random", "none")
 
 
@@ -42,7 +41,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "scenarios under the 40 V limit on the commanded voltage; compare with "
                     "a gradient-free tuner and the paper's gains on held-out scenarios.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--controller", choices=CONTROLLERS, default="legendre")
+    from jaxvcs.cli import CONTROLLER_HELP
+    p.add_argument("--controller", default="legendre", metavar="CONTROLLER",
+                   help=CONTROLLER_HELP + "; the tuner varies the gains it declares "
+                        "tunable (or --gains)")
     p.add_argument("--train", type=_type(int, 1), default=256,
                    help="training scenarios")
     p.add_argument("--holdout", type=_type(int, 1), default=256,
@@ -55,8 +57,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--steps", type=_type(int, 1), default=40,
                    help="maximum gradient iterations")
     p.add_argument("--gains", default=None, metavar="NAMES",
-                   help="comma-separated gains to tune (default: k0,k1,T,lam,beta,gamma "
-                        "for legendre)")
+                   help="comma-separated names of the controller's gains to tune "
+                        "(default: the controller's tunable ones, e.g. k0,k1,T,lam,beta,"
+                        "gamma for legendre)")
     p.add_argument("--bounds", default=None, metavar="FILE",
                    help="JSON / TOML {gain: [lower, upper]} overriding the default boxes")
     p.add_argument("--lr", type=_type(float, 0, strict=True), default=0.1,
@@ -119,7 +122,8 @@ def _check_args(args):
     from jaxvcs.params import Config
     from jaxvcs.scenarios import load_scenario_config, load_table
     from tuning.objective import ObjectiveSpec
-    from tuning.params import DEFAULT_TUNED, GainSpace
+    from jaxvcs.cli import check_controllers
+    from tuning.params import GainSpace, default_tuned
     from tuning.tuner import TunerSettings
 
     if args.train_seed == args.holdout_seed:
@@ -139,11 +143,12 @@ def _check_args(args):
                 raise ValueError(f"bounds file {args.bounds!r}: {k} = {v!r} must be a pair "
                                  "[lower, upper] of numbers")
             bounds[k] = (float(v[0]), float(v[1]))
+    check_controllers([args.controller])
     names = (tuple(n.strip() for n in args.gains.split(",") if n.strip())
-             if args.gains else DEFAULT_TUNED[args.controller])
-    space = GainSpace.create(names, bounds)
+             if args.gains else default_tuned(args.controller))
+    space = GainSpace.create(names, bounds, controller=args.controller)
     from jaxvcs.paper import paper_gains
-    space.encode(paper_gains())   # the start must lie in the box
+    space.encode(paper_gains(args.controller))   # the start must lie in the box
     if bounds:
         unknown = set(bounds) - set(space.names)
         if unknown:
@@ -209,14 +214,14 @@ def _run(args, setup, t_start) -> int:
     from tuning.objective import make_evaluator, make_value_and_grad
     from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
     from tuning.validate import evaluate_gain_sets, table, verdict
-    from jaxvcs.validate import validate
+    from jaxvcs.validation import validate
 
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
     train = sample_scenarios(setup["dist"], args.train, seed=args.train_seed)
     holdout = sample_scenarios(setup["dist"], args.holdout, seed=args.holdout_seed)
-    base_gains = paper_gains()
+    base_gains = paper_gains(args.controller)
     template = paper_params(cfg_train, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
     try:
         validate(template, cfg_train)  # tables, gains, path, step: before any compilation
@@ -247,8 +252,8 @@ def _run(args, setup, t_start) -> int:
                 tuner_settings=dataclasses.asdict(settings),
                 config_train=dataclasses.asdict(cfg_train),
                 config_validation=dataclasses.asdict(cfg_val),
-                paper_gains={f: float(np.asarray(getattr(base_gains, f)))
-                             for f in jaxvcs.Gains._fields})
+                paper_gains={f: np.asarray(v).tolist()
+                             for f, v in jaxvcs.named_leaves(base_gains).items()})
 
     def partial(res):
         atomic_write_json(args.out, dict(meta, status="running", tuner=_tuner_json(res)))

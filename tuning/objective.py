@@ -37,8 +37,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxvcs.autodiff import value_and_jacfwd
-from jaxvcs.closed_loop import (_prepare, _scan_steps, _state_arrays, _state_sf, _step_sf,
-                                batched, checkpoint_segment, final_error, initial_state)
+from jaxvcs.closed_loop import (array_state, batched, checkpoint_segment, final_error,
+                                initial_state, prepare, scalar_state, scan_steps, step_scalar)
 from jaxvcs.params import Config, Params, Scenario
 from tuning.params import GainSpace
 
@@ -125,12 +125,12 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
     state0 = initial_state(params, config)
     dtype = state0.cf.dtype
     kappa = jnp.asarray(sharpness, dtype)
-    prep = _prepare(params)
+    prep = prepare(params)
 
     def body(carry, k):
         state, m, s = carry
         t = k.astype(dtype) * config.dt
-        state, out = _step_sf(config, params, prep, state, t)
+        state, out = step_scalar(config, params, prep, state, t)
         a = [kappa * jnp.abs(v) for v in out["v_cmd"]]
         m_new = functools.reduce(jnp.maximum, a, m)
         s = s * jnp.exp(m - m_new) + functools.reduce(jnp.add, [jnp.exp(x - m_new) for x in a])
@@ -138,9 +138,9 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
 
     zero = jnp.zeros((), dtype)
     segment = checkpoint_segment(config.n_steps) if remat else None
-    (final, m, s), _ = _scan_steps(body, (_state_sf(state0), zero, zero), config.n_steps,
-                                   segment)
-    final = _state_arrays(final, state0)
+    (final, m, s), _ = scan_steps(body, (scalar_state(state0), zero, zero), config.n_steps,
+                                  segment)
+    final = array_state(final, state0)
     st = final.stats
     return Metrics(cf=final.cf, v_soft=(m + jnp.log(s)) / kappa, v_cmd_peak=st.v_cmd_peak,
                    v_peak=st.v_peak, saturated_fraction=st.saturated_steps / config.n_steps,

@@ -1,7 +1,8 @@
 """The tuned gains as an unconstrained vector: z = log(gain), boxed by physical bounds.
 
-A :class:`GainSpace` names which :class:`~jaxvcs.params.Gains` fields are tuned (the rest
-keep the values of a base ``Gains``) and the box each one lives in. The optimizer works on
+A :class:`GainSpace` names which leaves of a controller's gains pytree are tuned (by
+name, :func:`jaxvcs.named.leaf_names`; the rest keep the values of a base gains pytree)
+and the box each one lives in. The optimizer works on
 ``z = log(g)``: every z gives a positive gain (``exp``), a step is a relative change of the
 gain (scale-free across gains that differ by five orders of magnitude, e.g. T ~ 1 s and
 gamma ~ 1e3), and the box is kept by projecting z after each step (:meth:`project`), so
@@ -16,6 +17,9 @@ Bounds (defaults in :data:`DEFAULT_BOUNDS`, physical units, all > 0):
 * lam (V), beta (1/s): the robust term's lambda e^(-beta t); positive so u_r stays bounded.
 * gamma: adaptation rate of (41); omega (rad/s): x = sin(omega t) of the basis.
 * r_bound (ohm), l_bound (H), phi_bound (V): the conventional bound's constants.
+
+A controller's gains not listed here take their boxes from its ``gain_bounds``; its
+default tuned gains are its ``tunable`` (:mod:`jaxvcs.controllers`).
 """
 
 from __future__ import annotations
@@ -28,19 +32,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvcs.params import Gains
+from jaxvcs import controllers
+from jaxvcs.named import leaf_names, named_leaves, replace_named
 
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = dict(
     k0=(0.5, 1000.0), k1=(5.0, 1000.0), T=(0.05, 6.0), lam=(1e-3, 1e3), beta=(1e-2, 1e2),
     gamma=(1.0, 1e5), omega=(0.05, 50.0), r_bound=(1e-2, 1e2), l_bound=(1e-5, 1.0),
     phi_bound=(1e-2, 1e2))
 
-# What the tuner varies by default for each controller (SPEC section 3 and issue 5).
-DEFAULT_TUNED: dict[str, tuple[str, ...]] = dict(
-    legendre=("k0", "k1", "T", "lam", "beta", "gamma"),
-    conventional=("k0", "k1", "T", "lam", "beta"),
-    none=("k0", "k1", "T"),
-)
+
+
+def default_tuned(controller: str) -> tuple[str, ...]:
+    """What the tuner varies by default for a controller: its ``tunable`` gains."""
+    names = tuple(controllers.get(controller).tunable)
+    if not names:
+        raise ValueError(f"controller {controller!r} declares no tunable gains "
+                         "(Controller.tunable); name them with --gains")
+    return names
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +56,7 @@ class GainSpace:
     """The tuned gains, their order in z and their boxes.
 
     Attributes:
-      names: tuned Gains fields, the order of z.
+      names: tuned gain names (leaves of the controller's gains), the order of z.
       lower, upper: the box of each, physical units (0 < lower < upper < inf).
     """
 
@@ -61,10 +69,6 @@ class GainSpace:
             raise ValueError("GainSpace.names: at least one gain must be tuned")
         if len(set(self.names)) != len(self.names):
             raise ValueError(f"GainSpace.names = {self.names}: a gain is named twice")
-        unknown = [n for n in self.names if n not in Gains._fields]
-        if unknown:
-            raise ValueError(f"GainSpace.names: unknown gains {unknown}; known are "
-                             f"{list(Gains._fields)}")
         if not (len(self.lower) == len(self.upper) == len(self.names)):
             raise ValueError("GainSpace: names, lower and upper must have the same length")
         for n, lo, hi in zip(self.names, self.lower, self.upper):
@@ -74,18 +78,31 @@ class GainSpace:
 
     @classmethod
     def create(cls, names: Sequence[str],
-               bounds: Mapping[str, tuple[float, float]] | None = None) -> "GainSpace":
-        """Space of ``names`` with DEFAULT_BOUNDS, overridden by ``bounds``."""
+               bounds: Mapping[str, tuple[float, float]] | None = None,
+               controller: str | None = None, gains=None) -> "GainSpace":
+        """Space of ``names`` with DEFAULT_BOUNDS (and the controller's gain_bounds),
+        overridden by ``bounds``. controller / gains: check the names against that
+        controller's gains (default gains of the SCARA unless gains is given)."""
         b = dict(DEFAULT_BOUNDS)
-        b.update(bounds or {})
         names = tuple(names)
-        unknown = [n for n in names if n not in Gains._fields]
-        if unknown:
-            raise ValueError(f"GainSpace: unknown gains {unknown}; known are "
-                             f"{list(Gains._fields)}")
+        if controller is not None:
+            ctrl = controllers.get(controller)
+            b.update(ctrl.gain_bounds)
+            if gains is None:
+                from jaxvcs.paper import paper_gains
+                gains = paper_gains(controller)
+        b.update(bounds or {})
+        if gains is not None:
+            known = leaf_names(gains)
+            unknown = [n for n in names if n not in known]
+            if unknown:
+                what = f"controller {controller!r}" if controller else "the gains"
+                raise ValueError(f"GainSpace: unknown gains {unknown} of {what}; its gains "
+                                 f"are {list(known)}")
         missing = [n for n in names if n not in b]
         if missing:
-            raise ValueError(f"GainSpace: no bounds for {missing}")
+            raise ValueError(f"GainSpace: unknown gains {missing} (no tuning box: give one in "
+                             f"bounds); gains with a box: {sorted(b)}")
         return cls(names=names, lower=tuple(float(b[n][0]) for n in names),
                    upper=tuple(float(b[n][1]) for n in names))
 
@@ -93,11 +110,8 @@ class GainSpace:
     def for_controller(cls, controller: str, extra: Sequence[str] = (),
                        bounds=None) -> "GainSpace":
         """The default tuned gains of a controller (plus ``extra``, e.g. ("omega",))."""
-        if controller not in DEFAULT_TUNED:
-            raise ValueError(f"controller {controller!r}: tuning is set up for "
-                             f"{sorted(DEFAULT_TUNED)}")
-        names = tuple(dict.fromkeys(DEFAULT_TUNED[controller] + tuple(extra)))
-        return cls.create(names, bounds)
+        names = tuple(dict.fromkeys(default_tuned(controller) + tuple(extra)))
+        return cls.create(names, bounds, controller=controller)
 
     @property
     def size(self) -> int:
@@ -119,13 +133,23 @@ class GainSpace:
         z = np.asarray(z)
         return np.clip(z, self.z_lower, self.z_upper).astype(z.dtype)
 
-    def encode(self, gains: Gains) -> np.ndarray:
-        """z = log of the tuned fields of gains (float64 NumPy).
+    def _leaves(self, gains) -> dict:
+        leaves = named_leaves(gains)
+        unknown = [n for n in self.names if n not in leaves]
+        if unknown:
+            raise ValueError(f"GainSpace: unknown gains {unknown}; the gains are "
+                             f"{list(leaves)}")
+        return leaves
+
+    def encode(self, gains) -> np.ndarray:
+        """z = log of the tuned leaves of gains (float64 NumPy).
 
         Raises:
-          ValueError: a tuned gain that is not > 0 and finite, or outside its box.
+          ValueError: an unknown name, a tuned gain that is not > 0 and finite, or one
+            outside its box.
         """
-        values = np.asarray([float(np.asarray(getattr(gains, n))) for n in self.names])
+        leaves = self._leaves(gains)
+        values = np.asarray([float(np.asarray(leaves[n])) for n in self.names])
         for n, v, lo, hi in zip(self.names, values, self.lower, self.upper):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"gain {n} = {v}: must be finite and > 0")
@@ -133,11 +157,12 @@ class GainSpace:
                 raise ValueError(f"gain {n} = {v:g}: outside its tuning box [{lo:g}, {hi:g}]")
         return np.log(values)
 
-    def decode(self, z, base: Gains) -> Gains:
-        """Gains with the tuned fields exp(z) (traceable), the others from base."""
-        dtype = jnp.asarray(base.k0).dtype
+    def decode(self, z, base):
+        """base with the tuned leaves exp(z) (traceable), the others unchanged."""
+        leaves = self._leaves(base)
+        dtype = jnp.result_type(leaves[self.names[0]])
         g = jnp.exp(jnp.asarray(z).astype(dtype))
-        return base._replace(**{n: g[i] for i, n in enumerate(self.names)})
+        return replace_named(base, {n: g[i] for i, n in enumerate(self.names)})
 
     def as_dict(self, z) -> dict[str, float]:
         """{name: gain} in physical units (host floats)."""
@@ -148,4 +173,4 @@ class GainSpace:
         return dict(names=list(self.names), lower=list(self.lower), upper=list(self.upper))
 
 
-__all__ = ["DEFAULT_BOUNDS", "DEFAULT_TUNED", "GainSpace"]
+__all__ = ["DEFAULT_BOUNDS", "GainSpace", "default_tuned"]

@@ -16,11 +16,12 @@ from typing import Mapping
 import numpy as np
 
 from jaxvcs.montecarlo import FailureCriteria, run_batch
-from jaxvcs.params import Config, Gains, Params, Scenario
+from jaxvcs.named import replace_named
+from jaxvcs.params import Config, Params, Scenario
 
 
 def evaluate_gain_sets(template: Params, scenarios: Scenario, config: Config,
-                       gain_sets: Mapping[str, Gains], *, chunk_size: int = 256,
+                       gain_sets: Mapping, *, chunk_size: int = 256,
                        criteria: FailureCriteria = FailureCriteria(),
                        progress=None) -> dict:
     """{name: dict(summary, metrics, failed, timing)} for each gain set on scenarios."""
@@ -71,9 +72,9 @@ def table(results: Mapping[str, dict], reference: str = "paper") -> str:
     return "\n".join(rows)
 
 
-def gains_from_dict(base: Gains, values: Mapping[str, float]) -> Gains:
-    """base with the named fields replaced (host floats)."""
-    return base._replace(**{k: np.asarray(v, float) for k, v in values.items()})
+def gains_from_dict(base, values: Mapping[str, float]):
+    """base (a controller's gains pytree) with the named leaves replaced (host floats)."""
+    return replace_named(base, {k: np.asarray(v, float) for k, v in values.items()})
 
 
 __all__ = ["evaluate_gain_sets", "gains_from_dict", "table", "verdict"]

@@ -1,20 +1,16 @@
-"""Task-space voltage controllers; each module has init_state(config, params) and
-control(config, params, ctrl_state, meas, model) -> (v_cmd, ctrl_state_dot, aux)."""
+"""Task-space voltage controllers behind one typed interface (:class:`Controller`) and one
+registry: ``Config.controller`` names an entry; ``Config`` validation, the default step,
+the CLI's choices and the tuner's tunable gains all read from it. A controller of your own
+is one file: subclass :class:`Controller`, decorate it with :func:`register` (or pass
+``module:Class`` / ``FILE.py:Class`` as the controller name)."""
 
-from jaxvcs.controllers import basis_robust, conventional, nominal
+from jaxvcs.controllers.base import REGISTRY, Controller, get, names, register
+from jaxvcs.controllers import adaptive_jacobian, basis_robust, conventional, nominal  # noqa: F401  (register)
+from jaxvcs.controllers.adaptive_jacobian import AdaptiveJacobianParams
+from jaxvcs.controllers.basis_robust import LegendreGains
+from jaxvcs.controllers.common import Measurement, Model
+from jaxvcs.controllers.conventional import ConventionalGains
+from jaxvcs.controllers.nominal import NominalGains
 
-REGISTRY = {
-    "conventional": conventional,
-    "legendre": basis_robust,
-    "none": nominal,
-}
-
-
-def get(name: str):
-    if name == "adaptive_jacobian":
-        from jaxvcs.controllers import adaptive_jacobian
-        return adaptive_jacobian
-    if name not in REGISTRY:
-        raise ValueError(f"controller {name!r}: must be one of "
-                         f"{sorted(REGISTRY) + ['adaptive_jacobian']}")
-    return REGISTRY[name]
+__all__ = ["REGISTRY", "AdaptiveJacobianParams", "Controller", "ConventionalGains",
+           "LegendreGains", "Measurement", "Model", "NominalGains", "get", "names", "register"]

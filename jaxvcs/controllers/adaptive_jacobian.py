@@ -32,8 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.controllers.base import Controller, register
 from jaxvcs.controllers.common import Measurement, Model
-from jaxvcs.reference import desired
 from jaxvcs.robot import LOCKED, PRISMATIC, REVOLUTE, Robot
 from jaxvcs.smallmat import matvec, vecmat
 
@@ -290,7 +290,7 @@ def default_params(robot: Robot, motors=None, *, seed: int = INIT_SEED,
 
 
 def init_state(config, params) -> Estimates:
-    c = params.ctrl
+    c = params.gains
     return Estimates(theta_k=c.theta_k0, theta_d=c.theta_d0, w=c.w0, r=c.r0, kr=c.kr0,
                      l=c.l0)
 
@@ -311,7 +311,7 @@ def _mechanical(c: AdaptiveJacobianParams, task, t, q, qd, x, theta_k, theta_d, 
     Returns a dict with qr_dot, qr_ddot, s, tau_d, i_d and the kinematic, dynamic and
     inverse-torque-constant adaptation rates.
     """
-    xd, xd_dot = desired(task, t)
+    xd, xd_dot, _ = task.evaluate(t)
     dx = x - xd
     yk = kinematic_regressor(q, qd)
     x_hat_dot = matvec(yk, theta_k)                     # Jhat q': estimate of X'
@@ -319,7 +319,7 @@ def _mechanical(c: AdaptiveJacobianParams, task, t, q, qd, x, theta_k, theta_d, 
                            c.theta_k_min, c.theta_k_max)
 
     def qr_dot_of(t_, q_, x_, thk_):
-        xd_, xd_dot_ = desired(task, t_)
+        xd_, xd_dot_, _ = task.evaluate(t_)
         return matvec(jacobian_estimate_inverse(q_, thk_), xd_dot_ - c.alpha * (x_ - xd_))
 
     one = jnp.ones_like(t)
@@ -338,7 +338,7 @@ def _mechanical(c: AdaptiveJacobianParams, task, t, q, qd, x, theta_k, theta_d, 
 
 def control(config, params, est: Estimates, meas: Measurement, model: Model):
     """Returns (v_cmd (3,), d Estimates/dt, aux). Uses t, q, q', X and Ia only."""
-    c = params.ctrl
+    c = params.gains
     task = params.task
     t, q, qd, x, ia = meas.t, meas.q, meas.qd, meas.x, meas.ia
     mech = _mechanical(c, task, t, q, qd, x, est.theta_k, est.theta_d, est.w)
@@ -363,3 +363,28 @@ def control(config, params, est: Estimates, meas: Measurement, model: Model):
     aux = dict(eta=jnp.zeros_like(t), s=s, z=z, i_d=i_d, i_d_dot=i_d_dot,
                tau_d=mech["tau_d"], qr_dot=mech["qr_dot"], qr_ddot=mech["qr_ddot"])
     return v_cmd, rates, aux
+
+
+@register
+class AdaptiveJacobian(Controller):
+    """``adaptive_jacobian``: Simulation 3's comparison law; gains
+    :class:`AdaptiveJacobianParams` (:func:`default_params`), state :class:`Estimates`.
+    SCARA only (closed-form regressors, :func:`check_scara`)."""
+
+    name = "adaptive_jacobian"
+    tunable = ("alpha", "kp", "kv", "kz", "ks")
+    gain_bounds = dict(alpha=(0.1, 100.0), kp=(10.0, 1e6), kv=(1.0, 1e5), kz=(1e-2, 1e2),
+                       ks=(1e-2, 1e2))
+
+    def default_gains(self, robot, motors=None) -> AdaptiveJacobianParams:
+        return default_params(robot, motors)
+
+    def check(self, params, config):
+        super().check(params, config)
+        check_scara(params.robot)
+
+    def init(self, config, params):
+        return init_state(config, params)
+
+    def control(self, config, params, state, meas, model):
+        return control(config, params, state, meas, model)

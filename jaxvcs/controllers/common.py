@@ -7,8 +7,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxvcs.smallmat import (adjugate3, det3, matvec, mtvec, mvec, sadjugate3, sdet3, snorm,
-                              to_list, vadd, vecmat, vscale, vsub)
+from jaxvcs.smallmat import mtvec, mvec, sadjugate3, sdet3, snorm, to_list, vadd, vscale, vsub
 
 
 class Measurement(NamedTuple):
@@ -36,8 +35,9 @@ class Model(NamedTuple):
     jhat (3, n): nominal Jacobian Jhat(q). krhat (n,): diagonal of the Kr estimate.
     j_true (3, n), kr_true (n,): the true values, used only where SPEC says the
     controller is told them (the conventional bound's kinematic term). xd, xd_dot (3,):
-    desired task position and velocity. kp: scalar proportional gain k(t).
-    In the scalar form (``control_sf``) vectors are lists and matrices lists of rows.
+    desired task position (m) and velocity (m/s), xd_ddot (3,) acceleration (m/s^2): the
+    trajectory's ``evaluate`` at t. In the scalar form (``control_sf``) vectors are lists
+    and matrices lists of rows.
     """
 
     jhat: jax.Array
@@ -46,7 +46,7 @@ class Model(NamedTuple):
     kr_true: jax.Array
     xd: jax.Array
     xd_dot: jax.Array
-    kp: jax.Array
+    xd_ddot: jax.Array
 
 
 def safe_norm(x: jax.Array) -> jax.Array:
@@ -56,28 +56,6 @@ def safe_norm(x: jax.Array) -> jax.Array:
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
-def jhat_inverse_apply(jhat: jax.Array, w: jax.Array) -> jax.Array:
-    """Jhat^{-1} w for a square 3x3 Jhat, in closed form (adjugate / determinant)."""
-    return matvec(adjugate3(jhat), w) / det3(jhat)
-
-
-def nominal_voltage(model: Model, x: jax.Array) -> jax.Array:
-    """Krhat Jhat^{-1} (Xd_dot + Kp X~): the nominal part of (17) and (43), V."""
-    x_err = model.xd - x
-    return model.krhat * jhat_inverse_apply(model.jhat, model.xd_dot + model.kp * x_err)
-
-
-def mu_vector(model: Model, x: jax.Array) -> jax.Array:
-    """mu^T = (X~^T Jhat Krhat^{-1})^T, (n,), of (24) / (36)."""
-    return vecmat(model.xd - x, model.jhat) / model.krhat
-
-
-def robust_term(mu: jax.Array, eta: jax.Array, lam, beta, t) -> jax.Array:
-    """u_r = y eta / (||y|| + lam e^{-beta t}), y = eta mu^T: (23) / (35), V."""
-    y = eta * mu
-    return y * eta / (safe_norm(y) + lam * jnp.exp(-beta * t))
-
-
 # Scalar form (lists; see jaxvcs.smallmat): what the closed loop's hot path calls.
 
 def jhat_inverse_apply_sf(jhat: list, w: list) -> list:
@@ -85,17 +63,20 @@ def jhat_inverse_apply_sf(jhat: list, w: list) -> list:
     return [v / det for v in mvec(sadjugate3(jhat), w)]
 
 
-def nominal_voltage_sf(model: Model, x: list) -> list:
+def nominal_voltage_sf(model: Model, x: list, kp) -> list:
+    """Krhat Jhat^{-1} (Xd_dot + kp X~): the nominal part of (17) and (43), V; kp in 1/s."""
     x_err = vsub(model.xd, x)
-    w = jhat_inverse_apply_sf(model.jhat, vadd(model.xd_dot, vscale(model.kp, x_err)))
+    w = jhat_inverse_apply_sf(model.jhat, vadd(model.xd_dot, vscale(kp, x_err)))
     return [k * v for k, v in zip(model.krhat, w)]
 
 
 def mu_vector_sf(model: Model, x: list) -> list:
+    """mu^T = (X~^T Jhat Krhat^{-1})^T, (n,), of (24) / (36)."""
     return [v / k for v, k in zip(mtvec(model.jhat, vsub(model.xd, x)), model.krhat)]
 
 
 def robust_term_sf(mu: list, eta, lam, beta, t) -> list:
+    """u_r = y eta / (||y|| + lam e^{-beta t}), y = eta mu^T: (23) / (35), V."""
     y = vscale(eta, mu)
     den = snorm(y) + lam * jnp.exp(-beta * t)
     return [v * eta / den for v in y]
@@ -108,3 +89,25 @@ def meas_to_lists(meas: Measurement) -> Measurement:
 
 def model_to_lists(model: Model) -> Model:
     return Model(*(m if jnp.ndim(m) == 0 else to_list(m) for m in model))
+
+
+def check_positive_gains(gains) -> None:
+    """The paper controllers' rule: every gain finite and > 0, the bounds (``*_bound``)
+    >= 0. Raises ValueError naming the gain."""
+    import numpy as np
+
+    from jaxvcs.named import named_leaves
+    for name, v in named_leaves(gains).items():
+        a = np.asarray(v, float)
+        bound = name.endswith("_bound")
+        shown = a.tolist()
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"gains.{name} = {shown}: must be finite")
+        if not (np.all(a >= 0) if bound else np.all(a > 0)):
+            raise ValueError(f"gains.{name} = {shown}: must be {'>= 0' if bound else '> 0'}")
+
+
+def paper_kp():
+    """The paper's Kp(t) of (46): the smoothstep 5 -> 200 1/s over 2 s."""
+    from jaxvcs.schedules import Smoothstep
+    return Smoothstep(k0=jnp.asarray(5.0), k1=jnp.asarray(200.0), T=jnp.asarray(2.0))

@@ -11,14 +11,33 @@ mismatch, which favours it); Config(kinematic_bound="triangle") uses the conserv
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import jax
 import jax.numpy as jnp
 
-from jaxvcs.controllers.common import (Measurement, Model, meas_to_lists, model_to_lists,
-                                       mu_vector_sf, nominal_voltage_sf, robust_term_sf)
+from jaxvcs.controllers.base import Controller, register
+from jaxvcs.controllers.common import (Measurement, Model, check_positive_gains,
+                                       meas_to_lists, model_to_lists, mu_vector_sf,
+                                       nominal_voltage_sf, paper_kp, robust_term_sf)
 from jaxvcs.smallmat import materialize, sinv3, smul, snorm, sspectral_norm3, vadd, vsub
 
 NEEDS_IA_DOT = True
+
+
+class ConventionalGains(NamedTuple):
+    """Gains of the conventional robust controller (all traced).
+
+    kp: Kp(t) schedule (1/s). lam (V), beta (1/s): the robust term's lambda e^{-beta t}.
+    r_bound (ohm), l_bound (H), phi_bound (V): the bounds ||R||, ||L||, ||phi|| of (16).
+    """
+
+    kp: Any
+    lam: jax.Array
+    beta: jax.Array
+    r_bound: jax.Array
+    l_bound: jax.Array
+    phi_bound: jax.Array
 
 
 def init_state(config, params):
@@ -32,11 +51,6 @@ def kinematic_mismatch_bound_sf(config, model: Model):
         return 2.0 * sspectral_norm3(nominal)
     true = [[smul(k, v) for v in row] for k, row in zip(model.kr_true, sinv3(model.j_true))]
     return sspectral_norm3([vsub(a, b) for a, b in zip(true, nominal)])
-
-
-def kinematic_mismatch_bound(config, model: Model):
-    """Array form of :func:`kinematic_mismatch_bound_sf`."""
-    return kinematic_mismatch_bound_sf(config, model_to_lists(model))
 
 
 def _bound_parts(config, params, meas: Measurement, model: Model):
@@ -53,17 +67,12 @@ def uncertainty_bound_sf(config, params, meas: Measurement, model: Model):
             + kinematic_mismatch_bound_sf(config, model) * snorm(meas.x_dot) + g.phi_bound)
 
 
-def uncertainty_bound(config, params, meas: Measurement, model: Model):
-    """eta of (16), V."""
-    return uncertainty_bound_sf(config, params, meas_to_lists(meas), model_to_lists(model))
-
-
 def control_sf(config, params, ctrl_state, meas: Measurement, model: Model):
     """Scalar form (lists): (v_cmd list, (), aux)."""
     g = params.gains
     eta = uncertainty_bound_sf(config, params, meas, model)
     u_r = robust_term_sf(mu_vector_sf(model, meas.x), eta, g.lam, g.beta, meas.t)
-    return vadd(nominal_voltage_sf(model, meas.x), u_r), (), dict(eta=eta)
+    return vadd(nominal_voltage_sf(model, meas.x, g.kp.evaluate(meas.t)), u_r), (), dict(eta=eta)
 
 
 def control(config, params, ctrl_state, meas: Measurement, model: Model):
@@ -89,7 +98,7 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
     g = params.gains
     a = _bound_parts(config, params, meas, model)
     mu = mu_vector_sf(model, meas.x)
-    nominal = nominal_voltage_sf(model, meas.x)
+    nominal = nominal_voltage_sf(model, meas.x, g.kp.evaluate(meas.t))
 
     def eta_of(ia_dot):
         seen = ia_dot if ia_dot_noise is None else vadd(ia_dot, ia_dot_noise)
@@ -119,3 +128,38 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
                                 lambda _, e: fixed_point_map(e), eta)
     v_cmd, v, ia_dot = loop(eta)
     return v_cmd, v, (), dict(eta=eta), ia_dot
+
+
+@register
+class Conventional(Controller):
+    """``conventional``: Simulation 1's robust law; gains :class:`ConventionalGains`.
+
+    It reads dIa/dt, so its voltage and the motors' electrical equation form an
+    algebraic loop, closed by :func:`solve_algebraic_sf` (on eta alone). Its default step
+    is 0.5 ms: feeding dIa/dt back makes the electrical mode faster than L/R (measured in
+    experiments/convergence.py: -5.4e-4 relative Cf error at 1 ms, unstable at 2 ms).
+    """
+
+    name = "conventional"
+    needs_ia_dot = True
+    default_dt = 5e-4
+    tunable = ("k0", "k1", "T", "lam", "beta")
+
+    def default_gains(self, robot=None, motors=None) -> ConventionalGains:
+        f = lambda v: jnp.asarray(v, float)
+        return ConventionalGains(kp=paper_kp(), lam=f(1.0), beta=f(1.0), r_bound=f(1.3),
+                                 l_bound=f(0.002), phi_bound=f(2.0))
+
+    def check(self, params, config):
+        check_positive_gains(params.gains)
+
+    def control(self, config, params, state, meas, model):
+        return control(config, params, state, meas, model)
+
+    def control_sf(self, config, params, state, meas, model):
+        return control_sf(config, params, state, meas, model)
+
+    def solve_algebraic_sf(self, config, params, state, meas, model, response,
+                           ia_dot_guess, ia_dot_noise):
+        return solve_algebraic_sf(config, params, state, meas, model, response,
+                                  ia_dot_guess, ia_dot_noise)

@@ -23,8 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.kinematics import inverse_kinematics, jacobian
+from jaxvcs import controllers
 from jaxvcs.params import Config, Params
-from jaxvcs.reference import desired
 from jaxvcs.robot import _check_link_inertia
 
 # Real-axis stability limits |lambda dt| of the explicit schemes (lambda = -R/L).
@@ -78,13 +78,33 @@ def validate_motors(motors, n: int, prefix="motors"):
                  f"{prefix}.{name}", value, "must be > 0" if positive else "must be >= 0")
 
 
-def validate_gains(gains, prefix="gains"):
-    for name in gains._fields:
-        value = _values(getattr(gains, name))
-        bound = name.endswith("_bound")
-        _require(bool(np.all(np.isfinite(value))), f"{prefix}.{name}", value, "must be finite")
-        _require(bool(np.all(value >= 0) if bound else np.all(value > 0)),
-                 f"{prefix}.{name}", value, "must be >= 0" if bound else "must be > 0")
+def validate_gains(params: Params, config: Config):
+    """The controller's own rules for its gains (Controller.check), as InputError."""
+    ctrl = controllers.get(config.controller)
+    try:
+        ctrl.check(params, config)
+    except ValueError as e:
+        raise InputError(f"{e} (controller {config.controller!r})") from None
+
+
+def validate_task(task, horizon: float):
+    """The trajectory implements the interface and gives finite (3,) values."""
+    if not hasattr(task, "evaluate"):
+        raise InputError(f"task = {type(task).__name__}: a trajectory needs a method "
+                         "evaluate(t) -> (xd, xd_dot, xd_ddot); wrap a function t -> xd in "
+                         "jaxvcs.reference.FromFunction")
+    for t in (0.0, horizon):
+        try:
+            out = task.evaluate(jnp.asarray(t))
+            vals = [np.asarray(v, float) for v in out]
+        except Exception as e:  # noqa: BLE001 - a user's trajectory: report what broke
+            raise InputError(f"task {type(task).__name__}.evaluate({t}) failed: {e}") from None
+        if len(vals) != 3 or any(v.shape != (3,) for v in vals):
+            raise InputError(f"task {type(task).__name__}.evaluate({t}) must return "
+                             "(xd, xd_dot, xd_ddot), three arrays of shape (3,); got "
+                             f"{[v.shape for v in vals]}")
+        for name, v in zip(("xd", "xd_dot", "xd_ddot"), vals):
+            _require(bool(np.all(np.isfinite(v))), f"task {name}(t={t})", v, "must be finite")
 
 
 def validate_scenario(sc, prefix="scenario"):
@@ -112,7 +132,7 @@ def validate_path(params: Params, config: Config):
     # the forward kinematics run in the robot's precision: 1e-9 m is out of float32's reach
     eps = float(jnp.finfo(params.robot.dh.dtype).eps)
     for t in np.linspace(0.0, config.horizon, PATH_SAMPLES):
-        x = np.asarray(desired(params.task, t)[0], float)
+        x = np.asarray(params.task.evaluate(jnp.asarray(t))[0], float)
         _require(bool(np.all(np.isfinite(x))), "task", x, "the path must be finite")
         try:
             q = inverse_kinematics(params.robot, x, q,
@@ -146,15 +166,13 @@ def validate(params: Params, config: Config = Config(), check_path: bool = True)
     validate_robot(params.robot)
     n = params.robot.n_dof
     validate_motors(params.motors, n)
-    validate_gains(params.gains)
+    validate_task(params.task, config.horizon)
+    validate_gains(params, config)
     validate_scenario(params.scenario)
     q0 = _values(params.q0)
     _require(q0.shape == (n,), "q0", f"shape {q0.shape}", f"must have shape ({n},)")
     _require(bool(np.all(np.isfinite(q0))), "q0", q0, "must be finite")
     p0 = _values(params.p0)
-    if config.controller == "legendre":
-        _require(p0.shape == (config.n_terms,), "p0", f"shape {p0.shape}",
-                 f"must have shape ({config.n_terms},) = (Config.n_terms,)")
     _require(bool(np.all(np.isfinite(p0))), "p0", p0, "must be finite")
     if config.controller != "adaptive_jacobian" and n != 3:
         raise InputError(f"robot.n_dof = {n}: the task-space voltage controllers need a "
