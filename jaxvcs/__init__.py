@@ -4,7 +4,7 @@ of electrically driven robot manipulators (Khorashadizadeh & Fateh, Nonlinear Dy
 Float64 is not switched on here: call ``jax.config.update("jax_enable_x64", True)``.
 """
 
-from jaxvcs import controllers, reference, schedules
+from jaxvcs import controllers, reference, sampled, schedules
 from jaxvcs.closed_loop import (Outputs, Prepared, Rollout, array_state, cost, derivatives,
                                 initial_state, prepare, rollout, scalar_state, scan_steps,
                                 step, step_scalar, true_plant)
@@ -20,6 +20,7 @@ from jaxvcs.kinematics import forward_kinematics, inverse_kinematics, jacobian, 
 from jaxvcs.motor import Motors, make_motors
 from jaxvcs.paper import paper_circle, paper_gains, paper_params, paper_scenario, random_p0
 from jaxvcs.params import Config, Params, Scenario, State, Stats
+from jaxvcs.plant import PlantState, measure, plant_derivatives, plant_step
 from jaxvcs.robot import Robot, make_robot, with_payload
 from jaxvcs.robots import puma560, scara
 from jaxvcs.validation import InputError, simulate, validate
@@ -29,14 +30,14 @@ __version__ = "0.1.0"
 __all__ = [
     "AdaptiveJacobianParams", "Circle", "Config", "Controller", "ConventionalGains",
     "FromFunction", "InputError", "LegendreGains", "Lissajous", "Measurement", "Model",
-    "Motors", "NominalGains", "Outputs", "Params", "Polyline", "Prepared", "Robot", "Rollout",
+    "Motors", "NominalGains", "Outputs", "Params", "PlantState", "Polyline", "Prepared", "Robot", "Rollout",
     "Scenario", "Smoothstep", "Spline", "State", "Stats", "array_state", "bias_forces",
     "controllers", "cost", "derivatives", "figure_eight", "forward_kinematics",
     "gravity_forces", "initial_state", "inverse_dynamics", "inverse_kinematics", "jacobian",
     "kinetic_energy", "leaf_names", "line", "link_frames", "make_motors", "make_robot",
-    "mass_matrix", "named_leaves", "paper_circle", "paper_gains", "paper_params",
-    "paper_scenario", "potential_energy", "prepare", "puma560", "random_p0", "reference",
-    "register", "replace_named", "rollout", "scalar_state", "scan_steps", "scara",
+    "mass_matrix", "measure", "named_leaves", "paper_circle", "paper_gains", "paper_params",
+    "paper_scenario", "plant_derivatives", "plant_step", "potential_energy", "prepare", "puma560", "random_p0", "reference",
+    "register", "replace_named", "rollout", "sampled", "scalar_state", "scan_steps", "scara",
     "schedules", "simulate", "step", "step_scalar", "true_plant", "validate",
     "with_payload",
 ]

@@ -17,19 +17,18 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxvcs import controllers
+from jaxvcs import controllers, sampled
 from jaxvcs.controllers.common import Measurement, Model, safe_norm
-from jaxvcs.dynamics import inertials_sf, mass_matrix_sf, rnea_sf
+from jaxvcs.dynamics import inertials_sf
 from jaxvcs.integrators import SCHEMES
-from jaxvcs.kinematics import (dh_table, forward_kinematics, jacobian_sf, joint_trig,
-                               origins_sf, rotations_sf)
-from jaxvcs.motor import (Motors, current_rate_sf, joint_force_rhs_sf, motor_lists,
-                          reflected_inertia_sf, saturate_sf)
+from jaxvcs.kinematics import dh_table, forward_kinematics
+from jaxvcs.motor import Motors, current_rate_sf, motor_lists, saturate_sf
 from jaxvcs.params import Config, Params, State, Stats
+from jaxvcs.plant import acceleration_sf, kinematics_sf
 from jaxvcs.reference import desired, disturbance, disturbance_sf
 from jaxvcs.robot import Robot, with_payload
-from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec, scho_solve_spd, sdet3, smul, snorm,
-                             to_list, vadd, vsub)
+from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, sdet3, smul,
+                             snorm, to_list, vadd, vsub)
 
 
 class Continuous(NamedTuple):
@@ -179,20 +178,9 @@ def _rhs_sf(config: Config, params: Params, prep: _Prepared, x: Continuous, t,
 
 def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     dtype = jnp.result_type(x.cf)
-    jt = prep.joint_types
     controller = controllers.get(config.controller)
-    trig = materialize(joint_trig(jt, prep.table_nom, x.q))
-    trig_true = trig if prep.shared_trig else joint_trig(jt, prep.table_true, x.q)
-    rots = rotations_sf(prep.table_true, trig_true)
-    origins = origins_sf(prep.table_true, trig_true, rots)
-    rots, origins = materialize((rots, origins))
-    pos = origins[-1]
-    j_true = jacobian_sf(jt, rots, origins)
-    x_dot = mvec(j_true, x.qd)
-    # The controller's Jacobian: nominal link lengths (rotations do not depend on them).
-    rots_nom = rots if prep.shared_trig else rotations_sf(prep.table_nom, trig)
-    j_nom = jacobian_sf(jt, rots_nom, origins_sf(prep.table_nom, trig, rots_nom))
-    j_true, x_dot, j_nom = materialize((j_true, x_dot, j_nom))
+    kin = kinematics_sf(prep, x.q, x.qd)
+    pos, j_true, x_dot, j_nom = kin.pos, kin.j_true, kin.x_dot, kin.j_nom
     xd, xd_dot, xd_ddot = (to_list(v) for v in params.task.evaluate(t))
     sc = params.scenario
     model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in j_nom],
@@ -221,11 +209,7 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     else:
         v_cmd, v, ctrl_dot, aux, ia_dot = close_loop(ia_dot_meas)
 
-    inertials = prep.inertials
-    d = materialize(mass_matrix_sf(jt, inertials, rots, origins))
-    bias = materialize(rnea_sf(jt, inertials, rots, origins, x.qd, [0.0] * len(x.qd),
-                               prep.gravity))
-    qdd = scho_solve_spd(reflected_inertia_sf(m, d), joint_force_rhs_sf(m, x.ia, x.qd, bias))
+    qdd = acceleration_sf(prep, kin, x.qd, x.ia)
     err = snorm(vsub(xd, pos))
     arr = lambda v: _arrays(v, dtype)
     x_dot_state = Continuous(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot),
@@ -271,20 +255,22 @@ def initial_state(params: Params, config: Config = Config()) -> State:
                   det_min=jnp.asarray(jnp.inf, dtype), failed=zero,
                   fail_time=jnp.asarray(jnp.inf, dtype))
     return State(q=q, qd=jnp.zeros(n, dtype), ia=jnp.zeros(n, dtype), ctrl=ctrl, cf=zero,
-                 ia_dot_meas=jnp.zeros(n, dtype), k=jnp.zeros((), jnp.int32), stats=stats)
+                 ia_dot_meas=jnp.zeros(n, dtype), k=jnp.zeros((), jnp.int32), stats=stats,
+                 sampled=sampled.init(config, params))
 
 
 def _state_sf(state: State) -> State:
     """State arrays -> scalar form (vectors become lists)."""
     return State(q=_split(state.q), qd=_split(state.qd), ia=_split(state.ia),
                  ctrl=_split_tree(state.ctrl), cf=state.cf, ia_dot_meas=_split(state.ia_dot_meas),
-                 k=state.k, stats=state.stats)
+                 k=state.k, stats=state.stats, sampled=_split_tree(state.sampled))
 
 
 def _state_arrays(state: State, like: State) -> State:
     return State(q=_join(state.q), qd=_join(state.qd), ia=_join(state.ia),
                  ctrl=_join_tree(state.ctrl, like.ctrl), cf=state.cf,
-                 ia_dot_meas=_join(state.ia_dot_meas), k=state.k, stats=state.stats)
+                 ia_dot_meas=_join(state.ia_dot_meas), k=state.k, stats=state.stats,
+                 sampled=_join_tree(state.sampled, like.sampled))
 
 
 def _all_finite(leaves):
@@ -325,7 +311,12 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
     def f(x, t):
         return _rhs_sf(config, params, prep, x, t, state.ia_dot_meas, noise, phi)
 
-    if config.integrator == "rk4":
+    held = state.sampled
+    if config.control_period:   # sampled-data control (jaxvcs.sampled)
+        flow, ctrl, s, held = sampled.advance_sf(config, params, prep, state, t, noise, phi,
+                                                 _stage_carry(config))
+        x_next = Continuous(flow.q, flow.qd, flow.ia, ctrl, flow.cf)
+    elif config.integrator == "rk4":
         x_next, s = SCHEMES["rk4"](f, x, t, config.dt, carry=_stage_carry(config))
     else:
         x_next, s = SCHEMES[config.integrator](f, x, t, config.dt)
@@ -338,6 +329,7 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
     ok = materialize(_all_finite(jax.tree_util.tree_leaves((x_next, s)))
                      & (state.stats.failed == 0), clock=t)
     x_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), x_next, x)
+    held = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), held, state.sampled)
     s = jax.tree_util.tree_map(lambda a: jnp.where(ok, a, jnp.zeros_like(a)), s)
     st = state.stats
     stats = Stats(v_cmd_peak=jnp.maximum(st.v_cmd_peak, _max_abs(s["v_cmd"])),
@@ -350,7 +342,7 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
                   fail_time=jnp.where(ok | (st.failed > 0), st.fail_time, t).astype(dtype))
     ia_dot_meas = [jnp.where(ok, a, b) for a, b in zip(s["ia_dot"], state.ia_dot_meas)]
     new = State(q=x_next.q, qd=x_next.qd, ia=x_next.ia, ctrl=x_next.ctrl, cf=x_next.cf,
-                ia_dot_meas=ia_dot_meas, k=state.k + 1, stats=stats)
+                ia_dot_meas=ia_dot_meas, k=state.k + 1, stats=stats, sampled=held)
     return new, s
 
 
@@ -451,6 +443,7 @@ step_scalar.__doc__ = """One step on a scalar-form State (``scalar_state``) from
 (next state, samples at t as lists: x, xd, v_cmd, v, ia_dot, err, eta, det_j). Arguments
 (config, params, prep, state, t) with prep = ``prepare(params)``."""
 scan_steps = _scan_steps
+noise_samples = _noise
 
 
 rollout = jax.jit(_rollout, static_argnames=("config", "checkpoint_segment"))

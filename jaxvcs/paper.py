@@ -61,7 +61,7 @@ def paper_scenario(n_links: int = 4, n_dof: int = 3, seed: int = 0, **overrides)
     values = dict(jhat_scale=0.8, krhat_scale=0.9, link_scale=np.ones(n_links),
                   r_scale=1.0, l_scale=1.0, km_scale=1.0, payload=0.0, dist_amp=1.0,
                   dist_onset=4.0, q0_offset=np.zeros(n_dof), noise_x=0.0, noise_xd=0.0,
-                  noise_ia=0.0, noise_ia_dot=0.0)
+                  noise_ia=0.0, noise_ia_dot=0.0, encoder_counts=0.0)
     unknown = set(overrides) - set(values)
     if unknown:
         raise ValueError(f"unknown scenario fields {sorted(unknown)}: known are {sorted(values)}")

@@ -93,6 +93,12 @@ class Config:
         :func:`~jaxvcs.closed_loop.rollout` and tree in Monte-Carlo and tuning
         batches. Pass ``tree`` (or :func:`jaxvcs.closed_loop.batched`) when you vmap
         a rollout yourself.
+      control_period: 0 (default) continuous-time control, the paper's; N >= 1
+        sampled-data control (:mod:`jaxvcs.sampled`): the controller samples every N
+        integration steps (period N dt, rate 1 / (N dt); ``jaxvcs.sampled.period_steps``
+        converts a rate in Hz) and its voltage is held in between.
+      control_delay: measurement delay of the sampled-data controller, in samples
+        (needs control_period >= 1).
     """
 
     controller: str = "legendre"
@@ -108,6 +114,8 @@ class Config:
     noise: bool = False
     ia_dot_solver: str = "fixed_point"
     stage_carry: str = "auto"
+    control_period: int = 0
+    control_delay: int = 0
 
     def __post_init__(self):
         try:
@@ -135,6 +143,13 @@ class Config:
             raise ValueError(f"Config.basis = {self.basis!r}: must be one of {sorted(BASES)}")
         if not (isinstance(self.n_terms, int) and self.n_terms >= 1):
             raise ValueError(f"Config.n_terms = {self.n_terms!r}: must be an int >= 1")
+        for name in ("control_period", "control_delay"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"Config.{name} = {v!r}: must be an int >= 0")
+        if self.control_delay and not self.control_period:
+            raise ValueError(f"Config.control_delay = {self.control_delay}: a measurement "
+                             "delay needs sampled-data control (Config.control_period >= 1)")
         if self.dt is None or not (self.dt > 0 and self.horizon > 0):
             raise ValueError(f"Config.dt = {self.dt}, horizon = {self.horizon}: both must be > 0")
         steps = self.horizon / self.dt
@@ -163,6 +178,10 @@ class Scenario(NamedTuple):
     noise_x (m), noise_xd (m/s), noise_ia (A), noise_ia_dot (A/s): standard deviations of
       white measurement noise, sampled once per integration step (Config.noise on).
     key: (2,) uint32 PRNG key data for the noise.
+    encoder_counts: encoder counts per motor revolution seen by the sampled-data
+      controller (Config.control_period > 0), encoders on the motor shafts: joint
+      resolution 2 pi r / counts. 0 (default): ideal encoders. The continuous loop's
+      sensors are ideal (:func:`jaxvcs.validate` refuses counts > 0 there).
     """
 
     jhat_scale: jax.Array
@@ -180,6 +199,9 @@ class Scenario(NamedTuple):
     noise_ia: jax.Array
     noise_ia_dot: jax.Array
     key: jax.Array
+    # After key, with a default: the scenario sampler numbers its per-field random
+    # streams by field position, so the streams of the fields above stay as they were.
+    encoder_counts: jax.Array = 0.0
 
 
 class Params(NamedTuple):
@@ -220,7 +242,10 @@ class State(NamedTuple):
 
     q, qd, ia: plant state Z = (q, qdot, Ia). ctrl: continuous controller state (e.g.
     the basis coefficients P). cf: running cost int ||X~|| dt, m s. ia_dot_meas: the last
-    measured dIa/dt (for the ``previous_step`` choice), A/s. k: step index.
+    measured dIa/dt (for the ``previous_step`` choice), A/s. k: step index. sampled:
+    what the sampled-data controller holds between its samples
+    (:class:`jaxvcs.sampled.Held`: the held command, the delay line of measurements);
+    ``()`` for continuous control.
     """
 
     q: jax.Array
@@ -231,6 +256,7 @@ class State(NamedTuple):
     ia_dot_meas: jax.Array
     k: jax.Array
     stats: Stats
+    sampled: Any = ()
 
 
 def tree_astype(tree, dtype):

@@ -28,7 +28,7 @@ equal the batch of ``n`` (a run can be extended or resumed chunk by chunk).
 Rules checked (a ``ValueError`` names the field, the value and the rule): unknown field;
 a spec that is not a number / list / one-key ``uniform`` or ``normal`` table; wrong vector
 length; non-finite numbers; ``lo > hi``; ``std < 0``; a scale (``*_scale``) that is <= 0;
-a negative payload, noise level or disturbance onset (for a normal spec the drawn values
+a negative payload, noise level, encoder count or disturbance onset (for a normal spec the drawn values
 are checked, since a normal can leave the allowed range).
 """
 
@@ -46,7 +46,7 @@ from jaxvcs.params import Scenario
 FIELDS = tuple(f for f in Scenario._fields if f != "key")
 SCALE_FIELDS = ("jhat_scale", "krhat_scale", "link_scale", "r_scale", "l_scale", "km_scale")
 NONNEGATIVE_FIELDS = ("payload", "dist_onset", "noise_x", "noise_xd", "noise_ia",
-                      "noise_ia_dot")
+                      "noise_ia_dot", "encoder_counts")
 NOISE_FIELDS = ("noise_x", "noise_xd", "noise_ia", "noise_ia_dot")
 META_KEYS = ("seed", "description")
 KINDS = ("uniform", "normal")
@@ -54,7 +54,8 @@ KINDS = ("uniform", "normal")
 # The paper's nominal case (SPEC section 3), written out in float64.
 PAPER_VALUES = dict(jhat_scale=0.8, krhat_scale=0.9, link_scale=1.0, r_scale=1.0,
                     l_scale=1.0, km_scale=1.0, payload=0.0, dist_amp=1.0, dist_onset=4.0,
-                    q0_offset=0.0, noise_x=0.0, noise_xd=0.0, noise_ia=0.0, noise_ia_dot=0.0)
+                    q0_offset=0.0, noise_x=0.0, noise_xd=0.0, noise_ia=0.0, noise_ia_dot=0.0,
+                    encoder_counts=0.0)
 
 PRESETS: dict[str, dict] = {
     "paper": dict(
@@ -293,9 +294,10 @@ def sample_scenarios(config: Mapping | str, n: int, seed: int | None = None,
         raise ValueError(f"seed = {seed!r}: must be an int >= 0")
     values = _base_values(base, n_links, n_dof)
     out = {}
-    for index, name in enumerate(FIELDS):
+    for name in FIELDS:
         shape = _field_shape(name, n_links, n_dof)
-        rng = np.random.default_rng([int(seed), index])
+        # stream = position in Scenario: a field added after key leaves the others' draws
+        rng = np.random.default_rng([int(seed), Scenario._fields.index(name)])
         if name not in cfg:
             out[name] = np.broadcast_to(values[name], (n,) + shape).copy()
             continue
@@ -311,7 +313,7 @@ def sample_scenarios(config: Mapping | str, n: int, seed: int | None = None,
             _check_range(name, draw, f"normal {[float(m) for m in np.ravel(mean)]} "
                                      f"+- {[float(s) for s in np.ravel(std)]} drew")
         out[name] = draw.astype(float)
-    key_rng = np.random.default_rng([int(seed), len(FIELDS)])
+    key_rng = np.random.default_rng([int(seed), Scenario._fields.index("key")])
     out["key"] = key_rng.integers(0, 2 ** 32, size=(n, 2), dtype=np.uint32)
     return Scenario(**out)
 

@@ -8,7 +8,8 @@ jitting their own function. Every error names the field, the value and the rule.
 Rules: robot tables (shapes, masses, inertia tensors positive semi-definite and obeying
 the triangle inequality, finite DH numbers); motors (R, L, Km, Kb, r, v_max > 0; Jm,
 Bm >= 0); gains (> 0; the bounds of the conventional controller >= 0); scenario (scales
-> 0; payload, onset, noise levels >= 0); initial state and P(0) of the right shapes; the
+> 0; payload, onset, noise levels, encoder counts >= 0; counts > 0 only with
+sampled-data control); initial state and P(0) of the right shapes; the
 desired path inside the workspace and away from singular Jacobians (checked by inverse
 kinematics along it); and the integration step under the stability limit of the
 scheme for the electrical time constant L/R.
@@ -115,7 +116,7 @@ def validate_scenario(sc, prefix="scenario"):
         _require(bool(np.all(np.isfinite(value))), f"{prefix}.{name}", value, "must be finite")
         if name.endswith("_scale"):
             _require(bool(np.all(value > 0)), f"{prefix}.{name}", value, "must be > 0")
-        elif name in ("payload", "dist_onset") or name.startswith("noise_"):
+        elif name in ("payload", "dist_onset", "encoder_counts") or name.startswith("noise_"):
             _require(bool(np.all(value >= 0)), f"{prefix}.{name}", value, "must be >= 0")
 
 
@@ -169,6 +170,11 @@ def validate(params: Params, config: Config = Config(), check_path: bool = True)
     validate_task(params.task, config.horizon)
     validate_gains(params, config)
     validate_scenario(params.scenario)
+    counts = _values(params.scenario.encoder_counts)
+    _require(config.control_period > 0 or not np.any(counts > 0),
+             "scenario.encoder_counts", counts,
+             "quantized encoders are read by the sampled-data controller only: set "
+             "Config.control_period >= 1 (jaxvcs.sampled), or counts 0 (ideal encoders)")
     q0 = _values(params.q0)
     _require(q0.shape == (n,), "q0", f"shape {q0.shape}", f"must have shape ({n},)")
     _require(bool(np.all(np.isfinite(q0))), "q0", q0, "must be finite")
