@@ -68,7 +68,7 @@ def main(argv=None):
         noise_figure(noise, os.path.join(args.out, "noise.png"))
 
     data = dict(cases=results, robust_term=budget, sensitivity=sens, noise=noise,
-                provenance=provenance(dt=DEFAULT_DT, integrator="rk4", command="python -m "
+                provenance=provenance(dt=dict(DEFAULT_DT), integrator="rk4", command="python -m "
                                       "experiments.reproduce", seconds=time.time() - start))
     atomic_write_json(os.path.join(args.out, "reproduction.json"), data)
     atomic_write_text(os.path.join(args.out, "reproduction.md"), report.markdown(data))

@@ -210,7 +210,7 @@ def test_control_and_one_adaptation_step_match_the_formulas():
                        x=jnp.asarray(x), x_dot=nan3, ia=jnp.asarray(ia), ia_dot=nan3)
     # the true plant (j_true, kr_true), Xdot and dIa/dt must not be used: NaN here
     model = Model(jhat=nan33, krhat=nan3, j_true=nan33, kr_true=nan3, xd=xd, xd_dot=xd_dot,
-                  kp=jnp.asarray(jnp.nan))
+                  xd_ddot=nan3)
     v, rates, aux = _control(cfg, params, est, meas, model)
 
     e = jax.tree_util.tree_map(np.asarray, est)

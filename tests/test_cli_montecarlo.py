@@ -39,7 +39,9 @@ def one_line_error(capsys, argv, expect):
 @pytest.mark.parametrize("args, expect", [
     (["--n", "0"], "argument --n: 0 must be >= 1"),
     (["--n", "many"], "argument --n: 'many' is not an integer"),
-    (["--controller", "pid"], "argument --controller: invalid choice: 'pid'"),
+    (["--controller", "pid"], "controller 'pid': must be one of ['adaptive_jacobian', "),
+    (["--controller", "nowhere.py:Pid"], "controller 'nowhere.py:Pid': no file nowhere.py"),
+    (["--controller", "json:Pid"], "controller 'json:Pid': json has no Controller subclass"),
     (["--dt", "-1"], "argument --dt: -1 must be a finite number > 0"),
     (["--dt", "0.007"], "Config.horizon / dt"),
     (["--scenarios", "nope.toml"], "neither a preset"),
