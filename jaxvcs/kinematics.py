@@ -29,21 +29,6 @@ class Frames(NamedTuple):
     origin: jax.Array
 
 
-def joint_values(robot: Robot, q: jax.Array) -> list:
-    """Per-link (theta, d) with generalized coordinates inserted; locked links fixed."""
-    out, k = [], 0
-    for i, jt in enumerate(robot.joint_types):
-        theta, d = robot.dh[i, 0], robot.dh[i, 1]
-        if jt == REVOLUTE:
-            theta = theta + q[k]
-        elif jt == PRISMATIC:
-            d = d + q[k]
-        if jt != LOCKED:
-            k += 1
-        out.append((theta, d))
-    return out
-
-
 # ---------------------------------------------------------------------------------------
 # Scalar form (see jaxvcs.smallmat): the closed loop's hot path. Frames are lists: rots[i]
 # a 3x3 list of rows, origins[i] a 3-list; the base frame is the literal identity, so its
@@ -150,12 +135,6 @@ def forward_kinematics(robot: Robot, q: jax.Array) -> jax.Array:
     table = dh_table(robot)
     trig = joint_trig(robot.joint_types, table, to_list(jnp.asarray(q)))
     return from_list(origins_sf(table, trig, rotations_sf(table, trig))[-1], dtype)
-
-
-def jacobian_from_frames(robot: Robot, frames: Frames) -> jax.Array:
-    """Geometric translational Jacobian dX/dq (3, n_dof) from precomputed frames."""
-    rots, origins = frames_to_lists(frames)
-    return from_list(jacobian_sf(robot.joint_types, rots, origins), frames.origin.dtype)
 
 
 def jacobian(robot: Robot, q: jax.Array) -> jax.Array:

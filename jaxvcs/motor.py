@@ -70,24 +70,9 @@ def make_motors(n: int, R=1.26, L=0.001, Km=0.26, Kb=0.26, Jm=0.0002, Bm=0.001, 
     return Motors(**out)
 
 
-def saturate(v_cmd: jax.Array, v_max: jax.Array) -> jax.Array:
-    """Applied voltage: per-motor clip of the commanded voltage to [-v_max, v_max]."""
-    return jnp.clip(v_cmd, -v_max, v_max)
-
-
-def current_rate(motors: Motors, ia, qd, v, phi) -> jax.Array:
-    """dIa/dt from (12), A/s."""
-    return (v - motors.R * ia - motors.kr * qd - phi) / motors.L
-
-
 def reflected_inertia(motors: Motors, d: jax.Array) -> jax.Array:
     """Jm r^-1 + r D(q): the joint-side inertia of (10)."""
     return jnp.diag(motors.Jm / motors.r) + motors.r[:, None] * d
-
-
-def joint_force_rhs(motors: Motors, ia, qd, bias) -> jax.Array:
-    """Km Ia - Bm r^-1 qd - r (C qd + G): right-hand side of (10) for qdd."""
-    return motors.Km * ia - motors.Bm / motors.r * qd - motors.r * bias
 
 
 # Scalar form (lists of per-motor scalars; see jaxvcs.smallmat) for the closed loop.

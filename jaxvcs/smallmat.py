@@ -50,31 +50,6 @@ def dot(x: jax.Array, y: jax.Array) -> jax.Array:
     return _sum([x[k] * y[k] for k in range(x.shape[0])])
 
 
-def cross(a: jax.Array, b: jax.Array) -> jax.Array:
-    return jnp.stack([a[1] * b[2] - a[2] * b[1],
-                      a[2] * b[0] - a[0] * b[2],
-                      a[0] * b[1] - a[1] * b[0]])
-
-
-def cho_solve_spd(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Solve a x = b for a symmetric positive-definite (n, n) matrix by unrolled Cholesky."""
-    n = a.shape[0]
-    lower = [[None] * n for _ in range(n)]
-    for j in range(n):
-        s = a[j, j] - sum(lower[j][k] ** 2 for k in range(j))
-        lower[j][j] = jnp.sqrt(s)
-        for i in range(j + 1, n):
-            s = a[i, j] - sum(lower[i][k] * lower[j][k] for k in range(j))
-            lower[i][j] = s / lower[j][j]
-    y = []
-    for i in range(n):
-        y.append((b[i] - sum(lower[i][k] * y[k] for k in range(i))) / lower[i][i])
-    x = [None] * n
-    for i in reversed(range(n)):
-        x[i] = (y[i] - sum(lower[k][i] * x[k] for k in range(i + 1, n))) / lower[i][i]
-    return jnp.stack(x)
-
-
 def det3(a: jax.Array) -> jax.Array:
     return (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
             - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
@@ -91,11 +66,6 @@ def adjugate3(a: jax.Array) -> jax.Array:
             minor = a[r[0], s[0]] * a[r[1], s[1]] - a[r[0], s[1]] * a[r[1], s[0]]
             c[j][i] = minor if (i + j) % 2 == 0 else -minor  # transpose of cofactors
     return jnp.stack([jnp.stack(row) for row in c])
-
-
-def inv3(a: jax.Array) -> jax.Array:
-    """Inverse of a nonsingular 3x3 matrix (closed form)."""
-    return adjugate3(a) / det3(a)
 
 
 def spectral_norm3(a: jax.Array) -> jax.Array:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxvcs
-from jaxvcs.reference import (Circle, FromFunction, Lissajous, Polyline, Spline,
+from jaxvcs.reference import (FromFunction, Polyline, Spline,
                               as_trajectory, figure_eight, line)
 from jaxvcs.validation import InputError, validate
 
