@@ -185,7 +185,8 @@ def plant_derivatives(params: Params, plant_state: PlantState, v, t, phi=None,
     x = Flow(q=_list(q), qd=_list(plant_state.qd), ia=_list(plant_state.ia),
              cf=jnp.zeros((), q.dtype))
     d, _ = flow_rhs_sf(params, prep, x, t, v, phi)
-    return PlantState(q=from_list(d.q), qd=from_list(d.qd), ia=from_list(d.ia))
+    return PlantState(q=from_list(d.q, q.dtype), qd=from_list(d.qd, q.dtype),
+                      ia=from_list(d.ia, q.dtype))
 
 
 def plant_step(params: Params, plant_state: PlantState, v, t, config: Config = Config(),
@@ -200,8 +201,8 @@ def plant_step(params: Params, plant_state: PlantState, v, t, config: Config = C
              cf=jnp.zeros((), q.dtype))
     v = saturate_sf(_list(v), prep.v_max)
     x_next, _ = step_sf(config, params, prep, x, v, t, _phi(params, t + 0.5 * config.dt, n))
-    return PlantState(q=from_list(x_next.q), qd=from_list(x_next.qd),
-                      ia=from_list(x_next.ia))
+    return PlantState(q=from_list(x_next.q, q.dtype), qd=from_list(x_next.qd, q.dtype),
+                      ia=from_list(x_next.ia, q.dtype))
 
 
 def sense_sf(config: Config, params: Params, prep, q: list, qd: list, ia: list,
@@ -244,7 +245,7 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
         noise = noise_samples(config, params, k, n, q.dtype)
     with materialize_clock(jnp.asarray(t, q.dtype)):
         meas, _ = sense_sf(config, params, prep, _list(q), qd, ia, ia_dot, noise, t)
-    return Measurement(*(m if i == 0 else from_list(_arrays(m, q.dtype))
+    return Measurement(*(m if i == 0 else from_list(m, q.dtype)
                          for i, m in enumerate(meas)))
 
 
