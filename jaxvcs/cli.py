@@ -94,6 +94,59 @@ def output_paths(args) -> str | None:
     return figure
 
 
+# ----------------------------------------------------------------------------- sampled data
+
+def add_sampling_options(p) -> None:
+    """--control-rate / --delay / --encoder-counts: sampled-data control (jaxvcs.sampled),
+    shared by the montecarlo and tune subcommands."""
+    p.add_argument("--control-rate", type=_positive_float, default=None, metavar="HZ",
+                   help="sampled-data control at this rate, Hz (1 / rate must be a whole "
+                        "number of integration steps --dt; the voltage is held between "
+                        "samples); default: continuous-time control, the paper's")
+    p.add_argument("--delay", type=_nonnegative_int, default=0, metavar="K",
+                   help="with --control-rate: measurement delay, in samples")
+    p.add_argument("--encoder-counts", type=_nonnegative_int, default=0, metavar="N",
+                   help="with --control-rate: encoder counts per motor revolution for "
+                        "every scenario (0: ideal encoders, or the scenario file's "
+                        "encoder_counts)")
+
+
+def sampling_config(args, config):
+    """config with the sampled-data options of args applied (ValueError if misused)."""
+    rate = getattr(args, "control_rate", None)
+    if rate is None:
+        if args.delay or args.encoder_counts:
+            raise ValueError("--delay and --encoder-counts need --control-rate HZ "
+                             "(sampled-data control)")
+        return config
+    from jaxvcs.sampled import period_steps
+    try:
+        period = period_steps(rate, config.dt)
+    except ValueError as e:
+        raise ValueError(f"--control-rate: {e}") from None
+    return config.replace(control_period=period, control_delay=args.delay)
+
+
+def with_encoder_counts(args, scenarios):
+    """The scenarios with --encoder-counts set on every one (unchanged when 0)."""
+    if not getattr(args, "encoder_counts", 0):
+        return scenarios
+    import numpy as np
+    n = int(np.shape(scenarios.jhat_scale)[0])
+    return scenarios._replace(encoder_counts=np.full(n, float(args.encoder_counts)))
+
+
+def sampling_text(config, args) -> str:
+    """'' for continuous control, else ', sampled at R Hz (delay K, N counts/rev)'."""
+    if not config.control_period:
+        return ""
+    rate = 1.0 / (config.control_period * config.dt)
+    extra = [f"delay {config.control_delay}"] if config.control_delay else []
+    if getattr(args, "encoder_counts", 0):
+        extra.append(f"{args.encoder_counts} counts/rev")
+    return f", sampled at {rate:g} Hz" + (f" ({', '.join(extra)})" if extra else "")
+
+
 def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "montecarlo", help="batched Monte-Carlo robustness study",
@@ -133,6 +186,7 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--horizon", type=_positive_float, default=6.0, help="simulated time, s")
     p.add_argument("--integrator", choices=("rk4", "heun", "euler"), default="rk4",
                    help="integration scheme")
+    add_sampling_options(p)
     p.add_argument("--det-threshold", type=float, default=1e-2, metavar="M2",
                    help="failure: min |det J| below this, m^2")
     p.add_argument("--err-bound", type=_positive_float, default=0.5, metavar="M",
@@ -357,6 +411,7 @@ def _prepare(args):
     dist = load_scenario_config(args.scenarios)
     seed = args.seed if args.seed is not None else int(dist.get("seed", 0))
     scenarios = sample_scenarios(dist, args.n, seed=seed, base=None)
+    scenarios = with_encoder_counts(args, scenarios)
     noise = has_noise(scenarios)
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
     check_controllers(controllers)
@@ -366,6 +421,7 @@ def _prepare(args):
         step = {} if args.dt is None else dict(dt=args.dt)
         config = Config(controller=name, horizon=args.horizon, integrator=args.integrator,
                         record="summary", noise=noise, **step)
+        config = sampling_config(args, config)
         template = paper_params(config, dtype=dtype, gains=overrides, p0_seed=args.p0_seed,
                                 scenario=paper_scenario())
         validate(template, config)  # tables, gains, path, step: before any compilation
@@ -433,7 +489,8 @@ def run_montecarlo(args) -> int:
               f"{args.integrator} dt = "
               + ", ".join(sorted({f"{setup['runs'][k]['config'].dt:g}"
                                   for k in setup["controllers"]}))
-              + f" s, horizon {args.horizon:g} s, "
+              + " s" + sampling_text(setup["runs"][setup["controllers"][0]]["config"], args)
+              + f", horizon {args.horizon:g} s, "
               f"{jax.device_count()} device(s); Cf in m s; statistics over non-failed "
               "scenarios")
     if not lead:

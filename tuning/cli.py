@@ -85,6 +85,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="integration step of the held-out validation, s (default: the "
                         "controller's)")
     p.add_argument("--horizon", type=_type(float, 0, strict=True), default=6.0)
+    from jaxvcs.cli import add_sampling_options
+    add_sampling_options(p)   # tune for a sampled-data controller (training and held-out)
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward")
     p.add_argument("--baseline", choices=BASELINES, default="auto",
@@ -122,7 +124,7 @@ def _check_args(args):
     from jaxvcs.params import Config
     from jaxvcs.scenarios import load_scenario_config, load_table
     from tuning.objective import ObjectiveSpec
-    from jaxvcs.cli import check_controllers
+    from jaxvcs.cli import check_controllers, sampling_config
     from tuning.params import GainSpace, default_tuned
     from tuning.tuner import TunerSettings
 
@@ -157,8 +159,8 @@ def _check_args(args):
     dist = load_scenario_config(args.scenarios)
     configs = {}
     for key, dt in (("train", args.dt), ("val", args.val_dt)):
-        configs[key] = Config(controller=args.controller, dt=dt, horizon=args.horizon,
-                              record="summary")
+        configs[key] = sampling_config(args, Config(controller=args.controller, dt=dt,
+                                                    horizon=args.horizon, record="summary"))
     spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level, v_target=args.v_target,
                          penalty=args.penalty, sharpness=args.sharpness)
     settings = TunerSettings(steps=args.steps, learning_rate=args.lr, lr_final=args.lr_final,
@@ -219,8 +221,11 @@ def _run(args, setup, t_start) -> int:
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    train = sample_scenarios(setup["dist"], args.train, seed=args.train_seed)
-    holdout = sample_scenarios(setup["dist"], args.holdout, seed=args.holdout_seed)
+    from jaxvcs.cli import sampling_text, with_encoder_counts
+    train = with_encoder_counts(args, sample_scenarios(setup["dist"], args.train,
+                                                       seed=args.train_seed))
+    holdout = with_encoder_counts(args, sample_scenarios(setup["dist"], args.holdout,
+                                                         seed=args.holdout_seed))
     base_gains = paper_gains(args.controller)
     template = paper_params(cfg_train, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
     try:
@@ -233,7 +238,8 @@ def _run(args, setup, t_start) -> int:
     vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
     _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
                f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "
-               f"{cfg_train.dt:g} s, horizon {cfg_train.horizon:g} s, {args.grad_mode}-mode "
+               f"{cfg_train.dt:g} s{sampling_text(cfg_train, args)}, horizon {cfg_train.horizon:g} s, "
+               f"{args.grad_mode}-mode "
                "gradients; compiling ...")
     ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
     run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
