@@ -7,6 +7,10 @@ step of ``config.dt``. Continuous states (q, qdot, Ia, the controller's adaptive
 states and the cost Cf = int ||X~|| dt) are integrated together by the chosen scheme,
 so Cf is as accurate as the trajectory. Discrete items held over a step: the measured
 dIa/dt of the previous step (SPEC [choice]) and the measurement noise sample.
+
+With ``Config.control_period > 0`` the controller is a sampled-data one instead
+(:mod:`jaxvcs.sampled`: sample, hold, delay; the plant then advances by
+:func:`jaxvcs.plant.step_sf` under the held voltage); the default is the loop above.
 """
 
 from __future__ import annotations

@@ -50,6 +50,10 @@ def one_line_error(capsys, argv, expect):
     (["--bogus"], "unrecognized arguments: --bogus"),
     (["--dtype", "float64", "--check-f64"], "use it with --dtype float32"),
     (["--coordinator", "h:1"], "need --distributed"),
+    (["--delay", "1"], "need --control-rate"),
+    (["--encoder-counts", "512"], "need --control-rate"),
+    (["--control-rate", "300"], "must be a whole number"),
+    (["--control-rate", "0"], "argument --control-rate: 0 must be a finite number > 0"),
 ])
 def test_bad_options_exit_2_with_one_line(capsys, args, expect):
     one_line_error(capsys, ["montecarlo"] + args, expect)
