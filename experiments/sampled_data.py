@@ -10,7 +10,7 @@ integration step DT = 0.5 ms for all, RK4) under
 
 * continuous-time control (the paper's, the reference),
 * sampled-data control (jaxvcs.sampled: zero-order hold, forward-Euler controller state,
-  dIa/dt read under the held voltage) at RATES Hz, i.e. periods of 1 ... 100 steps,
+  dIa/dt read under the held voltage) at RATES Hz, i.e. periods of 1 ... 200 steps,
 * a measurement delay of DELAYS samples at 1 kHz, and encoders of 256 counts per motor
   revolution at 1 kHz.
 
@@ -23,7 +23,7 @@ time (no failure, Cf mean within TRACK_TOL of continuous) and the highest rate a
 it stops tracking (a failure, or Cf mean above twice continuous).
 
 Writes OUT/sampled_data.json, .md and .png; refuses to overwrite them without --force.
-n = 64 takes about 10 minutes on a shared 2-core machine (36 compiled programs).
+n = 64 takes about 10 minutes on a shared 2-core machine (39 compiled programs).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-RATES = (2000.0, 1000.0, 500.0, 250.0, 100.0, 50.0, 20.0)   # Hz
+RATES = (2000.0, 1000.0, 500.0, 250.0, 100.0, 50.0, 20.0, 10.0)   # Hz
 DELAYS = (1, 2, 4)          # samples, at DELAY_RATE
 DELAY_RATE = 1000.0
 COUNTS = 256                # encoder counts per motor revolution, at DELAY_RATE
@@ -234,7 +234,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     from jaxvcs.xla_flags import use_fast_compile, use_host_devices
-    use_fast_compile(warn=False)    # 36 compiled programs: compile time dominates
+    use_fast_compile(warn=False)    # ~40 compiled programs: compile time dominates
     use_host_devices(warn=False)    # one slice of each batch per core
     import jax
     if args.dtype == "float64":
