@@ -4,7 +4,7 @@ of electrically driven robot manipulators (Khorashadizadeh & Fateh, Nonlinear Dy
 Float64 is not switched on here: call ``jax.config.update("jax_enable_x64", True)``.
 """
 
-from jaxvcs import controllers, reference, schedules
+from jaxvcs import controllers, loaders, reference, schedules
 from jaxvcs.closed_loop import (Outputs, Prepared, Rollout, array_state, cost, derivatives,
                                 initial_state, prepare, rollout, scalar_state, scan_steps,
                                 step, step_scalar, true_plant)
@@ -31,7 +31,7 @@ __all__ = [
     "FromFunction", "InputError", "LegendreGains", "Lissajous", "Measurement", "Model",
     "Motors", "NominalGains", "Outputs", "Params", "Polyline", "Prepared", "Robot", "Rollout",
     "Scenario", "Smoothstep", "Spline", "State", "Stats", "array_state", "bias_forces",
-    "controllers", "cost", "derivatives", "figure_eight", "forward_kinematics",
+    "controllers", "cost", "derivatives", "loaders", "figure_eight", "forward_kinematics",
     "gravity_forces", "initial_state", "inverse_dynamics", "inverse_kinematics", "jacobian",
     "kinetic_energy", "leaf_names", "line", "link_frames", "make_motors", "make_robot",
     "mass_matrix", "named_leaves", "paper_circle", "paper_gains", "paper_params",

@@ -25,6 +25,29 @@ CONTROLLER_HELP = ("a registered controller (built in: legendre, conventional, n
                    "(a jaxvcs.controllers.Controller subclass)")
 
 
+def add_task_robot_options(p) -> None:
+    """--task and --robot, shared by montecarlo and tune."""
+    p.add_argument("--task", default=None, metavar="FILE_OR_PLUGIN",
+                   help="desired path: a .toml / .json task file (kind = circle | line | "
+                        "polyline | spline | lissajous | figure_eight and its numbers, see "
+                        "jaxvcs.loaders) or a plug-in 'module:Name' / 'FILE.py:Name' "
+                        "(default: the paper's circle)")
+    p.add_argument("--robot", default=None, metavar="NAME_OR_FILE",
+                   help="scara | puma560 or a .toml / .json robot file (DH, inertial and "
+                        "motor tables; examples/robots/) (default: the paper's SCARA)")
+
+
+def task_and_robot(args) -> dict:
+    """paper_params keywords for --task / --robot (ValueError on a bad file)."""
+    from jaxvcs.loaders import load_robot, load_task
+    out = {}
+    if args.robot:
+        out["robot"], out["motors"], out["q_guess"] = load_robot(args.robot)
+    if args.task:
+        out["task"] = load_task(args.task)
+    return out
+
+
 def check_controllers(names) -> None:
     """Resolve each controller name in the registry (loading plug-ins); ValueError names
     the registered ones."""
@@ -107,6 +130,7 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--compare", nargs="+", default=[], metavar="CONTROLLER",
                    help="more controllers run on the same scenarios, into the same file "
                         "and figure")
+    add_task_robot_options(p)
     p.add_argument("--gains", metavar="FILE",
                    help="JSON / TOML of overrides of the controller's own gains by name, "
                         "e.g. {\"gamma\": 8000, \"k1\": 150}; a table named after a "
@@ -354,12 +378,16 @@ def _prepare(args):
     from jaxvcs.validation import validate
 
     criteria = FailureCriteria(det_threshold=args.det_threshold, err_bound=args.err_bound)
-    dist = load_scenario_config(args.scenarios)
+    check_controllers(controllers)
+    plant = task_and_robot(args)
+    robot = plant.get("robot")
+    dims = {} if robot is None else dict(n_links=robot.n_links, n_dof=robot.n_dof)
+    base = None if robot is None else paper_scenario(robot.n_links, robot.n_dof)
+    dist = load_scenario_config(args.scenarios, **dims)
     seed = args.seed if args.seed is not None else int(dist.get("seed", 0))
-    scenarios = sample_scenarios(dist, args.n, seed=seed, base=None)
+    scenarios = sample_scenarios(dist, args.n, seed=seed, base=base)
     noise = has_noise(scenarios)
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    check_controllers(controllers)
     runs = {}
     for name in controllers:
         overrides = _gains_overrides(args.gains, name, controllers)
@@ -367,7 +395,8 @@ def _prepare(args):
         config = Config(controller=name, horizon=args.horizon, integrator=args.integrator,
                         record="summary", noise=noise, **step)
         template = paper_params(config, dtype=dtype, gains=overrides, p0_seed=args.p0_seed,
-                                scenario=paper_scenario())
+                                scenario=base if base is not None else paper_scenario(),
+                                **plant)
         validate(template, config)  # tables, gains, path, step: before any compilation
         runs[name] = dict(config=config, template=template, overrides=overrides)
     return dict(controllers=controllers, figure=figure, criteria=criteria, dist=dist,

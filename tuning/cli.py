@@ -41,10 +41,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "scenarios under the 40 V limit on the commanded voltage; compare with "
                     "a gradient-free tuner and the paper's gains on held-out scenarios.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    from jaxvcs.cli import CONTROLLER_HELP
+    from jaxvcs.cli import CONTROLLER_HELP, add_task_robot_options
     p.add_argument("--controller", default="legendre", metavar="CONTROLLER",
                    help=CONTROLLER_HELP + "; the tuner varies the gains it declares "
                         "tunable (or --gains)")
+    add_task_robot_options(p)
     p.add_argument("--train", type=_type(int, 1), default=256,
                    help="training scenarios")
     p.add_argument("--holdout", type=_type(int, 1), default=256,
@@ -144,17 +145,22 @@ def _check_args(args):
                                  "[lower, upper] of numbers")
             bounds[k] = (float(v[0]), float(v[1]))
     check_controllers([args.controller])
+    from jaxvcs.cli import task_and_robot
+    plant = task_and_robot(args)
     names = (tuple(n.strip() for n in args.gains.split(",") if n.strip())
              if args.gains else default_tuned(args.controller))
-    space = GainSpace.create(names, bounds, controller=args.controller)
     from jaxvcs.paper import paper_gains
-    space.encode(paper_gains(args.controller))   # the start must lie in the box
+    start = paper_gains(args.controller, plant.get("robot"), plant.get("motors"))
+    space = GainSpace.create(names, bounds, controller=args.controller, gains=start)
+    space.encode(start)   # the start must lie in the box
     if bounds:
         unknown = set(bounds) - set(space.names)
         if unknown:
             raise ValueError(f"bounds file {args.bounds!r}: {sorted(unknown)} are not tuned "
                              f"(tuned: {list(space.names)})")
-    dist = load_scenario_config(args.scenarios)
+    robot = plant.get("robot")
+    dist = load_scenario_config(args.scenarios, **({} if robot is None else dict(
+        n_links=robot.n_links, n_dof=robot.n_dof)))
     configs = {}
     for key, dt in (("train", args.dt), ("val", args.val_dt)):
         configs[key] = Config(controller=args.controller, dt=dt, horizon=args.horizon,
@@ -173,7 +179,7 @@ def _check_args(args):
             raise ValueError("--baseline cmaes needs the cma package (pip install cma); or "
                              "use --baseline random")
     return dict(space=space, dist=dist, configs=configs, spec=spec, settings=settings,
-                figure=figure, bounds=bounds)
+                figure=figure, bounds=bounds, plant=plant, start=start)
 
 
 def run(args) -> int:
@@ -191,6 +197,16 @@ def run(args) -> int:
         print(f"jaxvcs tune: interrupted; {kept}", file=sys.stderr)
         from jaxvcs.cli import EXIT_INTERRUPTED
         return EXIT_INTERRUPTED
+
+
+def _plant_kwargs(plant):
+    """paper_params keywords of --task / --robot, with the robot's paper scenario."""
+    kw = dict(plant)
+    robot = kw.get("robot")
+    if robot is not None:
+        from jaxvcs.paper import paper_scenario
+        kw["scenario"] = paper_scenario(robot.n_links, robot.n_dof)
+    return kw
 
 
 def _log(args, text):
@@ -219,10 +235,13 @@ def _run(args, setup, t_start) -> int:
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    train = sample_scenarios(setup["dist"], args.train, seed=args.train_seed)
-    holdout = sample_scenarios(setup["dist"], args.holdout, seed=args.holdout_seed)
-    base_gains = paper_gains(args.controller)
-    template = paper_params(cfg_train, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
+    base = _plant_kwargs(setup["plant"]).get("scenario")
+    train = sample_scenarios(setup["dist"], args.train, seed=args.train_seed, base=base)
+    holdout = sample_scenarios(setup["dist"], args.holdout, seed=args.holdout_seed, base=base)
+    plant = setup["plant"]
+    base_gains = setup["start"]
+    template = paper_params(cfg_train, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed,
+                            **_plant_kwargs(plant))
     try:
         validate(template, cfg_train)  # tables, gains, path, step: before any compilation
     except ValueError as e:
@@ -300,7 +319,8 @@ def _run(args, setup, t_start) -> int:
 
     _log(args, f"validation: {len(gain_sets)} gain sets on {args.holdout} held-out scenarios "
                f"(seed {args.holdout_seed}), dt = {cfg_val.dt:g} s")
-    val_template = paper_params(cfg_val, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
+    val_template = paper_params(cfg_val, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed,
+                                **_plant_kwargs(plant))
     val = evaluate_gain_sets(val_template, holdout, cfg_val, gain_sets,
                              chunk_size=args.chunk)
     ver = verdict(val, v_limit=spec.v_limit)

@@ -25,10 +25,6 @@ into arrays and calls ``control``. Built-in controllers override ``control_sf`` 
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import os
-import sys
 from typing import Any, ClassVar
 
 import jax
@@ -150,29 +146,11 @@ def register(cls):
 def _load_plugin(spec: str) -> Controller:
     """``module.path:Class`` or ``path/to/file.py:Class`` -> an instance, registered
     under the spec itself (so Config.controller = spec works everywhere)."""
-    target, _, attr = spec.rpartition(":")
-    if not target or not attr:
-        raise ValueError(f"controller {spec!r}: a plug-in is 'module:Class' or "
-                         "'FILE.py:Class'")
-    try:
-        if target.endswith(".py"):
-            path = os.path.abspath(target)
-            if not os.path.isfile(path):
-                raise ValueError(f"controller {spec!r}: no file {target}")
-            mod_name = f"jaxvcs_plugin_{abs(hash(path))}"
-            mod = sys.modules.get(mod_name)
-            if mod is None:
-                loader_spec = importlib.util.spec_from_file_location(mod_name, path)
-                mod = importlib.util.module_from_spec(loader_spec)
-                sys.modules[mod_name] = mod
-                loader_spec.loader.exec_module(mod)
-        else:
-            mod = importlib.import_module(target)
-    except ImportError as e:
-        raise ValueError(f"controller {spec!r}: cannot import {target!r} ({e})") from None
-    cls = getattr(mod, attr, None)
+    from jaxvcs.loaders import load_object
+    cls = load_object(spec, what="controller")
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
-        raise ValueError(f"controller {spec!r}: {target} has no Controller subclass {attr!r}")
+        raise ValueError(f"controller {spec!r}: {spec.rpartition(':')[0]} has no Controller "
+                         f"subclass {spec.rpartition(':')[2]!r}")
     inst = cls()
     REGISTRY[spec] = inst
     return inst
