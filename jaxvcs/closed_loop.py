@@ -28,7 +28,7 @@ from jaxvcs.motor import (Motors, current_rate_sf, joint_force_rhs_sf, motor_lis
 from jaxvcs.params import Config, Params, State, Stats
 from jaxvcs.reference import desired, disturbance, disturbance_sf
 from jaxvcs.robot import Robot, with_payload
-from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec, scho_solve_spd, sdet3, smul, snorm,
+from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, mmul, mtrans, mvec, scho_solve_spd, sdet3, smul, snorm,
                              to_list, vadd, vsub)
 
 
@@ -233,8 +233,16 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
                                                          is_leaf=lambda u: isinstance(u, list)),
                              cf=arr(err))
     samples = dict(x=arr(pos), xd=arr(xd), v_cmd=arr(v_cmd), v=arr(v), ia_dot=arr(ia_dot),
-                   err=arr(err), eta=arr(aux.get("eta", 0.0)), det_j=arr(sdet3(j_true)))
+                   err=arr(err), eta=arr(aux.get("eta", 0.0)), det_j=arr(_det_measure(j_true)))
     return x_dot_state, samples
+
+
+def _det_measure(j: list):
+    """|det J| for n = 3 (m^2 for the SCARA); sqrt(det(J J^T)) otherwise (the
+    manipulability, equal to |det J| when J is square): the distance to a singularity."""
+    if len(j[0]) == len(j):
+        return sdet3(j)
+    return jnp.sqrt(jnp.maximum(sdet3(mmul(j, mtrans(j))), 0.0))
 
 
 def derivatives(config: Config, params: Params, x: Continuous, t, ia_dot_meas, noise,

@@ -210,7 +210,7 @@ class Stats(NamedTuple):
     v_peak: jax.Array         # max |applied voltage|, V
     saturated_steps: jax.Array  # number of steps with any motor saturated
     err_peak: jax.Array       # max ||X~||, m
-    det_min: jax.Array        # min |det J(q)| seen (distance to a singularity), m^2
+    det_min: jax.Array        # min |det J(q)| seen (n != 3: sqrt det(J J^T)), m^2
     failed: jax.Array         # 1.0 once the state went non-finite (then frozen), else 0.0
     fail_time: jax.Array      # time of the first non-finite step, s (inf if none)
 

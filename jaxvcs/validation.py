@@ -174,9 +174,8 @@ def validate(params: Params, config: Config = Config(), check_path: bool = True)
     _require(bool(np.all(np.isfinite(q0))), "q0", q0, "must be finite")
     p0 = _values(params.p0)
     _require(bool(np.all(np.isfinite(p0))), "p0", p0, "must be finite")
-    if config.controller != "adaptive_jacobian" and n != 3:
-        raise InputError(f"robot.n_dof = {n}: the task-space voltage controllers need a "
-                         "square 3x3 Jacobian (3 joints for a 3-D task)")
+    if n < 3:
+        raise InputError(f"robot.n_dof = {n}: a 3-D task position needs at least 3 joints")
     limit = stable_step(params, config)
     _require(config.dt < limit, "Config.dt", config.dt,
              f"must be below the {config.integrator} stability limit {limit:.4g} s for the "

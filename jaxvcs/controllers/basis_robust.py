@@ -52,7 +52,7 @@ def control_sf(config, params, coeffs: list, meas: Measurement, model: Model):
     mu = mu_vector_sf(model, meas.x)
     u_r = robust_term_sf(mu, eta_hat, g.lam, g.beta, meas.t)
     coeffs_dot = vscale(g.gamma * snorm(mu), xi)
-    v_cmd = vadd(nominal_voltage_sf(model, meas.x, g.kp.evaluate(meas.t)), u_r)
+    v_cmd = vadd(nominal_voltage_sf(model, meas.x, g.kp.evaluate(meas.t), meas.qd), u_r)
     return v_cmd, coeffs_dot, dict(eta=eta_hat)
 
 

@@ -7,7 +7,15 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxvcs.smallmat import mtvec, mvec, sadjugate3, sdet3, snorm, to_list, vadd, vscale, vsub
+from jaxvcs.smallmat import (mmul, mtrans, mtvec, mvec, sadjugate3, sdet3, sinv3, snorm, to_list,
+                             vadd, vscale, vsub)
+
+# n != 3 joints (docs/redundancy.md): Jhat^+ = Jhat^T (Jhat Jhat^T + rho^2 I)^-1, the damped
+# least-squares inverse; rho (m) keeps it bounded near singular poses at a relative error
+# rho^2 / sigma^2 in the commanded task velocity (1e-4 / 0.05 m^2 ~ 0.2 % at the Puma's
+# circle). For n > 3 the self-motion is damped: -k_N (I - Jhat^+ Jhat) qdot.
+PINV_DAMPING = 1e-2       # rho, m
+NULL_SPACE_DAMPING = 1.0  # k_N, dimensionless
 
 
 class Measurement(NamedTuple):
@@ -58,15 +66,46 @@ def safe_norm(x: jax.Array) -> jax.Array:
 
 # Scalar form (lists; see jaxvcs.smallmat): what the closed loop's hot path calls.
 
+def is_square(jhat: list) -> bool:
+    """Jhat (3 x n lists) is square: n = 3, the paper's case (Assumption 2)."""
+    return len(jhat[0]) == len(jhat)
+
+
+def _damped_gram(jhat: list) -> list:
+    """Jhat Jhat^T + rho^2 I (3 x 3), m^2."""
+    a = mmul(jhat, mtrans(jhat))
+    rho2 = PINV_DAMPING ** 2
+    return [[v + rho2 if i == j else v for j, v in enumerate(row)] for i, row in enumerate(a)]
+
+
+def jhat_inverse_sf(jhat: list) -> list:
+    """Jhat^-1 (n = 3) or the damped pseudo-inverse Jhat^+ (n x 3 lists)."""
+    if is_square(jhat):
+        return sinv3(jhat)
+    return mmul(mtrans(jhat), sinv3(_damped_gram(jhat)))
+
+
 def jhat_inverse_apply_sf(jhat: list, w: list) -> list:
-    det = sdet3(jhat)
-    return [v / det for v in mvec(sadjugate3(jhat), w)]
+    """Jhat^-1 w (n = 3, closed form) or Jhat^+ w (n != 3), (n,) lists."""
+    if is_square(jhat):
+        det = sdet3(jhat)
+        return [v / det for v in mvec(sadjugate3(jhat), w)]
+    a = _damped_gram(jhat)
+    det = sdet3(a)
+    return mtvec(jhat, [v / det for v in mvec(sadjugate3(a), w)])
 
 
-def nominal_voltage_sf(model: Model, x: list, kp) -> list:
-    """Krhat Jhat^{-1} (Xd_dot + kp X~): the nominal part of (17) and (43), V; kp in 1/s."""
+def nominal_voltage_sf(model: Model, x: list, kp, qd: list | None = None) -> list:
+    """Krhat Jhat^{-1} (Xd_dot + kp X~): the nominal part of (17) and (43), V; kp in 1/s.
+
+    n != 3: Jhat^+ in place of Jhat^-1; for n > 3 and qd (rad/s) given, plus the
+    null-space damping -k_N (I - Jhat^+ Jhat) qd (qd is not read when n = 3).
+    """
     x_err = vsub(model.xd, x)
     w = jhat_inverse_apply_sf(model.jhat, vadd(model.xd_dot, vscale(kp, x_err)))
+    if qd is not None and len(model.jhat[0]) > len(model.jhat):
+        null = vsub(qd, jhat_inverse_apply_sf(model.jhat, mvec(model.jhat, qd)))
+        w = vsub(w, vscale(NULL_SPACE_DAMPING, null))
     return [k * v for k, v in zip(model.krhat, w)]
 
 

@@ -18,9 +18,9 @@ import jax.numpy as jnp
 
 from jaxvcs.controllers.base import Controller, register
 from jaxvcs.controllers.common import (Measurement, Model, check_positive_gains,
-                                       meas_to_lists, model_to_lists, mu_vector_sf,
+                                       jhat_inverse_sf, meas_to_lists, model_to_lists, mu_vector_sf,
                                        nominal_voltage_sf, paper_kp, robust_term_sf)
-from jaxvcs.smallmat import materialize, sinv3, smul, snorm, sspectral_norm3, vadd, vsub
+from jaxvcs.smallmat import materialize, smul, snorm, sspectral_norm3, vadd, vsub
 
 NEEDS_IA_DOT = True
 
@@ -46,10 +46,14 @@ def init_state(config, params):
 
 def kinematic_mismatch_bound_sf(config, model: Model):
     """||Kr J^-1 - Krhat Jhat^-1||, V s/m (Config.kinematic_bound says how); lists."""
-    nominal = [[smul(k, v) for v in row] for k, row in zip(model.krhat, sinv3(model.jhat))]
+    # n != 3: the (damped) pseudo-inverses; the spectral norm of an n x 3 matrix M is
+    # sqrt(lambda_max(M^T M)), M^T M 3 x 3, which sspectral_norm3 computes for any n.
+    nominal = [[smul(k, v) for v in row] for k, row in zip(model.krhat,
+                                                           jhat_inverse_sf(model.jhat))]
     if config.kinematic_bound == "triangle":
         return 2.0 * sspectral_norm3(nominal)
-    true = [[smul(k, v) for v in row] for k, row in zip(model.kr_true, sinv3(model.j_true))]
+    true = [[smul(k, v) for v in row] for k, row in zip(model.kr_true,
+                                                        jhat_inverse_sf(model.j_true))]
     return sspectral_norm3([vsub(a, b) for a, b in zip(true, nominal)])
 
 
@@ -72,7 +76,7 @@ def control_sf(config, params, ctrl_state, meas: Measurement, model: Model):
     g = params.gains
     eta = uncertainty_bound_sf(config, params, meas, model)
     u_r = robust_term_sf(mu_vector_sf(model, meas.x), eta, g.lam, g.beta, meas.t)
-    return vadd(nominal_voltage_sf(model, meas.x, g.kp.evaluate(meas.t)), u_r), (), dict(eta=eta)
+    return vadd(nominal_voltage_sf(model, meas.x, g.kp.evaluate(meas.t), meas.qd), u_r), (), dict(eta=eta)
 
 
 def control(config, params, ctrl_state, meas: Measurement, model: Model):
@@ -98,7 +102,7 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
     g = params.gains
     a = _bound_parts(config, params, meas, model)
     mu = mu_vector_sf(model, meas.x)
-    nominal = nominal_voltage_sf(model, meas.x, g.kp.evaluate(meas.t))
+    nominal = nominal_voltage_sf(model, meas.x, g.kp.evaluate(meas.t), meas.qd)
 
     def eta_of(ia_dot):
         seen = ia_dot if ia_dot_noise is None else vadd(ia_dot, ia_dot_noise)

@@ -32,7 +32,7 @@ def init_state(config, params):
 def control_sf(config, params, ctrl_state, meas: Measurement, model: Model):
     """Scalar form (lists): (v_cmd list, (), aux)."""
     kp = params.gains.kp.evaluate(meas.t)
-    return nominal_voltage_sf(model, meas.x, kp), (), dict(eta=jnp.zeros_like(meas.t))
+    return nominal_voltage_sf(model, meas.x, kp, meas.qd), (), dict(eta=jnp.zeros_like(meas.t))
 
 
 def control(config, params, ctrl_state, meas: Measurement, model: Model):
