@@ -23,6 +23,7 @@ from jaxvcs.params import Config, Params, Scenario, State, Stats
 from jaxvcs.robot import Robot, make_robot, with_payload
 from jaxvcs.robots import puma560, scara
 from jaxvcs.validation import InputError, simulate, validate
+from jaxvcs import montecarlo, scenarios  # noqa: E402  (batch studies, after the core)
 
 __version__ = "0.1.0"
 
@@ -34,9 +35,9 @@ __all__ = [
     "controllers", "cost", "derivatives", "loaders", "figure_eight", "forward_kinematics",
     "gravity_forces", "initial_state", "inverse_dynamics", "inverse_kinematics", "jacobian",
     "kinetic_energy", "leaf_names", "line", "link_frames", "make_motors", "make_robot",
-    "mass_matrix", "named_leaves", "paper_circle", "paper_gains", "paper_params",
+    "mass_matrix", "montecarlo", "named_leaves", "paper_circle", "paper_gains", "paper_params",
     "paper_scenario", "potential_energy", "prepare", "puma560", "random_p0", "reference",
-    "register", "replace_named", "rollout", "scalar_state", "scan_steps", "scara",
+    "register", "replace_named", "rollout", "scalar_state", "scan_steps", "scara", "scenarios",
     "schedules", "simulate", "step", "step_scalar", "true_plant", "validate",
     "with_payload",
 ]

@@ -40,6 +40,9 @@ import numpy as np
 
 TASK_KINDS = ("circle", "line", "polyline", "spline", "lissajous", "figure_eight")
 ROBOT_NAMES = ("scara", "puma560")
+# inverse-kinematics starts of the named robots (their branch): the SCARA's elbow
+# theta2 > 0 as in the paper; the Puma's elbow-up, arm in front of the shoulder.
+ROBOT_Q_GUESS = dict(scara=(-0.5, 1.8, -0.05), puma560=(0.3, -0.4, 0.9, 0.0, 0.0, 0.0))
 
 
 def load_object(spec: str, what: str = "plug-in"):
@@ -192,7 +195,7 @@ def load_robot(spec: str):
     if spec in ROBOT_NAMES:
         from jaxvcs import robots
         robot = getattr(robots, spec)()
-        return robot, make_motors(robot.n_dof), None
+        return robot, make_motors(robot.n_dof), np.asarray(ROBOT_Q_GUESS[spec], float)
     if os.path.splitext(spec)[1].lower() in (".toml", ".json"):
         from jaxvcs.scenarios import load_table
         return robot_from_table(load_table(spec, what="robot"), where=f"robot file {spec!r}")
