@@ -12,7 +12,7 @@ from jaxvcs.smallmat import (mmul, mtrans, mtvec, mvec, sadjugate3, sdet3, sinv3
 
 # n != 3 joints (docs/redundancy.md): Jhat^+ = Jhat^T (Jhat Jhat^T + rho^2 I)^-1, the damped
 # least-squares inverse; rho (m) keeps it bounded near singular poses at a relative error
-# rho^2 / sigma^2 in the commanded task velocity (1e-4 / 0.05 m^2 ~ 0.2 % at the Puma's
+# rho^2 / sigma^2 in the commanded task velocity (1e-4 / 0.24^2 = 0.17 % on the Puma's
 # circle). For n > 3 the self-motion is damped: -k_N (I - Jhat^+ Jhat) qdot.
 PINV_DAMPING = 1e-2       # rho, m
 NULL_SPACE_DAMPING = 1.0  # k_N, dimensionless
