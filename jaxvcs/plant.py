@@ -34,7 +34,7 @@ from jaxvcs.motor import (current_rate_sf, joint_force_rhs_sf, reflected_inertia
                           saturate_sf)
 from jaxvcs.params import Config, Params
 from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec,
-                             scho_solve_spd, sdet3, snorm, to_list, vsub)
+                             scho_solve_spd, snorm, to_list, vsub)
 
 
 class PlantState(NamedTuple):
@@ -110,7 +110,8 @@ class Flow(NamedTuple):
 
 def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list):
     """d/dt of :class:`Flow` under the applied voltage v (V, already clipped), and the
-    samples at (x, t): x, xd, err, det_j, ia_dot."""
+    samples at (x, t): x, xd, err, det_j (the closed loop's singularity measure), ia_dot."""
+    from jaxvcs.closed_loop import _det_measure   # the loop's singularity measure
     with materialize_clock(t):
         dtype = jnp.result_type(x.cf)
         kin = kinematics_sf(prep, x.q, x.qd)
@@ -121,7 +122,7 @@ def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list):
         arr = lambda u: _arrays(u, dtype)
         return (Flow(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot), cf=arr(err)),
                 dict(x=arr(kin.pos), xd=arr(xd), err=arr(err), ia_dot=arr(ia_dot),
-                     det_j=arr(sdet3(kin.j_true))))
+                     det_j=arr(_det_measure(kin.j_true))))
 
 
 def integrate(config: Config, f, x, t, stage_carry: str = "packed"):
