@@ -241,6 +241,8 @@ def test_gradient_free_baseline_keeps_budget_and_box(method):
     (["--out", "results/tune.txt"], "must end with .json"),
     (["--v-target", "45"], "v_target"),
     (["--scenarios", "nowhere.toml"], "neither a preset"),
+    (["--delay", "2"], "need --control-rate"),
+    (["--control-rate", "300"], "must be a whole number"),
 ])
 def test_tune_command_rejects_bad_input_with_exit_2(argv, message, capsys, tmp_path):
     from jaxvcs.cli import main
