@@ -23,7 +23,8 @@ time (no failure, Cf mean within TRACK_TOL of continuous) and the highest rate a
 it stops tracking (a failure, or Cf mean above twice continuous).
 
 Writes OUT/sampled_data.json, .md and .png; refuses to overwrite them without --force.
-n = 64 takes about 10 minutes on a shared 2-core machine (39 compiled programs).
+n = 64 took 984 s (16 min) on a shared, loaded 2-core machine (39 compiled programs;
+compile time dominates, so a smaller n saves little).
 """
 
 from __future__ import annotations
