@@ -1,6 +1,11 @@
 """jaxvcs: differentiable simulation and gain tuning of robust task-space voltage control
 of electrically driven robot manipulators (Khorashadizadeh & Fateh, Nonlinear Dyn. 2015).
 
+Extension points, one file each (README, "Your own trajectory, controller and robot"):
+a trajectory is any pytree with ``evaluate(t)`` (:mod:`jaxvcs.reference`), a controller a
+:class:`Controller` subclass (:mod:`jaxvcs.controllers`), a robot a table file
+(:mod:`jaxvcs.loaders`).
+
 Float64 is not switched on here: call ``jax.config.update("jax_enable_x64", True)``.
 """
 

@@ -122,3 +122,34 @@ def test_plugin_through_the_commands(plugin, tmp_path, capsys):
     body = json.load(open(tout))
     assert body["gain_space"]["names"] == ["kp", "ki"]
     assert body["gain_space"]["lower"] == [1.0, 0.1]
+
+
+def test_a_controller_reading_dia_dt_gets_the_default_algebraic_loop():
+    """A plug-in that reads meas.ia_dot and overrides only ``control`` (arrays) gets the
+    base class's fixed-point solve of the dIa/dt loop: the conventional law written that
+    way gives the built-in conventional controller's Cf (which solves the same loop on
+    eta alone, with its own scalar form)."""
+    from jaxvcs.controllers import conventional
+
+    class ArrayConventional(jaxvcs.Controller):
+        name = "array_conventional"
+        needs_ia_dot = True
+        default_dt = 5e-4
+
+        def default_gains(self, robot, motors):
+            return jaxvcs.paper_gains("conventional")
+
+        def control(self, config, params, state, meas, model):
+            return conventional.control(config, params, state, meas, model)
+
+    jaxvcs.register(ArrayConventional)
+    try:
+        cfg = jaxvcs.Config(controller="array_conventional", horizon=HORIZON,
+                            record="summary")
+        ref = jaxvcs.Config(controller="conventional", horizon=HORIZON, record="summary")
+        assert cfg.dt == ref.dt == 5e-4
+        cf = float(jaxvcs.rollout(jaxvcs.paper_params(cfg), cfg).cf)
+        cf_ref = float(jaxvcs.rollout(jaxvcs.paper_params(ref), ref).cf)
+        np.testing.assert_allclose(cf, cf_ref, rtol=1e-8)
+    finally:
+        jaxvcs.controllers.REGISTRY.pop("array_conventional")
