@@ -106,3 +106,26 @@ def test_measure_current_rate_is_the_plants():
     np.testing.assert_allclose(m.ia_dot, plant_derivatives(p, ps, v, 4.5).ia, rtol=1e-14)
     np.testing.assert_array_equal(m.ia, ps.ia)
     np.testing.assert_array_equal(m.qd, ps.qd)
+
+
+def test_continuous_loop_voltages_replayed_under_a_zoh_converge_at_first_order():
+    """The continuous loop varies v inside each RK4 step, so a replay of its recorded
+    voltages (v at each step's start, held over the step) through plant_step is not
+    exact: it differs at first order in dt, and only by that."""
+    errs = []
+    for dt in (1e-3, 5e-4):
+        cfg = jaxvcs.Config(controller="legendre", dt=dt, horizon=0.2)
+        p = jaxvcs.paper_params(cfg)
+        r = jaxvcs.rollout(p, cfg)
+
+        @jax.jit
+        def replay(v):
+            def body(ps, kv):
+                k, vk = kv
+                return plant_step(p, ps, vk, k * cfg.dt, cfg), ps.q
+            ps0 = PlantState(q=p.q0, qd=jnp.zeros(3), ia=jnp.zeros(3))
+            return jax.lax.scan(body, ps0, (jnp.arange(cfg.n_steps), v))[1]
+
+        errs.append(float(np.max(np.abs(replay(r.trajectory.v) - r.trajectory.q))))
+    assert errs[0] < 3e-4 and errs[1] < errs[0]
+    assert 1.7 < errs[0] / errs[1] < 2.3, errs
