@@ -14,7 +14,8 @@ from jaxvcs.paper import paper_gains, paper_params, paper_scenario, random_p0
 from jaxvcs.params import Config, Gains, Params, Scenario, State, Stats
 from jaxvcs.robot import Robot, make_robot, with_payload
 from jaxvcs.robots import puma560, scara
-from jaxvcs.validate import InputError, simulate, validate
+from jaxvcs.errors import InputError
+from jaxvcs.validate import simulate, validate
 
 __version__ = "0.1.0"
 

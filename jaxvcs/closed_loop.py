@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from jaxvcs import controllers
 from jaxvcs.controllers.common import Measurement, Model, safe_norm
 from jaxvcs.dynamics import inertials_sf, mass_matrix_sf, rnea_sf
+from jaxvcs.freeze import guard_step, mark_failed
 from jaxvcs.integrators import SCHEMES
 from jaxvcs.kinematics import (dh_table, forward_kinematics, jacobian_sf, joint_trig,
                                origins_sf, rotations_sf)
@@ -307,12 +308,6 @@ def _state_arrays(state: State, like: State) -> State:
                  ia_dot_meas=_join(state.ia_dot_meas), k=state.k, stats=state.stats)
 
 
-def _all_finite(leaves):
-    """All finite: x * 0 is 0 for finite x and NaN otherwise, so one sum tells (and a
-    sum of huge finite values cannot overflow into a false alarm)."""
-    return jnp.isfinite(functools.reduce(jnp.add, [jnp.sum(v * 0) for v in leaves]))
-
-
 def _max_abs(v: list):
     return functools.reduce(jnp.maximum, [jnp.abs(a) for a in v])
 
@@ -352,22 +347,19 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
     v_max = prep.v_max
     saturated = functools.reduce(
         jnp.logical_or, [jnp.abs(v) > vm for v, vm in zip(s["v_cmd"], v_max)]).astype(dtype)
-    # A step that produces a non-finite state is not taken: the state freezes at its
-    # last finite value and the failure is flagged, so NaN never spreads into a batch's
-    # statistics or gradients.
-    ok = materialize(_all_finite(jax.tree_util.tree_leaves((x_next, s)))
-                     & (state.stats.failed == 0), clock=t)
-    x_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), x_next, x)
-    s = jax.tree_util.tree_map(lambda a: jnp.where(ok, a, jnp.zeros_like(a)), s)
+    # A step that goes non-finite or past a divergence bound is not taken: the state
+    # freezes at its last accepted value and the failure is flagged, so neither NaN nor
+    # a blow-up spreads into a batch's statistics or gradients (jaxvcs.freeze).
     st = state.stats
+    ok, x_next, s, failed, fail_time = guard_step(config, x, x_next, s, st.failed,
+                                                  st.fail_time, prep.motors, t)
     stats = Stats(v_cmd_peak=jnp.maximum(st.v_cmd_peak, _max_abs(s["v_cmd"])),
                   v_peak=jnp.maximum(st.v_peak, _max_abs(s["v"])),
                   saturated_steps=st.saturated_steps + saturated * ok,
                   err_peak=jnp.maximum(st.err_peak, s["err"]),
                   det_min=jnp.where(ok, jnp.minimum(st.det_min, jnp.abs(s["det_j"])),
                                     st.det_min),
-                  failed=jnp.where(ok, st.failed, 1.0).astype(dtype),
-                  fail_time=jnp.where(ok | (st.failed > 0), st.fail_time, t).astype(dtype))
+                  failed=failed, fail_time=fail_time)
     ia_dot_meas = [jnp.where(ok, a, b) for a, b in zip(s["ia_dot"], state.ia_dot_meas)]
     new = State(q=x_next.q, qd=x_next.qd, ia=x_next.ia, ctrl=x_next.ctrl, cf=x_next.cf,
                 ia_dot_meas=ia_dot_meas, k=state.k + 1, stats=stats)
@@ -447,7 +439,9 @@ def _rollout(params: Params, config: Config, checkpoint_segment: int | None = No
 
     final, traj = _scan_steps(body, _state_sf(state0), config.n_steps, checkpoint_segment)
     final = _state_arrays(final, state0)
-    return Rollout(cf=final.cf, stats=final.stats,
+    # a frozen scenario's Cf is NaN (its flag says why), never a partial sum that looks
+    # like a result; final_state keeps the frozen values
+    return Rollout(cf=mark_failed(final.cf, final.stats.failed), stats=final.stats,
                    final_error=final_error(params, config, final), final_state=final,
                    trajectory=traj)
 
@@ -464,12 +458,16 @@ Args:
 
 Returns:
   :class:`Rollout` with Cf (SPEC eq. 44, integrated as a state), running stats, the
-  final error and, for record="full", the trajectory of :class:`Outputs`.
+  final error and, for record="full", the trajectory of :class:`Outputs`. A scenario
+  that froze (``stats.failed`` > 0: non-finite or past a divergence bound, see
+  :mod:`jaxvcs.freeze`) has Cf = NaN; its gradient is zero, so mask it with
+  ``jnp.where(stats.failed > 0, c, cf)`` in a batch objective.
 """
 
 
 def cost(params: Params, config: Config, checkpoint_segment: int | None = None) -> jax.Array:
-    """Cf = int_0^T ||X~|| dt, m s (not jitted itself: compose with jit / grad / vmap).
+    """Cf = int_0^T ||X~|| dt, m s (not jitted itself: compose with jit / grad / vmap);
+    NaN for a scenario that froze (see :data:`rollout`).
 
     checkpoint_segment: see :data:`rollout`; use it under ``jax.grad`` (reverse mode).
     """

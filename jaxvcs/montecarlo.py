@@ -6,9 +6,12 @@ The batch goes through in chunks of a fixed shape, so one program is compiled (t
 chunk is padded by repeating its last scenario and the padding dropped). Each scenario
 returns Cf (m s), the peak commanded and applied voltage (V), the saturated fraction of
 steps, the final and peak task error (m), min |det J| (m^2), the first non-finite time (s),
-and a failure flag with its reasons:
+the core's freeze code (``frozen``: 0 ran through, 1 non-finite, 2 diverged; a frozen
+scenario's Cf is NaN) and a failure flag with its reasons:
 
 * ``non_finite``: a step went non-finite (the core freezes the state and flags it),
+* ``diverged``: a step went past a divergence bound of the Config (task error or motor
+  current; the core freezes it there, :mod:`jaxvcs.freeze`),
 * ``singular_jacobian``: min |det J(q)| < ``FailureCriteria.det_threshold``,
 * ``error_bound``: max ||X~|| > ``FailureCriteria.err_bound``.
 
@@ -40,11 +43,15 @@ Every process samples the same scenarios (same config and seed), the mesh spans
 ``multihost_utils.process_allgather``, and only process 0 writes the resume and results
 files. Use a chunk size that is a multiple of the global device count.
 
-Checkpointing. With ``resume_path``, each finished chunk's metrics are added to a JSON
-file, rewritten atomically (temp file + ``os.replace``); a run stopped half way (Ctrl-C,
-``max_chunks``, a lost machine) restarts where it left off. The file carries a
-fingerprint of the config, parameters, gains, scenarios and chunk size: a file from a
-different run is refused (:class:`ResumeMismatch`) rather than mixed in.
+Checkpointing. With ``resume_path``, each finished chunk's metrics are appended as one
+checksummed line to a log (:mod:`jaxvcs.resume_store`: O(chunk) per chunk, fsynced); a
+run stopped half way (Ctrl-C, ``max_chunks``, a kill, a lost machine) restarts where it
+left off, bit-identical. The log carries a fingerprint of the config, parameters, gains,
+scenarios and chunk size, and every chunk its scenario range and checksum: a file from a
+different run, or one whose contents are inconsistent, is refused
+(:class:`ResumeMismatch`) rather than mixed in. A chunk that cannot be written (disk
+full, permissions) is kept in memory and retried after the next chunk, with a
+:class:`ResumeWriteWarning`; ``timing["unsaved_chunks"]`` counts those still unwritten.
 """
 
 from __future__ import annotations
@@ -52,10 +59,10 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import itertools
-import json
 import math
 import os
 import time
+import warnings
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
@@ -63,16 +70,20 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxvcs.errors import InputError
 from jaxvcs.closed_loop import batched, rollout
+from jaxvcs.freeze import FAILED_DIVERGED, FAILED_NON_FINITE
 from jaxvcs.io import atomic_write_text, jsonable
 from jaxvcs.params import Config, Gains, Params, Scenario, tree_astype
+from jaxvcs.resume_store import FORMAT as RESUME_LOG_FORMAT
+from jaxvcs.resume_store import ResumeLog, ResumeMismatch
 from jaxvcs.scenarios import batch_size, has_noise
 
 AXIS = "scenario"
 METRICS = ("cf", "v_cmd_peak", "v_peak", "saturated_fraction", "final_error", "err_peak",
-           "det_min", "fail_time", "non_finite")
-REASONS = ("non_finite", "singular_jacobian", "error_bound")
-RESUME_FORMAT = "jaxvcs-montecarlo-resume/1"
+           "det_min", "fail_time", "frozen")
+REASONS = ("non_finite", "diverged", "singular_jacobian", "error_bound")
+RESUME_FORMAT = RESUME_LOG_FORMAT
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,10 +102,10 @@ class FailureCriteria:
 
     def __post_init__(self):
         if not (self.det_threshold >= 0 and math.isfinite(self.det_threshold)):
-            raise ValueError(f"FailureCriteria.det_threshold = {self.det_threshold}: "
+            raise InputError(f"FailureCriteria.det_threshold = {self.det_threshold}: "
                              "must be finite and >= 0")
         if not self.err_bound > 0:
-            raise ValueError(f"FailureCriteria.err_bound = {self.err_bound}: must be > 0")
+            raise InputError(f"FailureCriteria.err_bound = {self.err_bound}: must be > 0")
 
 
 class Progress(NamedTuple):
@@ -115,7 +126,7 @@ class BatchResult(NamedTuple):
     """Per-scenario metrics (arrays of length n, or (G, S) for a grid) and statistics.
 
     metrics: {name: array} for :data:`METRICS` (saturated_fraction = saturated steps /
-      steps; non_finite 0/1). failed: bool array. reasons: {reason: bool array}.
+      steps; frozen 0 / 1 non-finite / 2 diverged, where Cf is NaN). failed: bool array. reasons: {reason: bool array}.
     summary: :func:`summarize` of them (None while ``complete`` is False), for a grid a
       list of one summary per gain. complete: False when stopped by max_chunks.
     timing: compile_s, run_s, scenarios_per_s, scenario_steps_per_s, chunk_size,
@@ -130,8 +141,9 @@ class BatchResult(NamedTuple):
     timing: dict
 
 
-class ResumeMismatch(ValueError):
-    """The resume file was written by a run with other inputs."""
+class ResumeWriteWarning(UserWarning):
+    """A chunk could not be added to the resume file (disk full, permissions, folder
+    removed): the run goes on with it in memory and retries with the next chunk."""
 
 
 # ----------------------------------------------------------------------------- kernel
@@ -143,7 +155,7 @@ def _pair_metrics(template: Params, gains: Gains, scenario: Scenario, config: Co
     return dict(cf=r.cf, v_cmd_peak=st.v_cmd_peak, v_peak=st.v_peak,
                 saturated_fraction=st.saturated_steps / config.n_steps,
                 final_error=r.final_error, err_peak=st.err_peak, det_min=st.det_min,
-                fail_time=st.fail_time, non_finite=st.failed)
+                fail_time=st.fail_time, frozen=st.failed)
 
 
 _COMPILED: dict = {}   # (config, mesh, tree structure, avals) -> compiled chunk program
@@ -220,30 +232,20 @@ def _fingerprint(config, chunk, template, gains, scenarios) -> str:
     return h.hexdigest()
 
 
-def _load_resume(path: str, fingerprint: str) -> dict:
-    if not os.path.exists(path):
-        return {}
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = json.load(f)
-    except (OSError, json.JSONDecodeError) as e:
-        raise ResumeMismatch(f"resume file {path!r} cannot be read ({e}); delete it or "
-                             "start without resuming") from None
-    if data.get("format") != RESUME_FORMAT or data.get("fingerprint") != fingerprint:
-        raise ResumeMismatch(f"resume file {path!r} was written by a run with other inputs "
-                             "(config, gains, scenarios, seed, dtype or chunk size); delete "
-                             "it or start without resuming")
-    return {int(k): {m: np.asarray(v) for m, v in c.items()} for k, c in data["chunks"].items()}
-
-
-def _save_resume(path: str, fingerprint: str, n: int, chunk: int, done: dict) -> None:
-    if jax.process_index() != 0:
-        return
-    body = dict(format=RESUME_FORMAT, fingerprint=fingerprint, n=n, chunk_size=chunk,
-                chunks={str(i): {m: v.tolist() for m, v in c.items()}
-                        for i, c in sorted(done.items())})
-    # float repr round-trips exactly, so a resumed run equals an uninterrupted one.
-    atomic_write_text(path, json.dumps(body, allow_nan=True))
+def _save_chunks(log: ResumeLog, done: dict, pending: list) -> list:
+    """Append the pending chunks to the log in order; returns those still unsaved (a
+    write failed: warned once per failure, retried with the next chunk)."""
+    for k, i in enumerate(pending):
+        try:
+            log.append(i, done[i])
+        except OSError as e:
+            left = pending[k:]
+            warnings.warn(f"cannot add chunk {i} to the resume file {log.path!r}: "
+                          f"{e.strerror}; {len(left)} finished chunk(s) are held in memory "
+                          "and the write is retried after the next chunk",
+                          ResumeWriteWarning, stacklevel=4)
+            return left
+    return []
 
 
 def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Config,
@@ -251,12 +253,12 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
                max_chunks: int | None, progress: Callable | None, devices) -> BatchResult:
     config = config.replace(record="summary")
     if has_noise(scenarios) and not config.noise:
-        raise ValueError("scenarios have non-zero noise levels but Config.noise is False: "
+        raise InputError("scenarios have non-zero noise levels but Config.noise is False: "
                          "pass config.replace(noise=True)")
     if not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
-        raise ValueError(f"chunk_size = {chunk_size!r}: must be an int >= 1")
+        raise InputError(f"chunk_size = {chunk_size!r}: must be an int >= 1")
     if max_chunks is not None and max_chunks < 0:
-        raise ValueError(f"max_chunks = {max_chunks!r}: must be >= 0")
+        raise InputError(f"max_chunks = {max_chunks!r}: must be >= 0")
     dtype = np.dtype(jnp.asarray(template.q0).dtype)
     template = tree_astype(template, dtype)
     template_host = jax.tree_util.tree_map(np.asarray, template)
@@ -269,8 +271,15 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
     mesh = _mesh(devices)
 
     fingerprint = _fingerprint(config, chunk, template_host, gains, scenarios)
-    done = _load_resume(resume_path, fingerprint) if resume_path else {}
+    log = ResumeLog(resume_path, fingerprint, n, chunk, METRICS) if resume_path else None
+    done = log.load() if log else {}
+    if log and log.dropped_tail:
+        warnings.warn(f"resume file {resume_path!r}: its last record was cut short by a "
+                      "stopped write; that chunk is computed again", ResumeWriteWarning,
+                      stacklevel=3)
     resumed = len(done)
+    writer = log is not None and jax.process_index() == 0
+    unsaved: list = []   # chunks a failed write could not add yet (retried each chunk)
 
     def chunk_args(i):
         idx = np.arange(i * chunk, (i + 1) * chunk).clip(max=n - 1)   # pad: repeat last
@@ -294,8 +303,8 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
         valid = min(chunk, n - i * chunk)
         done[i] = {m: out[m][:valid] for m in METRICS}
         computed += valid
-        if resume_path:
-            _save_resume(resume_path, fingerprint, n, chunk, done)
+        if writer:
+            unsaved = _save_chunks(log, done, unsaved + [i])
         if progress is not None:
             n_done = sum(len(c["cf"]) for c in done.values())
             rate = computed / run_s if run_s > 0 else float("inf")
@@ -313,7 +322,8 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
                   scenarios_per_s=computed / run_s if run_s > 0 else None,
                   scenario_steps_per_s=computed * config.n_steps / run_s if run_s > 0 else None,
                   chunk_size=chunk, n_chunks=n_chunks, n_devices=n_dev,
-                  chunks_done=len(done), resumed_chunks=resumed, computed_scenarios=computed)
+                  chunks_done=len(done), resumed_chunks=resumed, computed_scenarios=computed,
+                  unsaved_chunks=len(unsaved))
     return BatchResult(metrics=metrics, failed=failed, reasons=reasons,
                        summary=summarize(metrics, failed, reasons) if complete else None,
                        complete=complete, timing=timing)
@@ -411,13 +421,16 @@ def run_grid(params_template: Params, gains: Gains, scenarios: Scenario, config:
 def failure_reasons(metrics: dict, criteria: FailureCriteria = FailureCriteria()):
     """(failed bool array, {reason: bool array}) from per-scenario metrics."""
     cf = np.asarray(metrics["cf"])
-    non_finite = (np.asarray(metrics["non_finite"]) > 0) | ~np.isfinite(cf)
+    frozen = np.asarray(metrics["frozen"])
+    diverged = frozen == FAILED_DIVERGED
+    non_finite = (frozen == FAILED_NON_FINITE) | (~np.isfinite(cf) & ~diverged)
     det = np.asarray(metrics["det_min"])
     singular = np.isfinite(det) & (det < criteria.det_threshold)
     err = np.asarray(metrics["err_peak"])
     err_bound = ~np.isfinite(err) | (err > criteria.err_bound)
-    reasons = dict(non_finite=non_finite, singular_jacobian=singular, error_bound=err_bound)
-    return non_finite | singular | err_bound, reasons
+    reasons = dict(non_finite=non_finite, diverged=diverged, singular_jacobian=singular,
+                   error_bound=err_bound)
+    return non_finite | diverged | singular | err_bound, reasons
 
 
 def cvar(values: np.ndarray, level: float = 0.95) -> float:
@@ -507,5 +520,5 @@ to_jsonable = jsonable  # kept as this module's name for it
 
 
 __all__ = ["BatchResult", "FailureCriteria", "METRICS", "Progress", "REASONS",
-           "ResumeMismatch", "atomic_write_text", "cvar", "failure_reasons", "gains_grid",
-           "precision_check", "run_batch", "run_grid", "summarize", "to_jsonable"]
+           "ResumeMismatch", "ResumeWriteWarning", "atomic_write_text", "cvar",
+           "failure_reasons", "gains_grid", "precision_check", "run_batch", "run_grid", "summarize", "to_jsonable"]

@@ -19,6 +19,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.errors import InputError
+
 
 class Motors(NamedTuple):
     """Per-motor parameters, each an (n,) array.
@@ -61,11 +63,11 @@ def make_motors(n: int, R=1.26, L=0.001, Km=0.26, Kb=0.26, Jm=0.0002, Bm=0.001, 
         arr = np.broadcast_to(np.asarray(value, float), (n,)) if np.ndim(value) == 0 \
             else np.asarray(value, float)
         if arr.shape != (n,):
-            raise ValueError(f"motor {name} has shape {arr.shape}: expected a scalar or ({n},)")
+            raise InputError(f"motor {name} has shape {arr.shape}: expected a scalar or ({n},)")
         if name in POSITIVE_FIELDS and not np.all(arr > 0):
-            raise ValueError(f"motor {name} = {arr.tolist()}: must be > 0")
+            raise InputError(f"motor {name} = {arr.tolist()}: must be > 0")
         if not np.all(arr >= 0):
-            raise ValueError(f"motor {name} = {arr.tolist()}: must be >= 0")
+            raise InputError(f"motor {name} = {arr.tolist()}: must be >= 0")
         out[name] = jnp.asarray(arr, dt)
     return Motors(**out)
 

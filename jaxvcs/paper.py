@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.errors import InputError
 from jaxvcs.kinematics import inverse_kinematics
 from jaxvcs.motor import make_motors
 from jaxvcs.params import Config, Gains, Params, Scenario, tree_astype
@@ -32,11 +33,11 @@ def paper_gains(**overrides) -> Gains:
                   r_bound=1.3, l_bound=0.002, phi_bound=2.0)
     unknown = set(overrides) - set(values)
     if unknown:
-        raise ValueError(f"unknown gains {sorted(unknown)}: known are {sorted(values)}")
+        raise InputError(f"unknown gains {sorted(unknown)}: known are {sorted(values)}")
     values.update(overrides)
     for name, v in values.items():
         if not np.all(np.asarray(v) > 0):
-            raise ValueError(f"gain {name} = {v}: must be > 0")
+            raise InputError(f"gain {name} = {v}: must be > 0")
     return Gains(**{k: jnp.asarray(v, float) for k, v in values.items()})
 
 
@@ -47,7 +48,7 @@ def paper_scenario(n_links: int = 4, n_dof: int = 3, seed: int = 0, **overrides)
                   noise_ia=0.0, noise_ia_dot=0.0)
     unknown = set(overrides) - set(values)
     if unknown:
-        raise ValueError(f"unknown scenario fields {sorted(unknown)}: known are {sorted(values)}")
+        raise InputError(f"unknown scenario fields {sorted(unknown)}: known are {sorted(values)}")
     values.update(overrides)
     out = {k: jnp.asarray(v, float) for k, v in values.items()}
     return Scenario(**out, key=jax.random.key_data(jax.random.PRNGKey(seed)))
@@ -68,7 +69,7 @@ def paper_params(config: Config = Config(), *, p0=None, p0_seed: int = 0, dtype=
         p0 = random_p0(config.n_terms, p0_seed)
     p0 = np.asarray(p0, float)
     if p0.shape != (config.n_terms,):
-        raise ValueError(f"p0 has shape {p0.shape}: expected ({config.n_terms},) = "
+        raise InputError(f"p0 has shape {p0.shape}: expected ({config.n_terms},) = "
                          "(Config.n_terms,)")
     if ctrl is None:
         if config.controller == "adaptive_jacobian":

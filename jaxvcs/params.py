@@ -9,11 +9,14 @@ terms, step, horizon, integrator) lives in the frozen, hashable :class:`Config`.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jaxvcs.errors import InputError
 from jaxvcs.motor import Motors
 from jaxvcs.reference import Circle
 from jaxvcs.robot import Robot
@@ -42,6 +45,20 @@ STAGE_CARRIES = ("auto", "packed", "tree")
 # unstable at 2 ms, -1.5e-5 at 0.5 ms.
 DEFAULT_DT = {"conventional": 5e-4, "legendre": 1e-3, "none": 1e-3,
               "adaptive_jacobian": 1e-3}
+
+
+# Divergence bounds (Config.divergence_error, m; Config.divergence_current, multiples of
+# the true motor's stall current v_max / R). The paper's runs stay below 0.2 m and one
+# stall current; a scenario past either bound is diverging (an RK4 step past its
+# stability limit grows the current by 1e4 or more per step), and freezing it there,
+# before anything overflows, keeps its gradients finite (jaxvcs.freeze).
+DIVERGENCE_ERROR = 10.0
+DIVERGENCE_CURRENT = 100.0
+
+
+def _positive_number(v) -> bool:
+    return (not isinstance(v, bool) and isinstance(v, numbers.Real) and math.isfinite(v)
+            and v > 0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +99,13 @@ class Config:
         :func:`~jaxvcs.closed_loop.rollout` and tree in Monte-Carlo and tuning
         batches. Pass ``tree`` (or :func:`jaxvcs.closed_loop.batched`) when you vmap
         a rollout yourself.
+      divergence_error (m), divergence_current (multiples of the stall current
+        v_max / R of the true motor): a step whose task error ||X~|| or any motor
+        current |Ia| would go past these is not taken; the scenario freezes at its last
+        state inside them and is flagged failed (:mod:`jaxvcs.freeze`). Far outside
+        any tracking run (the defaults change no paper result), they catch an unstable
+        integration or loop long before it overflows, so the frozen scenario's
+        gradients stay finite.
     """
 
     controller: str = "legendre"
@@ -97,6 +121,8 @@ class Config:
     noise: bool = False
     ia_dot_solver: str = "fixed_point"
     stage_carry: str = "auto"
+    divergence_error: float = DIVERGENCE_ERROR
+    divergence_current: float = DIVERGENCE_CURRENT
 
     def __post_init__(self):
         if self.controller in DEFAULT_DT and self.dt is None:
@@ -113,17 +139,29 @@ class Config:
                   ("stage_carry", self.stage_carry, STAGE_CARRIES)]
         for name, value, allowed in checks:
             if value not in allowed:
-                raise ValueError(f"Config.{name} = {value!r}: must be one of {allowed}")
+                raise InputError(f"Config.{name} = {value!r}: must be one of {allowed}")
         from jaxvcs.bases import BASES
         if self.basis not in BASES:
-            raise ValueError(f"Config.basis = {self.basis!r}: must be one of {sorted(BASES)}")
-        if not (isinstance(self.n_terms, int) and self.n_terms >= 1):
-            raise ValueError(f"Config.n_terms = {self.n_terms!r}: must be an int >= 1")
-        if self.dt is None or not (self.dt > 0 and self.horizon > 0):
-            raise ValueError(f"Config.dt = {self.dt}, horizon = {self.horizon}: both must be > 0")
+            raise InputError(f"Config.basis = {self.basis!r}: must be one of {sorted(BASES)}")
+        for name, low in (("n_terms", 1), ("ia_dot_iterations", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise InputError(f"Config.{name} = {v!r}: must be an int >= {low}")
+        for name in ("dt", "horizon"):
+            if not _positive_number(getattr(self, name)):
+                raise InputError(f"Config.{name} = {getattr(self, name)!r}: must be a finite "
+                                 "number > 0 (s)")
+        for name in ("divergence_error", "divergence_current"):
+            if not _positive_number(getattr(self, name)):
+                raise InputError(f"Config.{name} = {getattr(self, name)!r}: must be a finite "
+                                 "number > 0")
+        if type(self.noise).__name__ not in ("bool", "bool_"):
+            raise InputError(f"Config.noise = {self.noise!r}: must be True or False")
+        object.__setattr__(self, "noise", bool(self.noise))
         steps = self.horizon / self.dt
-        if abs(steps - round(steps)) > 1e-6 * steps:
-            raise ValueError(f"Config.horizon / dt = {steps}: must be a whole number of steps")
+        if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+            raise InputError(f"Config.horizon / dt = {steps}: must be a whole number >= 1 of "
+                             "steps")
 
     @property
     def n_steps(self) -> int:

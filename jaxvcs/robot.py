@@ -26,6 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.errors import InputError
+
 REVOLUTE = "revolute"
 PRISMATIC = "prismatic"
 LOCKED = "locked"
@@ -93,19 +95,19 @@ def make_robot(dh, mass, com, inertia, joint_types, gravity=(0.0, 0.0, -9.81),
     nl = len(joint_types)
     for i, jt in enumerate(joint_types):
         if jt not in JOINT_TYPES:
-            raise ValueError(f"joint_types[{i}] = {jt!r}: must be one of {JOINT_TYPES}")
+            raise InputError(f"joint_types[{i}] = {jt!r}: must be one of {JOINT_TYPES}")
     arrays = dict(dh=np.asarray(dh, float), mass=np.asarray(mass, float),
                   com=np.asarray(com, float), inertia=np.asarray(inertia, float),
                   gravity=np.asarray(gravity, float))
     shapes = dict(dh=(nl, 4), mass=(nl,), com=(nl, 3), inertia=(nl, 3, 3), gravity=(3,))
     for key, shape in shapes.items():
         if arrays[key].shape != shape:
-            raise ValueError(f"{key} has shape {arrays[key].shape}: expected {shape} "
+            raise InputError(f"{key} has shape {arrays[key].shape}: expected {shape} "
                              f"for {nl} links (one row per entry of joint_types)")
         if not np.all(np.isfinite(arrays[key])):
-            raise ValueError(f"{key} contains non-finite values: {arrays[key]}")
+            raise InputError(f"{key} contains non-finite values: {arrays[key]}")
     if all(jt == LOCKED for jt in joint_types):
-        raise ValueError("joint_types: at least one joint must be revolute or prismatic")
+        raise InputError("joint_types: at least one joint must be revolute or prismatic")
     for i in range(nl):
         _check_link_inertia(i, arrays["mass"][i], arrays["inertia"][i])
     dt = dtype or jnp.result_type(float)
@@ -115,19 +117,19 @@ def make_robot(dh, mass, com, inertia, joint_types, gravity=(0.0, 0.0, -9.81),
 
 def _check_link_inertia(i: int, m: float, inertia: np.ndarray, tol: float = 1e-9) -> None:
     if m < 0 or (m == 0 and np.any(inertia != 0)):
-        raise ValueError(f"mass[{i}] = {m}: a link mass must be > 0 "
+        raise InputError(f"mass[{i}] = {m}: a link mass must be > 0 "
                          "(0 is accepted only with an all-zero inertia tensor)")
     if not np.allclose(inertia, inertia.T, atol=tol):
-        raise ValueError(f"inertia[{i}] = {inertia.tolist()}: an inertia tensor must be "
+        raise InputError(f"inertia[{i}] = {inertia.tolist()}: an inertia tensor must be "
                          "symmetric")
     principal = np.linalg.eigvalsh(inertia)
     scale = max(1.0, float(np.abs(principal).max()))
     if principal.min() < -tol * scale:
-        raise ValueError(f"inertia[{i}] has principal moments {principal.tolist()}: an "
+        raise InputError(f"inertia[{i}] has principal moments {principal.tolist()}: an "
                          "inertia tensor must be positive semi-definite")
     a, b, c = principal
     if a + b < c - tol * scale:
-        raise ValueError(f"inertia[{i}] has principal moments {principal.tolist()}: they "
+        raise InputError(f"inertia[{i}] has principal moments {principal.tolist()}: they "
                          "violate the triangle inequality I1 + I2 >= I3")
 
 

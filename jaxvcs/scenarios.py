@@ -41,6 +41,7 @@ from typing import Mapping
 
 import numpy as np
 
+from jaxvcs.errors import InputError
 from jaxvcs.params import Scenario
 
 FIELDS = tuple(f for f in Scenario._fields if f != "key")
@@ -98,7 +99,7 @@ def preset(name: str) -> dict:
     """A copy of the named preset distribution ("paper", "increased_uncertainty",
     "robustness", "paper_neighbourhood")."""
     if name not in PRESETS:
-        raise ValueError(f"scenario preset {name!r}: must be one of {sorted(PRESETS)}")
+        raise InputError(f"scenario preset {name!r}: must be one of {sorted(PRESETS)}")
     return copy.deepcopy(PRESETS[name])
 
 
@@ -115,7 +116,7 @@ def load_scenario_config(source: str | os.PathLike | Mapping, n_links: int = 4,
     else:
         path = os.fspath(source)
         if not os.path.isfile(path):
-            raise ValueError(f"scenarios {path!r}: neither a preset {sorted(PRESETS)} "
+            raise InputError(f"scenarios {path!r}: neither a preset {sorted(PRESETS)} "
                              "nor an existing .json / .toml file")
         cfg = load_table(path, what="scenarios")
     validate_config(cfg, n_links, n_dof)
@@ -134,17 +135,17 @@ def load_table(path: str, what: str = "config") -> dict:
             with open(path, "rb") as f:
                 data = tomllib.load(f)
         else:
-            raise ValueError(f"{what} file {path!r}: extension {ext!r} must be .json or .toml")
+            raise InputError(f"{what} file {path!r}: extension {ext!r} must be .json or .toml")
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{what} file {path!r}: not valid JSON: {e}") from None
+        raise InputError(f"{what} file {path!r}: not valid JSON: {e}") from None
     except OSError as e:
-        raise ValueError(f"{what} file {path!r}: cannot be read: {e.strerror}") from None
+        raise InputError(f"{what} file {path!r}: cannot be read: {e.strerror}") from None
     except Exception as e:  # tomllib.TOMLDecodeError
         if type(e).__name__ == "TOMLDecodeError":
-            raise ValueError(f"{what} file {path!r}: not valid TOML: {e}") from None
+            raise InputError(f"{what} file {path!r}: not valid TOML: {e}") from None
         raise
     if not isinstance(data, dict):
-        raise ValueError(f"{what} file {path!r}: the top level must be a table / object, "
+        raise InputError(f"{what} file {path!r}: the top level must be a table / object, "
                          f"got {type(data).__name__}")
     return data
 
@@ -156,14 +157,14 @@ def _field_shape(name: str, n_links: int, n_dof: int) -> tuple:
 def _as_array(name: str, what: str, value, shape: tuple) -> np.ndarray:
     """A number or a list as a float array broadcastable to shape, else ValueError."""
     if isinstance(value, bool) or not _is_numeric(value):
-        raise ValueError(f"scenario field {name}: {what} = {value!r} must be a number"
+        raise InputError(f"scenario field {name}: {what} = {value!r} must be a number"
                          + (f" or a list of {shape[0]} numbers" if shape else ""))
     arr = np.asarray(value, dtype=float)
     if arr.ndim > 1 or (arr.ndim == 1 and (not shape or arr.shape != shape)):
         rule = f"a number or a list of {shape[0]} numbers" if shape else "a number"
-        raise ValueError(f"scenario field {name}: {what} = {value!r} must be {rule}")
+        raise InputError(f"scenario field {name}: {what} = {value!r} must be {rule}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"scenario field {name}: {what} = {value!r} must be finite")
+        raise InputError(f"scenario field {name}: {what} = {value!r} must be finite")
     return np.broadcast_to(arr, shape)
 
 
@@ -183,24 +184,24 @@ def _parse_spec(name: str, spec, shape: tuple):
     if isinstance(spec, Mapping):
         keys = list(spec)
         if len(keys) != 1 or keys[0] not in KINDS:
-            raise ValueError(f"scenario field {name}: {dict(spec)!r} must be a number, a list "
+            raise InputError(f"scenario field {name}: {dict(spec)!r} must be a number, a list "
                              "or a table with exactly one key 'uniform' or 'normal'")
         kind = keys[0]
         pair = spec[kind]
         if not isinstance(pair, (list, tuple)) or len(pair) != 2:
-            raise ValueError(f"scenario field {name}: {kind} = {pair!r} must be a pair "
+            raise InputError(f"scenario field {name}: {kind} = {pair!r} must be a pair "
                              + ("[lo, hi]" if kind == "uniform" else "[mean, std]"))
         if kind == "uniform":
             lo = _as_array(name, "uniform lo", pair[0], shape)
             hi = _as_array(name, "uniform hi", pair[1], shape)
             if np.any(lo > hi):
-                raise ValueError(f"scenario field {name}: uniform [lo, hi] = {list(pair)!r} "
+                raise InputError(f"scenario field {name}: uniform [lo, hi] = {list(pair)!r} "
                                  "needs lo <= hi")
             return ("uniform", lo, hi)
         mean = _as_array(name, "normal mean", pair[0], shape)
         std = _as_array(name, "normal std", pair[1], shape)
         if np.any(std < 0):
-            raise ValueError(f"scenario field {name}: normal [mean, std] = {list(pair)!r} "
+            raise InputError(f"scenario field {name}: normal [mean, std] = {list(pair)!r} "
                              "needs std >= 0")
         return ("normal", mean, std)
     return ("const", _as_array(name, "value", spec, shape))
@@ -209,31 +210,31 @@ def _parse_spec(name: str, spec, shape: tuple):
 def _check_range(name: str, values: np.ndarray, what: str) -> None:
     """The physical range rules (scales > 0, some fields >= 0) on given values."""
     if name in SCALE_FIELDS and np.any(values <= 0):
-        raise ValueError(f"scenario field {name}: {what} {float(np.min(values)):g} is <= 0; "
+        raise InputError(f"scenario field {name}: {what} {float(np.min(values)):g} is <= 0; "
                          "a scale must be > 0")
     if name in NONNEGATIVE_FIELDS and np.any(values < 0):
-        raise ValueError(f"scenario field {name}: {what} {float(np.min(values)):g} is < 0; "
+        raise InputError(f"scenario field {name}: {what} {float(np.min(values)):g} is < 0; "
                          "it must be >= 0")
 
 
 def validate_config(cfg: Mapping, n_links: int = 4, n_dof: int = 3) -> None:
     """Raise ValueError (naming field, value and rule) if cfg is not a valid distribution."""
     if not isinstance(cfg, Mapping):
-        raise ValueError(f"scenario config must be a table / dict, got {type(cfg).__name__}")
+        raise InputError(f"scenario config must be a table / dict, got {type(cfg).__name__}")
     for key, spec in cfg.items():
         if key == "seed":
             if isinstance(spec, bool) or not isinstance(spec, (int, np.integer)) or spec < 0:
-                raise ValueError(f"scenario config seed = {spec!r}: must be an int >= 0")
+                raise InputError(f"scenario config seed = {spec!r}: must be an int >= 0")
             continue
         if key == "description":
             if not isinstance(spec, str):
-                raise ValueError(f"scenario config description = {spec!r}: must be text")
+                raise InputError(f"scenario config description = {spec!r}: must be text")
             continue
         if key == "key":
-            raise ValueError("scenario field key: the noise keys are drawn from the seed; "
+            raise InputError("scenario field key: the noise keys are drawn from the seed; "
                              "give 'seed' instead")
         if key not in FIELDS:
-            raise ValueError(f"scenario field {key!r} is unknown: known fields are "
+            raise InputError(f"scenario field {key!r} is unknown: known fields are "
                              f"{list(FIELDS)} (and {list(META_KEYS)})")
         parsed = _parse_spec(key, spec, _field_shape(key, n_links, n_dof))
         if parsed[0] == "const":
@@ -286,11 +287,11 @@ def sample_scenarios(config: Mapping | str, n: int, seed: int | None = None,
     n_dof = 3 if base is None else int(np.shape(base.q0_offset)[-1])
     cfg = load_scenario_config(config, n_links, n_dof)
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"number of scenarios n = {n!r}: must be an int >= 1")
+        raise InputError(f"number of scenarios n = {n!r}: must be an int >= 1")
     if seed is None:
         seed = int(cfg.get("seed", 0))
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r}: must be an int >= 0")
+        raise InputError(f"seed = {seed!r}: must be an int >= 0")
     values = _base_values(base, n_links, n_dof)
     out = {}
     for index, name in enumerate(FIELDS):

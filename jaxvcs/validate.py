@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.errors import InputError
 from jaxvcs.kinematics import inverse_kinematics, jacobian
 from jaxvcs.params import Config, Params
 from jaxvcs.reference import desired
@@ -31,10 +32,6 @@ from jaxvcs.robot import _check_link_inertia
 STABILITY_LIMIT = {"euler": 2.0, "heun": 2.0, "rk4": 2.785}
 MIN_SINGULAR_VALUE = 1e-2   # smallest singular value of J allowed on the path, m/rad
 PATH_SAMPLES = 61
-
-
-class InputError(ValueError):
-    """A simulation input breaks a rule (the message names field, value and rule)."""
 
 
 def _concrete(tree) -> bool:

@@ -36,6 +36,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxvcs.errors import InputError
 from jaxvcs.autodiff import value_and_jacfwd
 from jaxvcs.closed_loop import (_prepare, _scan_steps, _state_arrays, _state_sf, _step_sf,
                                 batched, checkpoint_segment, final_error, initial_state)
@@ -80,18 +81,18 @@ class ObjectiveSpec:
 
     def __post_init__(self):
         if self.risk not in RISKS:
-            raise ValueError(f"ObjectiveSpec.risk = {self.risk!r}: must be one of {RISKS}")
+            raise InputError(f"ObjectiveSpec.risk = {self.risk!r}: must be one of {RISKS}")
         if not 0.0 < self.cvar_level < 1.0:
-            raise ValueError(f"ObjectiveSpec.cvar_level = {self.cvar_level}: must be in (0, 1)")
+            raise InputError(f"ObjectiveSpec.cvar_level = {self.cvar_level}: must be in (0, 1)")
         for name in ("v_limit", "v_target", "sharpness", "cf_scale", "fail_cf_factor",
                      "err_bound"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"ObjectiveSpec.{name} = {v}: must be finite and > 0")
+                raise InputError(f"ObjectiveSpec.{name} = {v}: must be finite and > 0")
         if not (math.isfinite(self.penalty) and self.penalty >= 0):
-            raise ValueError(f"ObjectiveSpec.penalty = {self.penalty}: must be finite, >= 0")
+            raise InputError(f"ObjectiveSpec.penalty = {self.penalty}: must be finite, >= 0")
         if self.v_target > self.v_limit:
-            raise ValueError(f"ObjectiveSpec.v_target = {self.v_target} V is above v_limit "
+            raise InputError(f"ObjectiveSpec.v_target = {self.v_target} V is above v_limit "
                              f"= {self.v_limit} V")
 
     def replace(self, **changes) -> "ObjectiveSpec":
@@ -214,7 +215,7 @@ def make_value_and_grad(space: GainSpace, template: Params, config: Config,
     memory grows with the square root of the horizon.
     """
     if mode not in GRAD_MODES:
-        raise ValueError(f"gradient mode {mode!r}: must be one of {GRAD_MODES}")
+        raise InputError(f"gradient mode {mode!r}: must be one of {GRAD_MODES}")
     config = config.replace(record="summary")
 
     def fun(z, scenarios):

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.errors import InputError
 from jaxvcs.params import Gains
 
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = dict(
@@ -58,18 +59,18 @@ class GainSpace:
 
     def __post_init__(self):
         if not self.names:
-            raise ValueError("GainSpace.names: at least one gain must be tuned")
+            raise InputError("GainSpace.names: at least one gain must be tuned")
         if len(set(self.names)) != len(self.names):
-            raise ValueError(f"GainSpace.names = {self.names}: a gain is named twice")
+            raise InputError(f"GainSpace.names = {self.names}: a gain is named twice")
         unknown = [n for n in self.names if n not in Gains._fields]
         if unknown:
-            raise ValueError(f"GainSpace.names: unknown gains {unknown}; known are "
+            raise InputError(f"GainSpace.names: unknown gains {unknown}; known are "
                              f"{list(Gains._fields)}")
         if not (len(self.lower) == len(self.upper) == len(self.names)):
-            raise ValueError("GainSpace: names, lower and upper must have the same length")
+            raise InputError("GainSpace: names, lower and upper must have the same length")
         for n, lo, hi in zip(self.names, self.lower, self.upper):
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-                raise ValueError(f"GainSpace bounds of {n} = ({lo}, {hi}): need "
+                raise InputError(f"GainSpace bounds of {n} = ({lo}, {hi}): need "
                                  "0 < lower < upper < inf")
 
     @classmethod
@@ -81,11 +82,11 @@ class GainSpace:
         names = tuple(names)
         unknown = [n for n in names if n not in Gains._fields]
         if unknown:
-            raise ValueError(f"GainSpace: unknown gains {unknown}; known are "
+            raise InputError(f"GainSpace: unknown gains {unknown}; known are "
                              f"{list(Gains._fields)}")
         missing = [n for n in names if n not in b]
         if missing:
-            raise ValueError(f"GainSpace: no bounds for {missing}")
+            raise InputError(f"GainSpace: no bounds for {missing}")
         return cls(names=names, lower=tuple(float(b[n][0]) for n in names),
                    upper=tuple(float(b[n][1]) for n in names))
 
@@ -94,7 +95,7 @@ class GainSpace:
                        bounds=None) -> "GainSpace":
         """The default tuned gains of a controller (plus ``extra``, e.g. ("omega",))."""
         if controller not in DEFAULT_TUNED:
-            raise ValueError(f"controller {controller!r}: tuning is set up for "
+            raise InputError(f"controller {controller!r}: tuning is set up for "
                              f"{sorted(DEFAULT_TUNED)}")
         names = tuple(dict.fromkeys(DEFAULT_TUNED[controller] + tuple(extra)))
         return cls.create(names, bounds)
@@ -128,9 +129,9 @@ class GainSpace:
         values = np.asarray([float(np.asarray(getattr(gains, n))) for n in self.names])
         for n, v, lo, hi in zip(self.names, values, self.lower, self.upper):
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"gain {n} = {v}: must be finite and > 0")
+                raise InputError(f"gain {n} = {v}: must be finite and > 0")
             if not (lo <= v <= hi):
-                raise ValueError(f"gain {n} = {v:g}: outside its tuning box [{lo:g}, {hi:g}]")
+                raise InputError(f"gain {n} = {v:g}: outside its tuning box [{lo:g}, {hi:g}]")
         return np.log(values)
 
     def decode(self, z, base: Gains) -> Gains:

@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxvcs.errors import InputError
 from jaxvcs.io import atomic_write_json, jsonable
 from tuning.params import GainSpace
 
@@ -94,21 +95,21 @@ class TunerSettings:
         for name, low in ints.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise ValueError(f"TunerSettings.{name} = {v!r}: must be an int >= {low}")
+                raise InputError(f"TunerSettings.{name} = {v!r}: must be an int >= {low}")
         for name in ("learning_rate", "clip_norm", "v_limit"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"TunerSettings.{name} = {v}: must be finite and > 0")
+                raise InputError(f"TunerSettings.{name} = {v}: must be finite and > 0")
         if not 0 < self.lr_final <= 1:
-            raise ValueError(f"TunerSettings.lr_final = {self.lr_final}: must be in (0, 1]")
+            raise InputError(f"TunerSettings.lr_final = {self.lr_final}: must be in (0, 1]")
         for name in ("b1", "b2", "backoff"):
             v = getattr(self, name)
             if not 0 < v < 1:
-                raise ValueError(f"TunerSettings.{name} = {v}: must be in (0, 1)")
+                raise InputError(f"TunerSettings.{name} = {v}: must be in (0, 1)")
         if not (math.isfinite(self.min_delta) and self.min_delta >= 0):
-            raise ValueError(f"TunerSettings.min_delta = {self.min_delta}: must be >= 0")
+            raise InputError(f"TunerSettings.min_delta = {self.min_delta}: must be >= 0")
         if not (math.isfinite(self.init_jitter) and self.init_jitter >= 0):
-            raise ValueError(f"TunerSettings.init_jitter = {self.init_jitter}: must be >= 0")
+            raise InputError(f"TunerSettings.init_jitter = {self.init_jitter}: must be >= 0")
 
     def replace(self, **changes) -> "TunerSettings":
         return dataclasses.replace(self, **changes)
