@@ -5,8 +5,10 @@
                             and run(args), looked up only when ``tune`` is asked for)
 
 Bad options and bad config files end with exit code 2 and one line on stderr (no
-traceback); Ctrl-C ends with 130 after saying what was kept. ``python -m jaxvcs`` is the
-same command.
+traceback), so does a second run writing the same ``--out`` while one is running; an I/O
+fault ends with 1 and one line naming the file; Ctrl-C ends with 130 and SIGTERM with 143
+after saying what was kept (:mod:`jaxvcs.run_guard`). ``python -m jaxvcs`` is the same
+command.
 """
 
 from __future__ import annotations
@@ -190,38 +192,46 @@ def _first_positional(argv):
 def main(argv=None) -> int:
     """Entry point of the ``jaxvcs`` console script; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    from jaxvcs.signals import exit_code, signal_name, terminate_as_interrupt
     from jaxvcs.xla_flags import use_host_devices, use_multi_output_fusion
     use_multi_output_fusion(warn=False)   # ~2x throughput; a running JAX keeps its flags
     try:
-        command = _first_positional(argv)
-        if command == "tune":
-            tune, why = _load_tune()
-            if tune is None:
-                print(f"jaxvcs tune: not available ({why})", file=sys.stderr)
-                return EXIT_USAGE
-        parser, tune = build_parser(with_tune=command == "tune")
-        args = parser.parse_args(argv)
-        args._argv = list(argv)
-        if args.command is None:
-            print("jaxvcs: error: a subcommand is required (montecarlo, tune; see --help)",
-                  file=sys.stderr)
-            return EXIT_USAGE
-        if args.command == "tune":
-            return int(tune.run(args) or 0)
-        # one host device per core: the chunk is sharded, 2.5x on 2 cores (PERFORMANCE.md)
-        use_host_devices(args.host_devices, warn=False)
-        return run_montecarlo(args)
+        with terminate_as_interrupt():   # SIGTERM like Ctrl-C (jaxvcs.signals)
+            return _dispatch(argv, use_host_devices)
     except UsageError as e:
         print(str(e), file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("jaxvcs: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as e:
+        print(f"jaxvcs: interrupted ({signal_name(e)}) before anything was written",
+              file=sys.stderr)
+        return exit_code(e)
     except BrokenPipeError:   # e.g. `jaxvcs montecarlo ... | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_FAILURE
     except SystemExit as e:   # --help / --version
         return e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_USAGE)
+
+
+def _dispatch(argv, use_host_devices) -> int:
+    """Parse argv and run the subcommand (main() maps the exceptions to exit codes)."""
+    command = _first_positional(argv)
+    if command == "tune":
+        tune, why = _load_tune()
+        if tune is None:
+            print(f"jaxvcs tune: not available ({why})", file=sys.stderr)
+            return EXIT_USAGE
+    parser, tune = build_parser(with_tune=command == "tune")
+    args = parser.parse_args(argv)
+    args._argv = list(argv)
+    if args.command is None:
+        print("jaxvcs: error: a subcommand is required (montecarlo, tune; see --help)",
+              file=sys.stderr)
+        return EXIT_USAGE
+    if args.command == "tune":
+        return int(tune.run(args) or 0)
+    # one host device per core: the chunk is sharded, 2.5x on 2 cores (PERFORMANCE.md)
+    use_host_devices(args.host_devices, warn=False)
+    return run_montecarlo(args)
 
 
 # ----------------------------------------------------------------------------- montecarlo
@@ -369,6 +379,36 @@ def run_montecarlo(args) -> int:
     except ValueError as e:
         raise UsageError(f"jaxvcs montecarlo: error: {e}") from None
 
+    import jax
+
+    from jaxvcs.run_guard import RunRefused, guarded_run, interrupted_code, kept_line
+    from jaxvcs.stability import describe_unstable
+
+    prog = "jaxvcs montecarlo"
+    lead = jax.process_index() == 0
+    stem = args.out[:-5]
+    resumes = {name: f"{stem}.{name}.resume.json" if args.resume else None
+               for name in setup["controllers"]}
+    if lead:   # what can be known before running: scenarios past the stability limit
+        for name in setup["controllers"]:
+            run = setup["runs"][name]
+            line = describe_unstable(run["template"].motors, setup["scenarios"], run["config"])
+            if line:
+                print(f"{prog}: warning: [{name}] {line}", file=sys.stderr, flush=True)
+    try:
+        with guarded_run(prog, args.out, [setup["figure"], *resumes.values()],
+                         ["jaxvcs"] + list(getattr(args, "_argv", [])), lead=lead):
+            try:
+                return _run_montecarlo(args, setup, resumes, t_start, lead)
+            except KeyboardInterrupt as e:
+                print(kept_line(prog, e, list(resumes.values())), file=sys.stderr)
+                return interrupted_code(e)
+    except RunRefused as e:
+        print(str(e), file=sys.stderr)
+        return e.code
+
+
+def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     import dataclasses
 
     import jax
@@ -376,30 +416,26 @@ def run_montecarlo(args) -> int:
 
     import jaxvcs
     from jaxvcs import montecarlo as mc
+    from jaxvcs.run_guard import earlier_run, write_outputs
     from jaxvcs.scenarios import take, to_columns
 
-    lead = jax.process_index() == 0
     scenarios = setup["scenarios"]
-    stem = args.out[:-5]
     results, checks = {}, {}
     for name in setup["controllers"]:
         run = setup["runs"][name]
-        resume = f"{stem}.{name}.resume.json" if args.resume else None
+        resume = resumes[name]
         try:
             res = mc.run_batch(run["template"], scenarios, run["config"], args.chunk,
                                criteria=setup["criteria"], resume_path=resume,
                                max_chunks=args.max_chunks,
                                progress=_progress_printer(name, args.quiet or not lead))
         except mc.ResumeMismatch as e:
-            raise UsageError(f"jaxvcs montecarlo: error: {e} (--no-resume)") from None
-        except KeyboardInterrupt:
-            where = f" in {resume}" if resume else " (no resume file: --no-resume)"
-            print(f"jaxvcs montecarlo: interrupted; finished chunks are kept{where}; run the "
-                  "same command to continue", file=sys.stderr)
-            return EXIT_INTERRUPTED
+            raise UsageError(f"jaxvcs montecarlo: error: {e}") from None
         if not res.complete:
             t = res.timing
             kept = f" kept in {resume}" if resume else " (not kept: --no-resume)"
+            if t["unsaved_chunks"]:
+                kept += f" ({t['unsaved_chunks']} of them could not be written and are lost)"
             print(f"jaxvcs montecarlo: [{name}] stopped by --max-chunks {args.max_chunks} "
                   f"with {t['chunks_done']}/{t['n_chunks']} chunks done{kept}; run again to "
                   "continue", file=sys.stderr)
@@ -448,22 +484,29 @@ def run_montecarlo(args) -> int:
                                      for i in range(len(r.failed))])
             for name, r in results.items()},
         precision_check=checks or None)
-    try:
-        mc.atomic_write_text(args.out, json.dumps(mc.to_jsonable(body), allow_nan=False,
-                                                  indent=1))
-        if setup["figure"]:
-            draw_figure(setup["figure"], {k: r.metrics for k, r in results.items()},
-                        {k: r.failed for k, r in results.items()}, header.split(";")[0])
-    except OSError as e:
-        print(f"jaxvcs montecarlo: error: cannot write results: {e}", file=sys.stderr)
+    replaced = earlier_run(args.out)
+    # figure first, results file last: the JSON is the record, and a stop between the
+    # two leaves the earlier JSON (or none) beside the new figure, never the reverse
+    writes = []
+    if setup["figure"]:
+        writes.append((setup["figure"], lambda: draw_figure(
+            setup["figure"], {k: r.metrics for k, r in results.items()},
+            {k: r.failed for k, r in results.items()}, header.split(";")[0])))
+    writes.append((args.out, lambda: mc.atomic_write_text(
+        args.out, json.dumps(mc.to_jsonable(body), allow_nan=False, indent=1))))
+    kept = [p for p in resumes.values() if p and os.path.exists(p)]
+    error = write_outputs("jaxvcs montecarlo", writes,
+                          kept_hint=(f"finished chunks are kept in {', '.join(kept)}; fix "
+                                     "that and run the same command to write the results"
+                                     if kept else "the results are not kept (--no-resume)"))
+    if error:
+        print(error, file=sys.stderr)
         return EXIT_FAILURE
-    if args.resume:
-        for name in results:
-            path = f"{stem}.{name}.resume.json"
-            if os.path.exists(path):
-                os.unlink(path)
+    for path in kept:
+        os.unlink(path)
     _print_summary(header, summaries, results, checks, wall)
-    print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else ""))
+    print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else "")
+          + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
     return EXIT_OK
 
 

@@ -20,10 +20,16 @@ def file_mode() -> int:
 
 def atomic_write_text(path: str, text: str) -> None:
     """Write text through a temp file in the same folder, fsync and os.replace: a stopped
-    run never leaves a truncated file behind."""
+    run never leaves a truncated file behind (a killed one can leave ``PATH.*.tmp``,
+    swept by the next run, :func:`jaxvcs.output_lock.sweep_temp_files`). An OSError
+    names ``path``."""
     folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=os.path.basename(path) + ".", suffix=".tmp",
+                                   dir=folder)
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, path) from None
     try:
         os.chmod(tmp, file_mode())
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -31,9 +37,11 @@ def atomic_write_text(path: str, text: str) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(e, OSError):   # name the file the caller asked for, not the temp
+            raise OSError(e.errno, e.strerror, path) from None
         raise
 
 
@@ -70,14 +78,20 @@ def provenance(**extra) -> dict:
 def atomic_save_figure(fig, path: str, **savefig_kwargs) -> None:
     """fig.savefig through a temp file and os.replace (format from the path's suffix)."""
     folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=os.path.basename(path) + ".", suffix=".tmp",
+                                   dir=folder)
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, path) from None
     os.close(fd)
     try:
         os.chmod(tmp, file_mode())
         fig.savefig(tmp, format=os.path.splitext(path)[1].lstrip(".") or "png", **savefig_kwargs)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(e, OSError):
+            raise OSError(e.errno, e.strerror, path) from None
         raise

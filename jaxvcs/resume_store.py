@@ -43,6 +43,14 @@ def _checksum(fingerprint: str, body: dict) -> str:
     return hashlib.sha256((fingerprint + "\n" + text).encode()).hexdigest()
 
 
+def _complete_json(line: bytes) -> bool:
+    try:
+        json.loads(line.decode("utf-8"))
+        return True
+    except (UnicodeDecodeError, ValueError):
+        return False
+
+
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
@@ -62,6 +70,7 @@ class ResumeLog:
         self.cf_name, self.frozen_name = cf_name, frozen_name
         self.dropped_tail = False   # load() dropped a line cut short by a stopped write
         self._size = None           # bytes of verified content (None: file absent)
+        self._newline = False       # the verified content lacks its final newline
 
     # ------------------------------------------------------------------ reading
 
@@ -86,6 +95,9 @@ class ResumeLog:
             self._refuse(f"cannot be read ({e.strerror})")
         lines = raw.split(b"\n")
         tail = lines.pop()            # b"" when the file ends with a newline
+        if tail and _complete_json(tail):
+            lines.append(tail)        # a whole record without its newline: verified too
+            tail = b""
         self.dropped_tail = bool(tail)
         if not lines:
             # nothing complete: a header cut short, or an empty file
@@ -110,6 +122,8 @@ class ResumeLog:
                 self._refuse(f"line {k}: chunk {i} appears twice")
             done[i] = chunk
         self._size = len(raw) - len(tail)
+        # a last record without its newline gets one before the next record
+        self._newline = raw[self._size - 1:self._size] not in (b"\n", b"")
         return done
 
     def _parse(self, line: bytes, where: str):
@@ -173,7 +187,8 @@ class ResumeLog:
         if self._size is None or not os.path.exists(self.path):
             self._size = 0
         text = (json.dumps(self.header(), separators=(",", ":")) + "\n" + line
-                if self._size == 0 else line).encode("utf-8")
+                if self._size == 0 else ("\n" if self._newline else "") + line)
+        text = text.encode("utf-8")
         before = self._size
         try:
             with open(self.path, "r+b" if before else "wb") as f:
@@ -186,6 +201,7 @@ class ResumeLog:
             self._cut_back(before)
             raise OSError(e.errno, e.strerror, self.path) from None
         self._size = before + len(text)
+        self._newline = False
 
     def _cut_back(self, size: int) -> None:
         try:
@@ -203,4 +219,17 @@ class ResumeLog:
             pass
 
 
-__all__ = ["FORMAT", "ResumeLog", "ResumeMismatch"]
+
+
+def count_records(path: str) -> int:
+    """Complete chunk lines in a resume file (unverified; 0 if there is none): what an
+    interrupted run can say it kept."""
+    try:
+        with open(path, "rb") as f:
+            lines = f.read().split(b"\n")
+    except OSError:
+        return 0
+    return max(0, len(lines) - 2)   # the header, and the (empty or cut-short) tail
+
+
+__all__ = ["FORMAT", "ResumeLog", "ResumeMismatch", "count_records"]

@@ -26,10 +26,9 @@ from jaxvcs.errors import InputError
 from jaxvcs.kinematics import inverse_kinematics, jacobian
 from jaxvcs.params import Config, Params
 from jaxvcs.reference import desired
+from jaxvcs.stability import STABILITY_LIMIT
 from jaxvcs.robot import _check_link_inertia
 
-# Real-axis stability limits |lambda dt| of the explicit schemes (lambda = -R/L).
-STABILITY_LIMIT = {"euler": 2.0, "heun": 2.0, "rk4": 2.785}
 MIN_SINGULAR_VALUE = 1e-2   # smallest singular value of J allowed on the path, m/rad
 PATH_SAMPLES = 61
 

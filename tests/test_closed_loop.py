@@ -140,7 +140,9 @@ def test_non_finite_state_is_frozen_and_flagged():
     bad = with_gains(p, k1=np.nan)
     res = jaxvcs.rollout(bad, cfg)
     assert float(res.stats.failed) == 1.0
-    assert np.isfinite(float(res.cf))
+    # the frozen partial Cf (0.0 here: it froze at the first step) is not returned as a
+    # result that looks like perfect tracking: Cf is NaN, the flag says why
+    assert np.isnan(float(res.cf)) and float(res.final_state.cf) == 0.0
     assert float(res.stats.fail_time) >= 0.0
     assert np.all(np.isfinite(np.asarray(res.final_state.q)))
 

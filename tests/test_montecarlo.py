@@ -60,7 +60,7 @@ def single_metric(r, name):
     return dict(cf=r.cf, v_cmd_peak=st_.v_cmd_peak, v_peak=st_.v_peak,
                 saturated_fraction=st_.saturated_steps / CFG.n_steps,
                 final_error=r.final_error, err_peak=st_.err_peak, det_min=st_.det_min,
-                fail_time=st_.fail_time, non_finite=st_.failed)[name]
+                fail_time=st_.fail_time, frozen=st_.failed)[name]
 
 
 def test_vmapped_batch_equals_loop_of_single_rollouts(batch, singles):
@@ -68,23 +68,24 @@ def test_vmapped_batch_equals_loop_of_single_rollouts(batch, singles):
     ok = np.arange(6) != DIVERGING
     for name in mc.METRICS:
         want = np.array([float(single_metric(r, name)) for r in singles])
-        np.testing.assert_allclose(batch.metrics[name][ok], want[ok], rtol=1e-10, atol=1e-14,
-                                   err_msg=name)
-    # The diverging one grows x1000 per step until it overflows: where exactly it stops
-    # (and the frozen values) depends on rounding, but both runs flag it.
-    assert singles[DIVERGING].stats.failed == 1 and batch.metrics["non_finite"][DIVERGING] == 1
+        np.testing.assert_allclose(batch.metrics[name], want, rtol=1e-10, atol=1e-14,
+                                   err_msg=name)   # the diverged one too: same freeze
+    # The diverging one grows x1000 per step: both runs freeze it at the current bound
+    # (code 2), before it overflows, with Cf = NaN.
+    assert singles[DIVERGING].stats.failed == 2 and batch.metrics["frozen"][DIVERGING] == 2
+    assert np.isnan(batch.metrics["cf"][DIVERGING]) and np.isnan(singles[DIVERGING].cf)
 
 
 def test_diverging_scenario_is_flagged_and_excluded(batch):
     assert batch.failed.tolist() == [i == DIVERGING for i in range(6)]
-    assert batch.reasons["non_finite"][DIVERGING]
-    assert 0 < batch.metrics["fail_time"][DIVERGING] < CFG.horizon
+    assert batch.reasons["diverged"][DIVERGING] and not batch.reasons["non_finite"].any()
+    assert 0 <= batch.metrics["fail_time"][DIVERGING] < CFG.horizon   # its first step
     ok = ~batch.failed
     assert np.all(np.isfinite(batch.metrics["cf"][ok]))
     s = batch.summary
     assert (s["n"], s["n_ok"], s["n_failed"]) == (6, 5, 1)
     assert s["failure_rate"] == pytest.approx(1 / 6)
-    assert s["failures"]["non_finite"] == 1
+    assert s["failures"]["diverged"] == 1 and s["failures"]["non_finite"] == 0
     cf = batch.metrics["cf"][ok]
     assert s["cf"]["mean"] == pytest.approx(np.mean(cf), rel=1e-12)
     assert s["cf"]["std"] == pytest.approx(np.std(cf, ddof=1), rel=1e-12)
@@ -131,8 +132,9 @@ def test_interrupted_run_resumes_to_the_same_result(batch, tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         mc.run_batch(TEMPLATE, SCENARIOS, CFG, CHUNK, resume_path=path, progress=stop)
-    saved = json.load(open(path))
-    assert list(saved["chunks"]) == ["0"]
+    with open(path) as f:
+        lines = [json.loads(line) for line in f]
+    assert lines[0]["format"] == mc.RESUME_FORMAT and [r["chunk"] for r in lines[1:]] == [0]
     assert [p.name for p in tmp_path.iterdir()] == ["run.resume.json"]   # no temp left over
     part = mc.run_batch(TEMPLATE, SCENARIOS, CFG, CHUNK, resume_path=path, max_chunks=0)
     assert not part.complete and part.summary is None and len(part.metrics["cf"]) == 4
@@ -162,23 +164,24 @@ def test_gain_grid(batch):
 
 
 def test_failure_reasons_and_statistics_never_nan():
-    m = {k: np.zeros(4) for k in mc.METRICS}
-    m["cf"] = np.array([0.01, 0.02, np.nan, 0.04])
-    m["non_finite"] = np.array([0, 0, 1, 0.0])
-    m["det_min"] = np.array([0.6, 1e-4, 0.6, 0.6])
-    m["err_peak"] = np.array([0.1, 0.1, 0.1, 3.0])
+    m = {k: np.zeros(5) for k in mc.METRICS}
+    m["cf"] = np.array([0.01, 0.02, np.nan, 0.04, np.nan])
+    m["frozen"] = np.array([0, 0, 1, 0.0, 2])
+    m["det_min"] = np.array([0.6, 1e-4, 0.6, 0.6, 0.6])
+    m["err_peak"] = np.array([0.1, 0.1, 0.1, 3.0, 0.1])
     failed, reasons = mc.failure_reasons(m, mc.FailureCriteria(det_threshold=1e-2,
                                                                err_bound=0.5))
-    assert failed.tolist() == [False, True, True, True]
+    assert failed.tolist() == [False, True, True, True, True]
     assert [reasons[r].tolist() for r in mc.REASONS] == [
-        [False, False, True, False], [False, True, False, False], [False, False, False, True]]
+        [False, False, True, False, False], [False, False, False, False, True],
+        [False, True, False, False, False], [False, False, False, True, False]]
     s = mc.summarize(m, failed, reasons)
     assert s["n_ok"] == 1 and s["cf"]["mean"] == 0.01 and s["cf"]["std"] == 0.0
-    none = mc.summarize(m, np.ones(4, bool), reasons)
+    none = mc.summarize(m, np.ones(5, bool), reasons)
     assert none["cf"]["mean"] is None and none["failure_rate"] == 1.0
     json.dumps(mc.to_jsonable(none), allow_nan=False)
     assert mc.cvar(np.arange(1, 101.0)) == pytest.approx(np.mean(np.arange(96, 101.0)))
-    with pytest.raises(ValueError, match="err_bound"):
+    with pytest.raises(jaxvcs.InputError, match="err_bound"):
         mc.FailureCriteria(err_bound=0.0)
 
 

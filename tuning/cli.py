@@ -177,15 +177,27 @@ def run(args) -> int:
         setup = _check_args(args)
     except ValueError as e:
         raise _usage(e) from None
+    from jaxvcs.run_guard import RunRefused, guarded_run, interrupted_code, kept_line
+    prog = "jaxvcs tune"
+    ckpt = args.out[:-5] + ".ckpt.json"
     try:
-        return _run(args, setup, t_start)
-    except KeyboardInterrupt:
-        ckpt = args.out[:-5] + ".ckpt.json"
-        kept = f"the tuner's state is kept in {ckpt}; run the same command to continue" \
-            if args.resume else "nothing kept (--no-resume)"
-        print(f"jaxvcs tune: interrupted; {kept}", file=sys.stderr)
-        from jaxvcs.cli import EXIT_INTERRUPTED
-        return EXIT_INTERRUPTED
+        with guarded_run(prog, args.out, [setup["figure"], ckpt],
+                         ["jaxvcs"] + list(getattr(args, "_argv", []))):
+            try:
+                return _run(args, setup, t_start)
+            except KeyboardInterrupt as e:
+                print(kept_line(prog, e, [ckpt if args.resume else None],
+                                what="the tuner's state"), file=sys.stderr)
+                return interrupted_code(e)
+            except OSError as e:   # a checkpoint or partial-results write
+                kept = f"; the last checkpoint is kept in {ckpt}" \
+                    if args.resume and os.path.exists(ckpt) else ""
+                print(f"{prog}: error: cannot write {e.filename!r}: {e.strerror}{kept}",
+                      file=sys.stderr)
+                return 1
+    except RunRefused as e:
+        print(str(e), file=sys.stderr)
+        return e.code
 
 
 def _log(args, text):
@@ -326,14 +338,18 @@ def _run(args, setup, t_start) -> int:
                             cf=v["metrics"]["cf"], v_cmd_peak=v["metrics"]["v_cmd_peak"],
                             failed=v["failed"]) for k, v in val.items()},
                 verdict=ver, verdict_baseline=ver_base if base_res else None, wall_s=wall)
+    # figure first, results file last (the JSON is the record of the run)
     try:
-        atomic_write_json(args.out, body)
         if setup["figure"]:
             from tuning.figure import convergence_figure
             convergence_figure(setup["figure"], res.history, base_res, space,
                                spec.v_limit, args.train, val)
+        atomic_write_json(args.out, body)
     except OSError as e:
-        print(f"jaxvcs tune: error: cannot write results: {e}", file=sys.stderr)
+        kept = f"; the tuner's state is kept in {ckpt}" if ckpt and os.path.exists(ckpt) \
+            else ""
+        print(f"jaxvcs tune: error: cannot write {e.filename!r}: {e.strerror}{kept}",
+              file=sys.stderr)
         return 1
     if ckpt and os.path.exists(ckpt):
         os.unlink(ckpt)

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
-
 import numpy as np
+
+from jaxvcs.io import atomic_save_figure
 
 
 def _num(v):
@@ -67,15 +66,4 @@ def convergence_figure(path: str, history: list, baseline: dict | None, space,
     ax_g.set_ylabel("gain / initial gain")
     ax_g.legend(fontsize=7)
     fig.suptitle("jaxvcs tune: convergence", fontsize=10)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format=os.path.splitext(path)[1].lstrip(".") or "png", dpi=110)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_save_figure(fig, path, dpi=110)   # PATH.*.tmp: swept by the next run

@@ -190,9 +190,14 @@ def _is_feasible(aux: dict, v_limit: float) -> bool:
     return int(np.asarray(aux.get("n_failed", 0))) == 0 and c <= v_limit
 
 
+def _checksum(body: dict) -> str:
+    text = json.dumps(jsonable(body), sort_keys=True, allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _save(path, fp, state: dict) -> None:
     body = dict(format=CHECKPOINT_FORMAT, fingerprint=fp, **state)
-    atomic_write_json(path, body)
+    atomic_write_json(path, dict(body, sha256=_checksum(body)))
 
 
 def _load(path: str, fp: str) -> dict | None:
@@ -204,10 +209,18 @@ def _load(path: str, fp: str) -> dict | None:
     except (OSError, json.JSONDecodeError) as e:
         raise CheckpointMismatch(f"checkpoint {path!r} cannot be read ({e}); delete it to "
                                  "start afresh") from None
-    if data.get("format") != CHECKPOINT_FORMAT or data.get("fingerprint") != fp:
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointMismatch(f"checkpoint {path!r} is not a jaxvcs tuner checkpoint; "
+                                 "delete it or rerun with --no-resume")
+    if data.get("fingerprint") != fp:
         raise CheckpointMismatch(f"checkpoint {path!r} was written by a run with other "
                                  "inputs (controller, gains, bounds, objective, scenarios, "
                                  "settings or dtype); delete it or use another --out")
+    body = {k: v for k, v in data.items() if k != "sha256"}
+    if data.get("sha256") != _checksum(body):
+        raise CheckpointMismatch(f"checkpoint {path!r} does not match its checksum (edited "
+                                 "or damaged); nothing from it is used: delete it or rerun "
+                                 "with --no-resume")
     return data
 
 
@@ -267,10 +280,15 @@ def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
     loaded = _load(checkpoint_path, fp) if checkpoint_path else None
     resumed_from = 0
     if loaded is not None:
-        z = jnp.asarray(np.asarray(loaded["z"], float), dtype)
-        opt_state = _tree_from_lists(opt_state, loaded["opt_state"])
-        for k in st:
-            st[k] = loaded[k]
+        try:
+            z = jnp.asarray(np.asarray(loaded["z"], float).reshape(np.shape(z)), dtype)
+            opt_state = _tree_from_lists(opt_state, loaded["opt_state"])
+            for k in st:
+                st[k] = loaded[k]
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointMismatch(f"checkpoint {checkpoint_path!r} is damaged "
+                                     f"({type(e).__name__}: {e}); nothing from it is used: "
+                                     "delete it or rerun with --no-resume") from None
         resumed_from = st["iteration"]
 
     def result(status) -> TuneResult:

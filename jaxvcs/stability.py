@@ -1,0 +1,53 @@
+"""Which scenarios put the integration step past the scheme's stability limit, known
+before anything runs.
+
+The electrical mode of a motor decays at rate R/L; an explicit scheme is stable for it
+only while dt < limit * L / R, with the real-axis limit of the scheme
+(:data:`STABILITY_LIMIT`). A scenario's true motor has R * r_scale and L * l_scale, so
+the scenarios past the limit follow from the sampled scales alone. (For the
+conventional controller, whose bound feeds dIa/dt back into v, the loop's electrical
+mode is faster still: the rule is necessary, not sufficient.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Real-axis stability limits |lambda dt| of the explicit schemes (lambda = -R/L).
+STABILITY_LIMIT = {"euler": 2.0, "heun": 2.0, "rk4": 2.785}
+
+
+def step_limits(motors, scenarios) -> np.ndarray:
+    """The largest stable step of each scenario's electrical mode, per unit of the
+    scheme's limit (s): min_i L_i l_scale / max_i R_i r_scale, shape (n,)."""
+    L = np.min(np.asarray(motors.L, float))
+    R = np.max(np.asarray(motors.R, float))
+    return L * np.asarray(scenarios.l_scale, float) / (R * np.asarray(scenarios.r_scale, float))
+
+
+def unstable_scenarios(motors, scenarios, config) -> np.ndarray:
+    """Bool mask (n,): scenarios whose electrical mode makes config.dt unstable."""
+    limit = STABILITY_LIMIT[config.integrator] * step_limits(motors, scenarios)
+    return np.asarray(config.dt, float) >= limit
+
+
+def describe_unstable(motors, scenarios, config) -> str | None:
+    """One line on the scenarios past the limit (count, fields, the bound), or None."""
+    bad = unstable_scenarios(motors, scenarios, config)
+    if not bad.any():
+        return None
+    L = np.min(np.asarray(motors.L, float))
+    R = np.max(np.asarray(motors.R, float))
+    ratio = config.dt * R / (STABILITY_LIMIT[config.integrator] * L)
+    l_bad = np.asarray(scenarios.l_scale, float)[bad]
+    r_bad = np.asarray(scenarios.r_scale, float)[bad]
+    dt_all = STABILITY_LIMIT[config.integrator] * float(step_limits(motors, scenarios).min())
+    return (f"{int(bad.sum())} of {bad.size} scenarios put dt = {config.dt:g} s past the "
+            f"{config.integrator} stability limit {STABILITY_LIMIT[config.integrator]} L/R "
+            f"of their motors (fields l_scale / r_scale: their ratio is below "
+            f"{ratio:.4g}; l_scale {l_bad.min():.3g}..{l_bad.max():.3g}, r_scale "
+            f"{r_bad.min():.3g}..{r_bad.max():.3g}): they will diverge and be counted as "
+            f"failed; --dt below {dt_all:.3g} s would run them all")
+
+
+__all__ = ["STABILITY_LIMIT", "describe_unstable", "step_limits", "unstable_scenarios"]
