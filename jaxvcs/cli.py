@@ -396,7 +396,9 @@ def run_montecarlo(args) -> int:
             if line:
                 print(f"{prog}: warning: [{name}] {line}", file=sys.stderr, flush=True)
     try:
-        with guarded_run(prog, args.out, [setup["figure"], *resumes.values()],
+        companions = [setup["figure"]] + [f"{stem}.{name}.resume.json"
+                                          for name in setup["controllers"]]
+        with guarded_run(prog, args.out, companions,
                          ["jaxvcs"] + list(getattr(args, "_argv", [])), lead=lead):
             try:
                 return _run_montecarlo(args, setup, resumes, t_start, lead)

@@ -160,8 +160,8 @@ class Config:
         object.__setattr__(self, "noise", bool(self.noise))
         steps = self.horizon / self.dt
         if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
-            raise InputError(f"Config.horizon / dt = {steps}: must be a whole number >= 1 of "
-                             "steps")
+            raise InputError(f"Config.horizon / dt = {steps}: must be a whole number of "
+                             "steps, at least 1")
 
     @property
     def n_steps(self) -> int:

@@ -22,8 +22,11 @@ N, BAD, DUP = 100, 37, 0   # 1 % failing: scenario BAD has L 20x too small
 NAMES = ("gamma", "k1", "lam")
 
 
+TEMPLATE = jaxvcs.paper_params(CFG)
+
+
 def template():
-    return jaxvcs.paper_params(CFG)
+    return TEMPLATE
 
 
 def batches():

@@ -358,3 +358,32 @@ def test_scenarios_past_the_stability_limit_are_reported_up_front(capsys, tmp_pa
     assert np.all(failed[unstable])
     reasons = res["controllers"]["legendre"]["fail_reasons"]
     assert all("diverged" in reasons[i] for i in np.flatnonzero(unstable))
+
+
+# ----------------------------------------------------------------------------- tune
+
+def test_an_edited_or_misshapen_tuner_checkpoint_is_refused(tmp_path):
+    from tuning.params import GainSpace
+    from tuning.tuner import CheckpointMismatch, TunerSettings, tune
+    space = GainSpace.for_controller("legendre")
+    z0 = space.encode(jaxvcs.paper_gains())
+    target = np.asarray(z0) + 0.3
+    f = lambda z, it: (np.sum((np.asarray(z) - target) ** 2), 2 * (np.asarray(z) - target),
+                       dict(constraint=1.0, n_failed=0))
+    s = TunerSettings(steps=3, checkpoint_every=1)
+    ckpt = str(tmp_path / "t.ckpt.json")
+    tune(f, z0, space, s, checkpoint_path=ckpt, max_iterations=2)
+    good = load(ckpt)
+    edits = {"edited z": lambda d: d["z"].__setitem__(0, d["z"][0] + 1e-3),
+             "list": lambda d: [], "null": lambda d: None,
+             "no opt_state": lambda d: d.pop("opt_state")}
+    for name, edit in edits.items():
+        data = json.loads(json.dumps(good))
+        data = edit(data) if name in ("list", "null") else (edit(data), data)[1]
+        with open(ckpt, "w") as fh:
+            json.dump(data, fh)
+        with pytest.raises(CheckpointMismatch, match="delete it|not a jaxvcs"):
+            tune(f, z0, space, s, checkpoint_path=ckpt)
+    with open(ckpt, "w") as fh:
+        json.dump(good, fh)
+    assert tune(f, z0, space, s, checkpoint_path=ckpt).resumed_from == 2
