@@ -2,16 +2,17 @@
 
     python -m experiments.faults [--seed 0] [--kills 4] [--n 48]
 
-Runs a tiny study (n scenarios, chunk 4, Euler, 0.3 s, float64) in fresh processes and
+Runs a tiny study (400 scenarios in chunks of 4, Euler, 0.3 s, float64) in fresh processes and
 hurts it: kill -9 at random points, SIGINT and SIGTERM mid-run, corrupted resume files,
 two runs writing the same output at once, a tune run on an output in use, stale temp
-files, the output folder removed, made read-only (a tmpfs remounted ro) and filled (a
-small tmpfs). After each fault the same command is run again; a fault is *survived with
+files, the output folder removed, made read-only (file modes, the run started without
+root's override) and filled (a small tmpfs). After each fault the same command is run again; a fault is *survived with
 nothing lost* when the process ended with the promised code and one line (no
 traceback), every chunk it had finished was reused, and the final results equal an
 undisturbed run's bit for bit. Prints one line per fault and the totals.
 
-The tmpfs faults need root (mount); without it they are reported as not tried. The
+The full disk needs root (mount), the read-only folder setpriv; without them they are
+reported as not tried. The
 processes share a JAX compilation cache in a temp folder, so only the first compiles.
 """
 
@@ -118,28 +119,39 @@ def resume_of(out):
 # ----------------------------------------------------------------------------- faults
 
 def kill_at_random(h, ref, rng, k, duration):
+    """kill -9 at a random time (even kills: anywhere in the run, startup included) or
+    at a random point of the chunk loop (odd kills: after a random number of chunks,
+    plus a random fraction of a chunk)."""
     out = fresh(h, f"kill{k}")
-    delay = rng.uniform(0.0, duration)
     p = h.start(h.argv(out, quiet=True))
-    time.sleep(delay)
+    if k % 2 == 0:
+        delay = rng.uniform(0.0, duration)
+        time.sleep(delay)
+        where = f"{delay:.2f} s after start"
+    else:
+        n_chunks = h.n // 4
+        after = rng.randrange(1, n_chunks)
+        wait_for(lambda: count_records(resume_of(out)) >= after, p)
+        time.sleep(rng.uniform(0.0, 0.03))
+        where = f"chunk {after}+ of {n_chunks}"
     p.send_signal(signal.SIGKILL)
     p.communicate()
     kept = count_records(resume_of(out))
     ok, detail = finish_and_compare(h, out, ref, kept)
-    h.record(f"kill -9 after {delay:.2f} s", ok, f"{kept} chunk(s) on disk; {detail}")
+    h.record(f"kill -9 at {where}", ok, f"{kept} chunk(s) on disk; {detail}")
 
 
 def interrupt(h, ref, sig, code_expected):
     out = fresh(h, f"sig{int(sig)}")
     p = h.start(h.argv(out, quiet=True))
-    wait_for(lambda: count_records(resume_of(out)) >= 2, p)
+    wait_for(lambda: count_records(resume_of(out)) >= 1, p)
     p.send_signal(sig)
     _, err = p.communicate()
     kept = count_records(resume_of(out))
     line = last_line(err)
     promised = (p.returncode == code_expected and clean_error(err)
                 and f"interrupted ({sig.name})" in line
-                and (f"chunk(s) in {resume_of(out)}" in line or p.returncode == 0))
+                and f"chunk(s) in {resume_of(out)}" in line)
     ok, detail = finish_and_compare(h, out, ref, kept)
     h.record(f"{sig.name} mid-run", ok and promised,
              f"rc {p.returncode}, '{line[:90]}'; {detail}")
@@ -188,7 +200,7 @@ CORRUPTIONS = {
     "one Cf NaN": rec_edit(lambda r: r[1]["metrics"]["cf"].__setitem__(1, float("nan"))),
     "chunk cut to 2 of 4": rec_edit(lambda r: r[1].__setitem__(
         "metrics", {k: v[:2] for k, v in r[1]["metrics"].items()})),
-    "extra chunk 99": rec_edit(lambda r: r.append(dict(r[1], chunk=99))),
+    "extra chunk 9999": rec_edit(lambda r: r.append(dict(r[1], chunk=9999))),
     "chunk -1": rec_edit(lambda r: r.append(dict(r[1], chunk=-1))),
     "string Cf": rec_edit(lambda r: r[1]["metrics"]["cf"].__setitem__(0, "0.1")),
     "metric missing": rec_edit(lambda r: r[1]["metrics"].pop("v_peak")),
@@ -218,13 +230,14 @@ def concurrent(h, ref):
 
 def tune_on_busy_output(h):
     out = fresh(h, "tune-busy")
-    mc_run = h.start(h.argv(out, quiet=True))
+    mc_run = h.start(h.argv(out, "--n", "200000", "--no-resume", quiet=True))   # long
     wait_for(lambda: os.path.exists(out + ".lock"), mc_run)
     code, _, err = h.run(["tune", "--steps", "1", "--train", "2", "--holdout", "2",
                           "--horizon", "0.05", "--out", out, "--quiet"])
-    mc_run.communicate()
+    mc_run.send_signal(signal.SIGTERM)
+    _, mc_err = mc_run.communicate()
     ok = code == 2 and "another run (pid" in err and clean_error(err) \
-        and mc_run.returncode == 0
+        and mc_run.returncode == 143 and clean_error(mc_err)
     h.record("jaxvcs tune on an output a montecarlo run holds", ok,
              f"rc {code}, '{last_line(err)[:100]}'")
 
@@ -265,33 +278,44 @@ def umount(path):
     subprocess.run(["umount", path], capture_output=True)
 
 
+NO_ROOT_OVERRIDE = ["setpriv", "--inh-caps=-dac_override,-dac_read_search",
+                    "--bounding-set=-dac_override,-dac_read_search"]
+
+
 def read_only(h, ref):
-    mnt = os.path.join(h.work, "ro-mnt")
-    if not mount_tmpfs(mnt, "4m"):
-        h.rows.append(("read-only folder", None, "not tried (mount needs root)"))
-        print("not tried  read-only folder (mount needs root)")
+    """The folder and the resume file made read-only mid-run. Root ignores file modes,
+    so the run is started without the capability that lets it (setpriv)."""
+    if shutil.which("setpriv") is None:
+        h.rows.append(("read-only folder", None, "not tried (needs setpriv)"))
+        print("not tried  read-only folder (needs setpriv)")
         return
+    out = fresh(h, "read-only")
+    folder = os.path.dirname(out)
+    p = subprocess.Popen(NO_ROOT_OVERRIDE + [sys.executable, "-m", "jaxvcs",
+                                             *h.argv(out, "--no-figure", quiet=True)],
+                         env=h.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, cwd=h.work)
     try:
-        out = os.path.join(mnt, "mc.json")
-        p = h.start(h.argv(out, "--no-figure", quiet=True))
         wait_for(lambda: count_records(resume_of(out)) >= 1, p)
-        subprocess.run(["mount", "-o", "remount,ro", mnt], check=True)
+        os.chmod(resume_of(out), 0o444)
+        os.chmod(folder, 0o555)
         _, err = p.communicate()
-        kept = count_records(resume_of(out))
-        line = last_line(err)
-        promised = p.returncode == 1 and clean_error(err) and out in line \
-            and "Read-only file system" in line
-        subprocess.run(["mount", "-o", "remount,rw", mnt], check=True)
-        ok, detail = finish_and_compare(h, out, ref, kept, extra=("--no-figure",))
-        h.record("output folder made read-only mid-run", ok and promised,
-                 f"rc {p.returncode}, '{line[:110]}'; {detail}")
     finally:
-        umount(mnt)
+        os.chmod(folder, 0o755)
+        if os.path.exists(resume_of(out)):
+            os.chmod(resume_of(out), 0o644)
+    kept = count_records(resume_of(out))
+    line = last_line(err)
+    promised = p.returncode == 1 and clean_error(err) and out in line \
+        and "Permission denied" in line and "cannot add chunk" in err
+    ok, detail = finish_and_compare(h, out, ref, kept, extra=("--no-figure",))
+    h.record("output folder and resume file made read-only mid-run", ok and promised,
+             f"rc {p.returncode}, '{line[:110]}'; {detail}")
 
 
 def disk_full(h, ref):
     mnt = os.path.join(h.work, "full-mnt")
-    if not mount_tmpfs(mnt, "256k"):
+    if not mount_tmpfs(mnt, "1m"):
         h.rows.append(("full disk", None, "not tried (mount needs root)"))
         print("not tried  full disk (mount needs root)")
         return
@@ -299,7 +323,7 @@ def disk_full(h, ref):
         out = os.path.join(mnt, "mc.json")
         filler = os.path.join(mnt, "filler")
         with open(filler, "wb") as f:   # leave room for the lock, a header, a few chunks
-            f.write(b"\0" * (256 * 1024 - 4 * 4096 - 8192))
+            f.write(b"\0" * (1024 * 1024 - 4 * 4096))
         code, _, err = h.run(h.argv(out, "--no-figure", quiet=True))
         kept = count_records(resume_of(out))
         line = last_line(err)
@@ -307,7 +331,7 @@ def disk_full(h, ref):
             and "No space left on device" in line
         os.unlink(filler)
         ok, detail = finish_and_compare(h, out, ref, kept, extra=("--no-figure",))
-        h.record("disk full (256 KiB tmpfs)", ok and promised,
+        h.record("disk full (1 MiB tmpfs)", ok and promised,
                  f"rc {code}, {kept} chunk(s) kept, '{line[:100]}'; {detail}")
     finally:
         umount(mnt)
@@ -316,8 +340,8 @@ def disk_full(h, ref):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=0, help="seed of the kill times")
-    ap.add_argument("--kills", type=int, default=4, help="kill -9 at this many random points")
-    ap.add_argument("--n", type=int, default=48, help="scenarios (chunks of 4)")
+    ap.add_argument("--kills", type=int, default=6, help="kill -9 at this many random points")
+    ap.add_argument("--n", type=int, default=400, help="scenarios (chunks of 4)")
     args = ap.parse_args(argv)
     rng = random.Random(args.seed)
     work = tempfile.mkdtemp(prefix="jaxvcs-faults-")

@@ -232,20 +232,25 @@ def _fingerprint(config, chunk, template, gains, scenarios) -> str:
     return h.hexdigest()
 
 
-def _save_chunks(log: ResumeLog, done: dict, pending: list) -> list:
-    """Append the pending chunks to the log in order; returns those still unsaved (a
-    write failed: warned once per failure, retried with the next chunk)."""
+def _save_chunks(log: ResumeLog, done: dict, pending: list, failing: bool):
+    """Append the pending chunks to the log in order. Returns (chunks still unsaved,
+    whether the last write failed): the first failure warns, the retries (after each
+    later chunk) are quiet until one succeeds, which warns again with the count."""
     for k, i in enumerate(pending):
         try:
             log.append(i, done[i])
         except OSError as e:
             left = pending[k:]
-            warnings.warn(f"cannot add chunk {i} to the resume file {log.path!r}: "
-                          f"{e.strerror}; {len(left)} finished chunk(s) are held in memory "
-                          "and the write is retried after the next chunk",
-                          ResumeWriteWarning, stacklevel=4)
-            return left
-    return []
+            if not failing:
+                warnings.warn(f"cannot add chunk {i} to the resume file {log.path!r}: "
+                              f"{e.strerror}; finished chunks are held in memory and the "
+                              "write is retried after each chunk", ResumeWriteWarning,
+                              stacklevel=4)
+            return left, True
+    if failing:
+        warnings.warn(f"resume file {log.path!r} is writable again: {len(pending)} held "
+                      "chunk(s) written", ResumeWriteWarning, stacklevel=4)
+    return [], False
 
 
 def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Config,
@@ -280,6 +285,7 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
     resumed = len(done)
     writer = log is not None and jax.process_index() == 0
     unsaved: list = []   # chunks a failed write could not add yet (retried each chunk)
+    failing = False
 
     def chunk_args(i):
         idx = np.arange(i * chunk, (i + 1) * chunk).clip(max=n - 1)   # pad: repeat last
@@ -304,7 +310,7 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
         done[i] = {m: out[m][:valid] for m in METRICS}
         computed += valid
         if writer:
-            unsaved = _save_chunks(log, done, unsaved + [i])
+            unsaved, failing = _save_chunks(log, done, unsaved + [i], failing)
         if progress is not None:
             n_done = sum(len(c["cf"]) for c in done.values())
             rate = computed / run_s if run_s > 0 else float("inf")

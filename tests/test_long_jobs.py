@@ -224,6 +224,7 @@ def test_a_resume_write_that_fails_once_loses_nothing(capsys, tmp_path, referenc
     code, _, err = run(capsys, *SMALL, "--out", out)
     assert code == 0, err
     assert "cannot add chunk 0 to the resume file" in err and "No space left" in err
+    assert "writable again: 2 held chunk(s) written" in err
     assert calls == [0, 0, 1]                       # chunk 0 retried after chunk 1
     got = load(out)["controllers"]["legendre"]
     assert got["metrics"] == reference["result"]["controllers"]["legendre"]["metrics"]
