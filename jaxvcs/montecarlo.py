@@ -60,7 +60,6 @@ import dataclasses
 import hashlib
 import itertools
 import math
-import os
 import time
 import warnings
 from typing import Any, Callable, NamedTuple, Sequence

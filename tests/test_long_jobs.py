@@ -9,7 +9,6 @@ once. Only the signal tests start a process (the process boundary is the point t
 import errno
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -167,8 +166,8 @@ def test_a_record_cut_short_by_a_kill_is_dropped_and_recomputed(capsys, tmp_path
 # ----------------------------------------------------------------------------- 8
 
 def test_each_chunk_is_appended_not_the_file_rewritten(tmp_path):
-    from test_montecarlo import CFG, CHUNK, TEMPLATE, make_scenarios
     import jaxvcs.scenarios as scn
+    from test_montecarlo import CFG, CHUNK, TEMPLATE
     path = str(tmp_path / "r.resume.json")
     sc = scn.sample_scenarios("robustness", 12, seed=3)   # 3 chunks of 4
     snapshots = []
@@ -179,7 +178,6 @@ def test_each_chunk_is_appended_not_the_file_rewritten(tmp_path):
         assert after.startswith(before)            # earlier bytes never rewritten
     growth = np.diff([len(s) for s in snapshots])
     assert np.all(np.abs(growth - growth[0]) < 0.2 * growth[0])   # O(chunk) per chunk
-    assert make_scenarios is not None
 
 
 # ----------------------------------------------------------------------------- 3
