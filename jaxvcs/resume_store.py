@@ -38,8 +38,12 @@ class ResumeMismatch(ValueError):
     """The resume file belongs to another run, or its contents are inconsistent."""
 
 
-def _checksum(fingerprint: str, body: dict) -> str:
-    text = json.dumps(body, sort_keys=True, allow_nan=True, separators=(",", ":"))
+def _canonical(body: dict) -> str:
+    return json.dumps(body, sort_keys=True, allow_nan=True, separators=(",", ":"))
+
+
+def _checksum(fingerprint: str, body: dict, text: str | None = None) -> str:
+    text = _canonical(body) if text is None else text
     return hashlib.sha256((fingerprint + "\n" + text).encode()).hexdigest()
 
 
@@ -182,8 +186,9 @@ class ResumeLog:
         start, stop = i * self.chunk_size, min((i + 1) * self.chunk_size, self.n)
         body = dict(chunk=int(i), start=start, stop=stop,
                     metrics={m: np.asarray(chunk[m], float).tolist() for m in self.metrics})
-        line = json.dumps(dict(body, sha256=_checksum(self.fingerprint, body)),
-                          allow_nan=True, separators=(",", ":")) + "\n"
+        text = _canonical(body)   # serialized once: the record is it plus its checksum
+        line = text[:-1] + f',"sha256":"{_checksum(self.fingerprint, body, text)}"}}\n'
+
         if self._size is None or not os.path.exists(self.path):
             self._size = 0
         text = (json.dumps(self.header(), separators=(",", ":")) + "\n" + line

@@ -71,7 +71,7 @@ def guarded_run(prog: str, out: str, companions=(), command=None, lead: bool = T
         lock.__exit__(None, None, None)
 
 
-def kept_line(prog: str, exc: BaseException, resume_files, what: str = "finished chunks",
+def kept_line(prog: str, exc: BaseException, resume_files,
               continue_hint: str = "run the same command to continue") -> str:
     """The one line an interrupted run prints: the signal, and what is kept where (only
     files that exist and hold something)."""
@@ -83,7 +83,7 @@ def kept_line(prog: str, exc: BaseException, resume_files, what: str = "finished
                 kept.append(path if n is None else f"{n} chunk(s) in {path}")
     how = signal_name(exc)
     if kept:
-        return f"{prog}: interrupted ({how}); {what} are kept: {', '.join(kept)}; {continue_hint}"
+        return f"{prog}: interrupted ({how}); kept: {', '.join(kept)}; {continue_hint}"
     if not any(resume_files):
         return f"{prog}: interrupted ({how}); nothing is kept (--no-resume)"
     return f"{prog}: interrupted ({how}) before anything finished; nothing to keep"

@@ -186,8 +186,7 @@ def run(args) -> int:
             try:
                 return _run(args, setup, t_start)
             except KeyboardInterrupt as e:
-                print(kept_line(prog, e, [ckpt if args.resume else None],
-                                what="the tuner's state"), file=sys.stderr)
+                print(kept_line(prog, e, [ckpt if args.resume else None]), file=sys.stderr)
                 return interrupted_code(e)
             except OSError as e:   # a checkpoint or partial-results write
                 kept = f"; the last checkpoint is kept in {ckpt}" \
