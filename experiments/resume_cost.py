@@ -3,8 +3,8 @@ whole file after every chunk (the format before the log), in one process.
 
     python -m experiments.resume_cost [--n 32768] [--chunk 256] [--horizon 0.05]
 
-The three runs share one compiled chunk program (compiled by a warm-up first), so the
-differences are the resume writes. The rewrite mode replaces the log's append by a
+The runs (each mode three times, interleaved; the minimum is reported) share one compiled
+chunk program (compiled by a warm-up first), so the differences are the resume writes. The rewrite mode replaces the log's append by a
 rewrite of every chunk so far (JSON of all of them, temp file, fsync, rename), which is
 what each chunk cost before: O(n) per chunk, O(n^2) per run.
 """
@@ -50,8 +50,8 @@ def main(argv=None) -> int:
 
     times = {}
     with tempfile.TemporaryDirectory() as d:
-        for mode in ("off", "append", "rewrite", "off"):
-            path = os.path.join(d, f"{mode}.resume.json")
+        for rep, mode in enumerate(("off", "append", "rewrite") * 3):   # min of 3 each
+            path = os.path.join(d, f"{mode}{rep}.resume.json")   # a fresh file each run
             resume_store.ResumeLog.append = rewrite_all if mode == "rewrite" else real_append
             kept.clear()
             t0 = time.perf_counter()
@@ -60,12 +60,14 @@ def main(argv=None) -> int:
             dt = time.perf_counter() - t0
             size = os.path.getsize(path) if mode != "off" else 0
             times.setdefault(mode, []).append(dt)
-            assert res.complete
+            assert res.complete and res.timing["resumed_chunks"] == 0
             print(f"{mode:>8}: {dt:6.2f} s for n = {args.n} ({res.timing['n_chunks']} chunks)"
                   + (f", resume file {size / 1e6:.1f} MB" if size else ""), flush=True)
     resume_store.ResumeLog.append = real_append
     off = min(times["off"])
-    print(f"resume on (append) / off: {min(times['append']) / off:.2f}x; "
+    print(f"min of 3: off {off:.2f} s, append {min(times['append']):.2f} s, rewrite "
+          f"{min(times['rewrite']):.2f} s; resume on (append) / off: "
+          f"{min(times['append']) / off:.2f}x; "
           f"rewrite-every-chunk / off: {min(times['rewrite']) / off:.2f}x")
     return 0
 
