@@ -28,7 +28,8 @@ from jaxvcs.params import Config, Params, Scenario, State, Stats
 from jaxvcs.plant import PlantState, measure, plant_derivatives, plant_step
 from jaxvcs.robot import Robot, make_robot, with_payload
 from jaxvcs.robots import puma560, scara
-from jaxvcs.validation import InputError, simulate, validate
+from jaxvcs.errors import InputError
+from jaxvcs.validation import simulate, validate
 from jaxvcs import montecarlo, scenarios  # noqa: E402  (batch studies, after the core)
 
 __version__ = "0.1.0"

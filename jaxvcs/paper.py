@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.errors import InputError
 from jaxvcs.kinematics import inverse_kinematics
 from jaxvcs.motor import make_motors
 from jaxvcs import controllers
@@ -48,11 +49,11 @@ def paper_gains(controller: str = "legendre", robot=None, motors=None, **overrid
         unknown = sorted(set(overrides) - set(names)
                          - {n for n in overrides if "." in n})
         if unknown:
-            raise ValueError(f"unknown gains {unknown} for controller {controller!r}: its "
+            raise InputError(f"unknown gains {unknown} for controller {controller!r}: its "
                              f"gains are {list(names)}")
         for name, v in overrides.items():
             if not np.all(np.asarray(v) > 0):
-                raise ValueError(f"gain {name} = {v}: must be > 0")
+                raise InputError(f"gain {name} = {v}: must be > 0")
         gains = replace_named(gains, overrides, what=f"{controller} gains")
     return tree_astype(gains, jnp.result_type(float))
 
@@ -64,7 +65,7 @@ def paper_scenario(n_links: int = 4, n_dof: int = 3, seed: int = 0, **overrides)
                   noise_ia=0.0, noise_ia_dot=0.0, encoder_counts=0.0)
     unknown = set(overrides) - set(values)
     if unknown:
-        raise ValueError(f"unknown scenario fields {sorted(unknown)}: known are {sorted(values)}")
+        raise InputError(f"unknown scenario fields {sorted(unknown)}: known are {sorted(values)}")
     values.update(overrides)
     out = {k: jnp.asarray(v, float) for k, v in values.items()}
     return Scenario(**out, key=jax.random.key_data(jax.random.PRNGKey(seed)))
@@ -109,7 +110,7 @@ def paper_params(config: Config = Config(), *, p0=None, p0_seed: int = 0, dtype=
         p0 = random_p0(config.n_terms, p0_seed)
     p0 = np.asarray(p0, float)
     if p0.shape != (config.n_terms,):
-        raise ValueError(f"p0 has shape {p0.shape}: expected ({config.n_terms},) = "
+        raise InputError(f"p0 has shape {p0.shape}: expected ({config.n_terms},) = "
                          "(Config.n_terms,)")
     if gains is None or isinstance(gains, dict):
         gains = paper_gains(config.controller, robot, motors, **(gains or {}))

@@ -9,6 +9,8 @@ terms, step, horizon, integrator) lives in the frozen, hashable :class:`Config`.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from typing import Any, NamedTuple
 
 import jax
@@ -17,6 +19,7 @@ import jax.numpy as jnp
 from collections.abc import Mapping
 
 from jaxvcs import controllers
+from jaxvcs.errors import InputError
 from jaxvcs.motor import Motors
 from jaxvcs.robot import Robot
 
@@ -51,6 +54,20 @@ class _DefaultDt(Mapping):
 
 
 DEFAULT_DT = _DefaultDt()
+
+
+# Divergence bounds (Config.divergence_error, m; Config.divergence_current, multiples of
+# the true motor's stall current v_max / R). The paper's runs stay below 0.2 m and one
+# stall current; a scenario past either bound is diverging (an RK4 step past its
+# stability limit grows the current by 1e4 or more per step), and freezing it there,
+# before anything overflows, keeps its gradients finite (jaxvcs.freeze).
+DIVERGENCE_ERROR = 10.0
+DIVERGENCE_CURRENT = 100.0
+
+
+def _positive_number(v) -> bool:
+    return (not isinstance(v, bool) and isinstance(v, numbers.Real) and math.isfinite(v)
+            and v > 0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,6 +116,13 @@ class Config:
         converts a rate in Hz) and its voltage is held in between.
       control_delay: measurement delay of the sampled-data controller, in samples
         (needs control_period >= 1).
+      divergence_error (m), divergence_current (multiples of the stall current
+        v_max / R of the true motor): a step whose task error ||X~|| or any motor
+        current |Ia| would go past these is not taken; the scenario freezes at its last
+        state inside them and is flagged failed (:mod:`jaxvcs.freeze`). Far outside
+        any tracking run (the defaults change no paper result), they catch an unstable
+        integration or loop long before it overflows, so the frozen scenario's
+        gradients stay finite.
     """
 
     controller: str = "legendre"
@@ -116,12 +140,14 @@ class Config:
     stage_carry: str = "auto"
     control_period: int = 0
     control_delay: int = 0
+    divergence_error: float = DIVERGENCE_ERROR
+    divergence_current: float = DIVERGENCE_CURRENT
 
     def __post_init__(self):
         try:
             ctrl = controllers.get(self.controller)
         except ValueError as e:
-            raise ValueError(f"Config.controller = {self.controller!r}: must be one of "
+            raise InputError(f"Config.controller = {self.controller!r}: must be one of "
                              f"{controllers.names()} or a plug-in 'module:Class' / "
                              f"'FILE.py:Class' ({e})") from None
         if self.dt is None:
@@ -137,24 +163,36 @@ class Config:
                   ("stage_carry", self.stage_carry, STAGE_CARRIES)]
         for name, value, allowed in checks:
             if value not in allowed:
-                raise ValueError(f"Config.{name} = {value!r}: must be one of {allowed}")
+                raise InputError(f"Config.{name} = {value!r}: must be one of {allowed}")
         from jaxvcs.bases import BASES
         if self.basis not in BASES:
-            raise ValueError(f"Config.basis = {self.basis!r}: must be one of {sorted(BASES)}")
-        if not (isinstance(self.n_terms, int) and self.n_terms >= 1):
-            raise ValueError(f"Config.n_terms = {self.n_terms!r}: must be an int >= 1")
+            raise InputError(f"Config.basis = {self.basis!r}: must be one of {sorted(BASES)}")
+        for name, low in (("n_terms", 1), ("ia_dot_iterations", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise InputError(f"Config.{name} = {v!r}: must be an int >= {low}")
+        for name in ("dt", "horizon"):
+            if not _positive_number(getattr(self, name)):
+                raise InputError(f"Config.{name} = {getattr(self, name)!r}: must be a finite "
+                                 "number > 0 (s)")
+        for name in ("divergence_error", "divergence_current"):
+            if not _positive_number(getattr(self, name)):
+                raise InputError(f"Config.{name} = {getattr(self, name)!r}: must be a finite "
+                                 "number > 0")
+        if type(self.noise).__name__ not in ("bool", "bool_"):
+            raise InputError(f"Config.noise = {self.noise!r}: must be True or False")
+        object.__setattr__(self, "noise", bool(self.noise))
         for name in ("control_period", "control_delay"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"Config.{name} = {v!r}: must be an int >= 0")
+                raise InputError(f"Config.{name} = {v!r}: must be an int >= 0")
         if self.control_delay and not self.control_period:
-            raise ValueError(f"Config.control_delay = {self.control_delay}: a measurement "
+            raise InputError(f"Config.control_delay = {self.control_delay}: a measurement "
                              "delay needs sampled-data control (Config.control_period >= 1)")
-        if self.dt is None or not (self.dt > 0 and self.horizon > 0):
-            raise ValueError(f"Config.dt = {self.dt}, horizon = {self.horizon}: both must be > 0")
         steps = self.horizon / self.dt
-        if abs(steps - round(steps)) > 1e-6 * steps:
-            raise ValueError(f"Config.horizon / dt = {steps}: must be a whole number of steps")
+        if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+            raise InputError(f"Config.horizon / dt = {steps}: must be a whole number of "
+                             "steps, at least 1")
 
     @property
     def n_steps(self) -> int:

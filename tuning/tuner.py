@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxvcs.errors import InputError
 from jaxvcs.io import atomic_write_json, jsonable
 from tuning.params import GainSpace
 
@@ -94,21 +95,21 @@ class TunerSettings:
         for name, low in ints.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise ValueError(f"TunerSettings.{name} = {v!r}: must be an int >= {low}")
+                raise InputError(f"TunerSettings.{name} = {v!r}: must be an int >= {low}")
         for name in ("learning_rate", "clip_norm", "v_limit"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"TunerSettings.{name} = {v}: must be finite and > 0")
+                raise InputError(f"TunerSettings.{name} = {v}: must be finite and > 0")
         if not 0 < self.lr_final <= 1:
-            raise ValueError(f"TunerSettings.lr_final = {self.lr_final}: must be in (0, 1]")
+            raise InputError(f"TunerSettings.lr_final = {self.lr_final}: must be in (0, 1]")
         for name in ("b1", "b2", "backoff"):
             v = getattr(self, name)
             if not 0 < v < 1:
-                raise ValueError(f"TunerSettings.{name} = {v}: must be in (0, 1)")
+                raise InputError(f"TunerSettings.{name} = {v}: must be in (0, 1)")
         if not (math.isfinite(self.min_delta) and self.min_delta >= 0):
-            raise ValueError(f"TunerSettings.min_delta = {self.min_delta}: must be >= 0")
+            raise InputError(f"TunerSettings.min_delta = {self.min_delta}: must be >= 0")
         if not (math.isfinite(self.init_jitter) and self.init_jitter >= 0):
-            raise ValueError(f"TunerSettings.init_jitter = {self.init_jitter}: must be >= 0")
+            raise InputError(f"TunerSettings.init_jitter = {self.init_jitter}: must be >= 0")
 
     def replace(self, **changes) -> "TunerSettings":
         return dataclasses.replace(self, **changes)
@@ -189,9 +190,14 @@ def _is_feasible(aux: dict, v_limit: float) -> bool:
     return int(np.asarray(aux.get("n_failed", 0))) == 0 and c <= v_limit
 
 
+def _checksum(body: dict) -> str:
+    text = json.dumps(jsonable(body), sort_keys=True, allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _save(path, fp, state: dict) -> None:
     body = dict(format=CHECKPOINT_FORMAT, fingerprint=fp, **state)
-    atomic_write_json(path, body)
+    atomic_write_json(path, dict(body, sha256=_checksum(body)))
 
 
 def _load(path: str, fp: str) -> dict | None:
@@ -203,10 +209,18 @@ def _load(path: str, fp: str) -> dict | None:
     except (OSError, json.JSONDecodeError) as e:
         raise CheckpointMismatch(f"checkpoint {path!r} cannot be read ({e}); delete it to "
                                  "start afresh") from None
-    if data.get("format") != CHECKPOINT_FORMAT or data.get("fingerprint") != fp:
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointMismatch(f"checkpoint {path!r} is not a jaxvcs tuner checkpoint; "
+                                 "delete it or rerun with --no-resume")
+    if data.get("fingerprint") != fp:
         raise CheckpointMismatch(f"checkpoint {path!r} was written by a run with other "
                                  "inputs (controller, gains, bounds, objective, scenarios, "
                                  "settings or dtype); delete it or use another --out")
+    body = {k: v for k, v in data.items() if k != "sha256"}
+    if data.get("sha256") != _checksum(body):
+        raise CheckpointMismatch(f"checkpoint {path!r} does not match its checksum (edited "
+                                 "or damaged); nothing from it is used: delete it or rerun "
+                                 "with --no-resume")
     return data
 
 
@@ -266,10 +280,15 @@ def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
     loaded = _load(checkpoint_path, fp) if checkpoint_path else None
     resumed_from = 0
     if loaded is not None:
-        z = jnp.asarray(np.asarray(loaded["z"], float), dtype)
-        opt_state = _tree_from_lists(opt_state, loaded["opt_state"])
-        for k in st:
-            st[k] = loaded[k]
+        try:
+            z = jnp.asarray(np.asarray(loaded["z"], float).reshape(np.shape(z)), dtype)
+            opt_state = _tree_from_lists(opt_state, loaded["opt_state"])
+            for k in st:
+                st[k] = loaded[k]
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointMismatch(f"checkpoint {checkpoint_path!r} is damaged "
+                                     f"({type(e).__name__}: {e}); nothing from it is used: "
+                                     "delete it or rerun with --no-resume") from None
         resumed_from = st["iteration"]
 
     def result(status) -> TuneResult:
