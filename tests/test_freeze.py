@@ -45,7 +45,7 @@ def batches():
 def batch_loss(theta, scenarios, weights):
     """(1/N) sum_i w_i Cf_i over the scenarios that did not freeze (a frozen one: 0)."""
     p = template()
-    gains = p.gains._replace(**{n: theta[i] for i, n in enumerate(NAMES)})
+    gains = jaxvcs.replace_named(p.gains, {n: theta[i] for i, n in enumerate(NAMES)})
     r = jax.vmap(lambda s: jaxvcs.rollout(p._replace(gains=gains, scenario=s), CFG,
                                           checkpoint_segment=10))(scenarios)
     cf = jnp.where(r.stats.failed > 0, 0.0, r.cf)
@@ -54,7 +54,7 @@ def batch_loss(theta, scenarios, weights):
 
 def test_gradient_with_one_percent_failing_is_finite_and_that_of_the_others():
     failing, clean = batches()
-    theta = jnp.asarray([float(getattr(template().gains, n)) for n in NAMES])
+    theta = jnp.asarray([float(jaxvcs.named_leaves(template().gains)[n]) for n in NAMES])
     ones = jnp.ones(N)
     w_clean = ones.at[BAD].set(0.0)      # the copy of DUP does not count
     reverse = jax.jit(jax.grad(batch_loss, has_aux=True))
