@@ -12,7 +12,7 @@ that the two give the same Cf. Rows:
   scalar, for one rollout (f64) and for a batch of 1024 (f32);
 * ``ia_dot_solver``: the conventional controller's algebraic loop by 30 fixed-point
   iterations (default) vs 6 Newton steps (one f64 rollout; dt 0.5 ms);
-* ``grouped jacfwd``: the forward-mode gradient w.r.t. all 10 gains in groups of 6
+* ``grouped jacfwd``: the forward-mode gradient w.r.t. all the Legendre controller's gains (7) in groups of 6
   vs ``jax.jacfwd`` (B = 64, f32);
 * ``multi-output fusion``: XLA flag on vs off (child processes), one rollout and B=1024.
 
@@ -116,7 +116,7 @@ def in_process_rows():
     a, cfa = _best(jax.jit(lambda p: jaxvcs.cost(p, ccfg)), pc)
     b, cfb = _best(jax.jit(lambda p: jaxvcs.cost(p, ncfg)), pc)
     row("ia_dot_solver", "conventional f64 (30 fp vs 6 Newton)", a, b, cfa, cfb)
-    # grouped forward-mode Jacobian vs jax.jacfwd, all 10 gains
+    # grouped forward-mode Jacobian vs jax.jacfwd, all the controller's gains
     gcfg = batched(cfg)
     gtpl = jaxvcs.paper_params(gcfg, dtype=jnp.float32)
     gsc = jax.tree_util.tree_map(jnp.asarray, tree_astype(
@@ -131,7 +131,7 @@ def in_process_rows():
     a, ja = _best(jax.jit(lambda g: value_and_jacfwd(loss, g)[1]), g0, repeat=2)
     b, jb = _best(jax.jit(jax.jacfwd(loss)), g0, repeat=2)
     nz = np.abs(np.asarray(jb)) > 0
-    row("grouped jacfwd", "10 gains, B=64 f32 (groups vs one)", a, b,
+    row("grouped jacfwd", f"{len(names)} gains, B=64 f32 (groups vs one)", a, b,
         np.asarray(ja)[nz], np.asarray(jb)[nz])
     return rows
 

@@ -391,8 +391,8 @@ class _Bench:
         for r in R["gradients"]:
             if "ratio_to_forward" not in r or r["mode"] == "forward":
                 continue
-            what = {"jacfwd_tuned": "6 tuned gains, jacfwd", "jacfwd_all": "all 10, jacfwd",
-                    "reverse_checkpointed": "all 10, reverse"}[r["mode"]]
+            what = {"jacfwd_tuned": "6 tuned gains, jacfwd", "jacfwd_all": "all gains, jacfwd",
+                    "reverse_checkpointed": "all gains, reverse"}[r["mode"]]
             ratio = r["ratio_to_forward"]
             grad_rows.append((f"grad {what}, B={r['batch']} / fwd",
                               f"<= {TARGETS['grad_ratio']:g}x", ratio["wall"], ratio["cpu"],
