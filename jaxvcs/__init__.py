@@ -27,7 +27,8 @@ from jaxvcs.paper import paper_circle, paper_gains, paper_params, paper_scenario
 from jaxvcs.params import Config, Params, Scenario, State, Stats
 from jaxvcs.robot import Robot, make_robot, with_payload
 from jaxvcs.robots import puma560, scara
-from jaxvcs.validation import InputError, simulate, validate
+from jaxvcs.errors import InputError
+from jaxvcs.validation import simulate, validate
 from jaxvcs import montecarlo, scenarios  # noqa: E402  (batch studies, after the core)
 
 __version__ = "0.1.0"

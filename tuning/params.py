@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs import controllers
+from jaxvcs.errors import InputError
 from jaxvcs.named import leaf_names, named_leaves, replace_named
 
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = dict(
@@ -46,7 +47,7 @@ def default_tuned(controller: str) -> tuple[str, ...]:
     """What the tuner varies by default for a controller: its ``tunable`` gains."""
     names = tuple(controllers.get(controller).tunable)
     if not names:
-        raise ValueError(f"controller {controller!r} declares no tunable gains "
+        raise InputError(f"controller {controller!r} declares no tunable gains "
                          "(Controller.tunable); name them with --gains")
     return names
 
@@ -66,14 +67,14 @@ class GainSpace:
 
     def __post_init__(self):
         if not self.names:
-            raise ValueError("GainSpace.names: at least one gain must be tuned")
+            raise InputError("GainSpace.names: at least one gain must be tuned")
         if len(set(self.names)) != len(self.names):
-            raise ValueError(f"GainSpace.names = {self.names}: a gain is named twice")
+            raise InputError(f"GainSpace.names = {self.names}: a gain is named twice")
         if not (len(self.lower) == len(self.upper) == len(self.names)):
-            raise ValueError("GainSpace: names, lower and upper must have the same length")
+            raise InputError("GainSpace: names, lower and upper must have the same length")
         for n, lo, hi in zip(self.names, self.lower, self.upper):
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-                raise ValueError(f"GainSpace bounds of {n} = ({lo}, {hi}): need "
+                raise InputError(f"GainSpace bounds of {n} = ({lo}, {hi}): need "
                                  "0 < lower < upper < inf")
 
     @classmethod
@@ -97,11 +98,11 @@ class GainSpace:
             unknown = [n for n in names if n not in known]
             if unknown:
                 what = f"controller {controller!r}" if controller else "the gains"
-                raise ValueError(f"GainSpace: unknown gains {unknown} of {what}; its gains "
+                raise InputError(f"GainSpace: unknown gains {unknown} of {what}; its gains "
                                  f"are {list(known)}")
         missing = [n for n in names if n not in b]
         if missing:
-            raise ValueError(f"GainSpace: unknown gains {missing} (no tuning box: give one in "
+            raise InputError(f"GainSpace: unknown gains {missing} (no tuning box: give one in "
                              f"bounds); gains with a box: {sorted(b)}")
         return cls(names=names, lower=tuple(float(b[n][0]) for n in names),
                    upper=tuple(float(b[n][1]) for n in names))
@@ -137,7 +138,7 @@ class GainSpace:
         leaves = named_leaves(gains)
         unknown = [n for n in self.names if n not in leaves]
         if unknown:
-            raise ValueError(f"GainSpace: unknown gains {unknown}; the gains are "
+            raise InputError(f"GainSpace: unknown gains {unknown}; the gains are "
                              f"{list(leaves)}")
         return leaves
 
@@ -152,9 +153,9 @@ class GainSpace:
         values = np.asarray([float(np.asarray(leaves[n])) for n in self.names])
         for n, v, lo, hi in zip(self.names, values, self.lower, self.upper):
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"gain {n} = {v}: must be finite and > 0")
+                raise InputError(f"gain {n} = {v}: must be finite and > 0")
             if not (lo <= v <= hi):
-                raise ValueError(f"gain {n} = {v:g}: outside its tuning box [{lo:g}, {hi:g}]")
+                raise InputError(f"gain {n} = {v:g}: outside its tuning box [{lo:g}, {hi:g}]")
         return np.log(values)
 
     def decode(self, z, base):
