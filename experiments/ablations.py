@@ -1,7 +1,7 @@
 """Each speed choice switched off, one at a time: the measured effect of every
 optimization in experiments/PERFORMANCE.md.
 
-    python -m experiments.ablations [--out results/ablations.json]
+    python -m experiments.ablations [--out FILE | --publish]
 
 Every row times the default against the same program with one choice reverted, in the
 same process (or, for XLA flags, which are read once per process, in two child
@@ -135,8 +135,10 @@ def in_process_rows():
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="results/ablations.json")
+    from jaxvcs.run_folder import add_script_options, script_output  # JAX flags set below
+    ap = argparse.ArgumentParser(prog="python -m experiments.ablations",
+                                 description=" ".join(__doc__.split("\n\n")[0].split()))
+    add_script_options(ap, "ablations", "ablations.json")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:   # one measurement under the XLA_FLAGS it was started with
@@ -145,6 +147,7 @@ def main(argv=None):
         print("RESULT " + json.dumps(measure_single_and_batch()), flush=True)
         return
     from jaxvcs.xla_flags import MULTI_OUTPUT_FUSION_FLAG, use_multi_output_fusion
+    args.out = script_output(args, "ablations", "ablations.json")
     t_start = time.perf_counter()
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     child = {}

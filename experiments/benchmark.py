@@ -1,6 +1,6 @@
 """Benchmark suite: speed of the closed loop against the targets of issue 6, accuracy first.
 
-    python -m experiments.benchmark [--quick] [--no-mof] [--devices N] [--out results/benchmark.json]
+    python -m experiments.benchmark [--quick] [--no-mof] [--devices N] [--out FILE | --publish]
 
 In one run, on this machine:
 
@@ -91,14 +91,18 @@ class PeakRSS:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="jaxvcs benchmark suite (issue 6)")
+    from jaxvcs.run_folder import add_script_options, script_output  # JAX flags set below
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.benchmark",
+        description="Time single rollouts, batches, gradients, compile times and the SciPy "
+                    "baseline on this machine; check every Cf against a converged reference.")
     ap.add_argument("--quick", action="store_true", help="fewer repeats and cases (~2 min)")
     ap.add_argument("--no-mof", action="store_true", help="XLA's default CPU fusion")
     ap.add_argument("--devices", type=int, default=None,
                     help="host devices to shard the batches over (default: the cores this "
                          "process may use; batches also run on one device)")
     ap.add_argument("--repeat", type=int, default=None, help="timed runs per config")
-    ap.add_argument("--out", default="results/benchmark.json")
+    add_script_options(ap, "benchmark", "benchmark.json")
     ap.add_argument("--table", metavar="JSON", default=None,
                     help="only print the table of a finished run's JSON (and refresh its "
                          "table entry), running nothing")
@@ -113,6 +117,7 @@ def main(argv=None):
         bench.summarize()
         atomic_write_json(args.table, results)
         return
+    args.out = script_output(args, "benchmark", "benchmark.json")
     if args.devices is None:
         args.devices = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
             else (os.cpu_count() or 1)

@@ -1,6 +1,6 @@
 """Integrator convergence study: step vs Cf error, for each controller, full 6 s task.
 
-    python -m experiments.convergence [--out results/convergence.json]
+    python -m experiments.convergence [--out FILE | --publish]
 
 For RK4 (and Heun, Euler for comparison) and a ladder of steps, Cf is compared with
 a converged reference: Richardson extrapolation of RK4 at the two finest steps
@@ -16,6 +16,7 @@ import time
 
 import jax
 import numpy as np
+from jaxvcs.run_folder import add_script_options, script_output
 
 STEPS = (2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4)
 CONTROLLERS = ("legendre", "conventional", "none", "adaptive_jacobian")
@@ -50,10 +51,15 @@ def study(controller, steps=STEPS, schemes=("rk4", "heun"), progress=print):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="integrator convergence study")
-    ap.add_argument("--out", default="results/convergence.json")
-    ap.add_argument("--controllers", nargs="*", default=list(CONTROLLERS))
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.convergence",
+        description="Integrator convergence study: Cf against the step for each scheme and "
+                    "controller, relative to a converged reference.")
+    add_script_options(ap, "convergence", "convergence.json")
+    ap.add_argument("--controllers", nargs="*", default=list(CONTROLLERS),
+                    help="controllers to study (default: all)")
     args = ap.parse_args(argv)
+    args.out = script_output(args, "convergence", "convergence.json")
     jax.config.update("jax_enable_x64", True)
     from jaxvcs.io import atomic_write_json, provenance
     from jaxvcs.params import DEFAULT_DT

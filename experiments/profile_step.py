@@ -1,6 +1,6 @@
 """Where the time of one closed-loop step goes, and how close to the CPU's arithmetic limit.
 
-    python -m experiments.profile_step [--batch 1024] [--quick] [--out results/profile_step.json]
+    python -m experiments.profile_step [--batch 1024] [--quick] [--out FILE | --publish]
 
 Float32, the Legendre controller (11 terms), ``batched(Config(record="summary"))``, the
 Monte-Carlo kernel's layout: template unbatched, gains and B "robustness" scenarios batched.
@@ -48,6 +48,7 @@ from jaxvcs.params import tree_astype  # noqa: E402
 from jaxvcs.reference import desired_sf, disturbance_sf, kp_schedule  # noqa: E402
 from jaxvcs.scenarios import sample_scenarios  # noqa: E402
 from jaxvcs.smallmat import materialize, materialize_clock, mvec, scho_solve_spd, smul  # noqa: E402
+from jaxvcs.run_folder import add_script_options, script_output
 
 CFG = batched(jaxvcs.Config(controller="legendre", record="summary"))
 DTYPE = jnp.float32
@@ -241,13 +242,17 @@ def machine_peak():
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m experiments.profile_step",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--batch", type=int, default=None, help="B (default 1024; 256 --quick)")
     ap.add_argument("--iters", type=int, default=None, help="K (default 2000; 400 --quick)")
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--out", default="results/profile_step.json")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="timed runs per measurement; the best is kept (default 3)")
+    ap.add_argument("--quick", action="store_true",
+                    help="B = 256 and K = 400 unless given")
+    add_script_options(ap, "profile_step", "profile_step.json")
     a = ap.parse_args(argv)
+    a.out = script_output(a, "profile_step", "profile_step.json")
     from jaxvcs.xla_flags import use_multi_output_fusion
     use_multi_output_fusion()  # before JAX starts its backend: the setting the commands use
     B = a.batch or (256 if a.quick else 1024)

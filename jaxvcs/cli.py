@@ -1,4 +1,4 @@
-"""The ``jaxvcs`` command: a dispatcher of subcommands.
+"""The ``jaxvcs`` command and its subcommands.
 
     jaxvcs montecarlo ...   batched robustness study (this file)
     jaxvcs tune ...         gradient gain tuning (``tuning/cli.py``: add_parser(subparsers)
@@ -25,6 +25,22 @@ CONTROLLER_CHOICES = ("legendre", "conventional", "none", "adaptive_jacobian")
 
 class UsageError(Exception):
     """Bad input: reported as one line, exit code 2."""
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Adds "(default: X)" to an option's help once: not when the help already states its
+    default, nor for flags and options without a default."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or not action.option_strings:
+            return text
+        if isinstance(action, argparse.BooleanOptionalAction):
+            on = action.default is True
+            return text + f" (default: {action.option_strings[0 if on else 1]})"
+        if action.default is None or action.default is argparse.SUPPRESS or action.nargs == 0:
+            return text
+        return text + " (default: %(default)s)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -62,12 +78,20 @@ def output_paths(args) -> str | None:
     """Check ``--out`` (a .json file) and ``--figure`` / ``--no-figure`` (shared by the
     subcommands) and create their folders; returns the figure path (None: no figure).
 
+    Without ``--out`` the results go to a new run folder ``runs/<command>-<UTC time>/``
+    (printed at the start), with ``--publish`` to the committed ``results/``
+    (:mod:`jaxvcs.run_folder`): a default run never overwrites a committed result.
+
     Raises ValueError with the option at fault, before any computation starts.
     """
+    from jaxvcs.run_folder import output_file
+    if args.out is not None and not args.out.endswith(".json"):
+        raise ValueError(f"--out {args.out!r}: must end with .json")
     if args.figure is not None and args.no_figure:
         raise ValueError("--figure and --no-figure exclude each other")
-    if not args.out.endswith(".json"):
-        raise ValueError(f"--out {args.out!r}: must end with .json")
+    args.out, fresh = output_file(args.out, getattr(args, "publish", False), args.command,
+                                  f"{args.command}.json")
+    args._run_folder = os.path.dirname(args.out) if fresh else None
     figure = None if args.no_figure else (args.figure or args.out[:-5] + ".png")
     if figure is not None and os.path.splitext(figure)[1].lower() not in (".png", ".pdf",
                                                                           ".svg"):
@@ -84,6 +108,20 @@ def output_paths(args) -> str | None:
     return figure
 
 
+def add_output_options(p, command: str) -> None:
+    """--out / --publish / --figure / --no-figure, the same for every subcommand."""
+    p.add_argument("--out", default=None, metavar="FILE.json",
+                   help=f"results file (default: runs/{command}-<UTC time>/{command}.json, a "
+                        "new folder each run, so nothing is overwritten)")
+    p.add_argument("--publish", action="store_true",
+                   help=f"write the committed results/{command}.json and its figure instead "
+                        "of a new run folder")
+    p.add_argument("--figure", default=None, metavar="FILE",
+                   help="figure file, .png / .pdf / .svg (default: --out with .png, and a "
+                        ".pdf beside it)")
+    p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+
+
 def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "montecarlo", help="batched Monte-Carlo robustness study",
@@ -91,13 +129,13 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                     "chunked, sharded over all devices), print statistics of Cf, write every "
                     "scenario's parameters and metrics to a JSON file and a figure. A "
                     "stopped run resumes from its finished chunks.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("--controller", choices=CONTROLLER_CHOICES, default="legendre",
                    help="controller to study")
     p.add_argument("--compare", nargs="+", choices=CONTROLLER_CHOICES, default=[],
                    metavar="CONTROLLER",
                    help="more controllers run on the same scenarios, into the same file "
-                        "and figure")
+                        "and figure (default: none)")
     p.add_argument("--gains", metavar="FILE",
                    help="JSON / TOML of Gains overrides, e.g. {\"gamma\": 8000}; a table "
                         "named after a controller applies to that controller only")
@@ -127,11 +165,7 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="failure: min |det J| below this, m^2")
     p.add_argument("--err-bound", type=_positive_float, default=0.5, metavar="M",
                    help="failure: peak task error above this, m")
-    p.add_argument("--out", default=os.path.join("results", "montecarlo.json"),
-                   help="results file (JSON)")
-    p.add_argument("--figure", default=None,
-                   help="figure file (default: --out with .png)")
-    p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    add_output_options(p, "montecarlo")
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="keep finished chunks in OUT_STEM.CONTROLLER.resume.json and "
                         "continue from them")
@@ -152,7 +186,9 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="with --distributed: number of processes")
     p.add_argument("--process-id", type=_nonnegative_int, metavar="I",
                    help="with --distributed: this process's index")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress display (it is also off when stderr is not a "
+                        "terminal; one line per chunk is printed instead)")
     return p
 
 
@@ -165,7 +201,13 @@ def _load_tune():
 
 
 def build_parser(with_tune: bool = False):
-    parser = _Parser(prog="jaxvcs", description=__doc__.split("\n\n")[0])
+    parser = _Parser(
+        prog="jaxvcs",
+        description="Simulate and tune robust task-space voltage control of an electrically "
+                    "driven robot (Khorashadizadeh & Fateh 2015). Each run writes into a new "
+                    "folder runs/<command>-<UTC time>/ unless --out is given.",
+        epilog="`jaxvcs COMMAND --help` lists the options of a command; the model is "
+               "described in docs/model.md.")
     from jaxvcs import __version__
     parser.add_argument("--version", action="version", version=f"jaxvcs {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="{montecarlo,tune}")
@@ -176,7 +218,8 @@ def build_parser(with_tune: bool = False):
     if tune is not None:
         tune.add_parser(sub)
     else:
-        sub.add_parser("tune", help="gradient gain tuning (from tuning.cli)", add_help=False)
+        sub.add_parser("tune", help="gradient gain tuning under the 40 V limit, compared "
+                                    "with CMA-ES and the paper's gains", add_help=False)
     return parser, tune
 
 
@@ -213,6 +256,8 @@ def main(argv=None) -> int:
         return run_montecarlo(args)
     except UsageError as e:
         print(str(e), file=sys.stderr)
+        from jaxvcs.run_folder import remove_if_empty
+        remove_if_empty(getattr(locals().get("args"), "_run_folder", None))
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("jaxvcs: interrupted", file=sys.stderr)
@@ -248,18 +293,6 @@ def _gains_overrides(path, controller):
     return out
 
 
-def _progress_printer(name, quiet):
-    def show(p):
-        if quiet:
-            return
-        eta = "?" if p.eta_s == float("inf") else f"{p.eta_s:.0f} s"
-        resumed = f", {p.resumed_chunks} resumed" if p.resumed_chunks else ""
-        print(f"[{name}] chunk {p.chunks_done}/{p.n_chunks}{resumed} | "
-              f"{p.scenarios_done}/{p.n_scenarios} scenarios | {p.rate:.1f} scenarios/s | "
-              f"ETA {eta} | compile {p.compile_s:.1f} s", file=sys.stderr, flush=True)
-    return show
-
-
 def _fmt(x, spec=".5g"):
     return "n/a" if x is None else format(x, spec)
 
@@ -286,34 +319,12 @@ def summary_table(summaries: dict) -> str:
     return "\n".join(rows)
 
 
-def draw_figure(path: str, metrics: dict, failed: dict, title: str) -> None:
-    """Histogram and box plot of Cf (non-failed scenarios) per controller, atomically."""
-    import numpy as np
-
-    from jaxvcs.io import atomic_save_figure
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(11, 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax_h, ax_b = fig.subplots(1, 2, width_ratios=(1.6, 1))
-    data = {k: np.asarray(metrics[k]["cf"])[~np.asarray(failed[k])] for k in metrics}
-    data = {k: v[np.isfinite(v)] for k, v in data.items()}
-    finite = [v for v in data.values() if v.size]
-    if finite:
-        allv = np.concatenate(finite)
-        bins = np.linspace(allv.min(), allv.max(), 41) if allv.max() > allv.min() else 10
-        for k, v in data.items():
-            if v.size:
-                ax_h.hist(v, bins=bins, alpha=0.55, label=f"{k} (n = {v.size})")
-        ax_b.boxplot([v for v in data.values() if v.size],
-                     tick_labels=[k for k, v in data.items() if v.size], whis=(1, 99))
-    ax_h.set_xlabel("Cf = ∫‖X̃‖dt  (m·s)")
-    ax_h.set_ylabel("scenarios")
-    ax_h.legend()
-    ax_b.set_ylabel("Cf (m·s)  [whiskers: p1, p99]")
-    fig.suptitle(title, fontsize=10)
-    atomic_save_figure(fig, path, dpi=120)
+def draw_figure(path: str, body: dict) -> None:
+    """The results file's figure (jaxvcs.montecarlo_figure), at path and, for a .png, as a
+    .pdf beside it; atomically."""
+    from jaxvcs.figure_style import save
+    from jaxvcs.montecarlo_figure import montecarlo_figure
+    save(montecarlo_figure(body), path)
 
 
 def _prepare(args):
@@ -368,6 +379,8 @@ def run_montecarlo(args) -> int:
         setup = _prepare(args)
     except ValueError as e:
         raise UsageError(f"jaxvcs montecarlo: error: {e}") from None
+    from jaxvcs.run_folder import announce
+    announce(args)
 
     import dataclasses
 
@@ -376,6 +389,8 @@ def run_montecarlo(args) -> int:
 
     import jaxvcs
     from jaxvcs import montecarlo as mc
+    from jaxvcs.progress import batch_printer
+    from jaxvcs.run_folder import continue_hint
     from jaxvcs.scenarios import take, to_columns
 
     lead = jax.process_index() == 0
@@ -389,20 +404,20 @@ def run_montecarlo(args) -> int:
             res = mc.run_batch(run["template"], scenarios, run["config"], args.chunk,
                                criteria=setup["criteria"], resume_path=resume,
                                max_chunks=args.max_chunks,
-                               progress=_progress_printer(name, args.quiet or not lead))
+                               progress=batch_printer(name, quiet=args.quiet or not lead))
         except mc.ResumeMismatch as e:
             raise UsageError(f"jaxvcs montecarlo: error: {e} (--no-resume)") from None
         except KeyboardInterrupt:
             where = f" in {resume}" if resume else " (no resume file: --no-resume)"
-            print(f"jaxvcs montecarlo: interrupted; finished chunks are kept{where}; run the "
-                  "same command to continue", file=sys.stderr)
+            print(f"jaxvcs montecarlo: interrupted; finished chunks are kept{where}; "
+                  f"{continue_hint(args)}", file=sys.stderr)
             return EXIT_INTERRUPTED
         if not res.complete:
             t = res.timing
             kept = f" kept in {resume}" if resume else " (not kept: --no-resume)"
             print(f"jaxvcs montecarlo: [{name}] stopped by --max-chunks {args.max_chunks} "
-                  f"with {t['chunks_done']}/{t['n_chunks']} chunks done{kept}; run again to "
-                  "continue", file=sys.stderr)
+                  f"with {t['chunks_done']}/{t['n_chunks']} chunks done{kept}; "
+                  f"{continue_hint(args)}", file=sys.stderr)
             continue
         results[name] = res
         if args.check_f64:
@@ -427,7 +442,8 @@ def run_montecarlo(args) -> int:
     if not lead:
         return EXIT_OK
     # the files first, then the printout (a closed stdout cannot lose the results)
-    options = {k: v for k, v in vars(args).items() if k not in ("command", "_argv")}
+    options = {k: v for k, v in vars(args).items()
+               if k != "command" and not k.startswith("_")}
     body = dict(
         format="jaxvcs-montecarlo/1", version=jaxvcs.__version__,
         jax_version=jax.__version__,
@@ -449,11 +465,10 @@ def run_montecarlo(args) -> int:
             for name, r in results.items()},
         precision_check=checks or None)
     try:
-        mc.atomic_write_text(args.out, json.dumps(mc.to_jsonable(body), allow_nan=False,
-                                                  indent=1))
+        body = mc.to_jsonable(body)
+        mc.atomic_write_text(args.out, json.dumps(body, allow_nan=False, indent=1))
         if setup["figure"]:
-            draw_figure(setup["figure"], {k: r.metrics for k, r in results.items()},
-                        {k: r.failed for k, r in results.items()}, header.split(";")[0])
+            draw_figure(setup["figure"], body)
     except OSError as e:
         print(f"jaxvcs montecarlo: error: cannot write results: {e}", file=sys.stderr)
         return EXIT_FAILURE

@@ -98,17 +98,28 @@ class FailureCriteria:
 
 
 class Progress(NamedTuple):
-    """What a progress callback gets after each chunk."""
+    """What a progress callback of :func:`run_batch` gets: once with ``phase =
+    "compiling"`` before each chunk starts (the first one compiles: the long wait), and
+    once with ``phase = "chunk_done"`` after it. :func:`jaxvcs.progress.batch_printer`
+    shows them on a live line (``run_batch(..., progress=True)``).
 
-    chunks_done: int       # chunks finished, resumed ones included
+    Fields: chunks_done (finished chunks, resumed ones included), n_chunks,
+    scenarios_done, n_scenarios, resumed_chunks (read from the resume file), compile_s
+    (time spent compiling so far, s; 0 if cached), elapsed_s (run time of the chunks
+    computed in this call, s), rate (scenarios / s over them), eta_s (estimated time to
+    finish, s; inf before the first chunk), phase.
+    """
+
+    chunks_done: int
     n_chunks: int
     scenarios_done: int
     n_scenarios: int
-    resumed_chunks: int    # chunks read from the resume file
-    compile_s: float       # time to compile the chunk program (0 if cached)
-    elapsed_s: float       # run time of the chunks computed in this call
-    rate: float            # scenarios / s over the chunks computed in this call
-    eta_s: float           # estimated time to finish, s
+    resumed_chunks: int
+    compile_s: float
+    elapsed_s: float
+    rate: float
+    eta_s: float
+    phase: str = "chunk_done"
 
 
 class BatchResult(NamedTuple):
@@ -250,6 +261,9 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
                chunk_size: int, criteria: FailureCriteria, resume_path: str | None,
                max_chunks: int | None, progress: Callable | None, devices) -> BatchResult:
     config = config.replace(record="summary")
+    if progress is True:
+        from jaxvcs.progress import batch_printer
+        progress = batch_printer()
     if has_noise(scenarios) and not config.noise:
         raise ValueError("scenarios have non-zero noise levels but Config.noise is False: "
                          "pass config.replace(noise=True)")
@@ -285,6 +299,12 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
     compile_s = run_s = 0.0
     computed = 0
     for i in todo:
+        if progress is not None:
+            n_done = sum(len(c["cf"]) for c in done.values())
+            progress(Progress(chunks_done=len(done), n_chunks=n_chunks, scenarios_done=n_done,
+                              n_scenarios=n, resumed_chunks=resumed, compile_s=compile_s,
+                              elapsed_s=run_s, rate=computed / run_s if run_s > 0 else 0.0,
+                              eta_s=float("inf"), phase="compiling"))
         args = chunk_args(i)
         program, c = _chunk_program(config, mesh, args)
         compile_s += c
@@ -326,7 +346,8 @@ def _broadcast_gains(gains: Gains, n: int) -> Gains:
 def run_batch(params_template: Params, scenarios: Scenario, config: Config,
               chunk_size: int = 256, *, gains: Gains | None = None,
               criteria: FailureCriteria = FailureCriteria(), resume_path: str | None = None,
-              max_chunks: int | None = None, progress: Callable[[Progress], None] | None = None,
+              max_chunks: int | None = None,
+              progress: Callable[[Progress], None] | bool | None = None,
               devices: Sequence | None = None) -> BatchResult:
     """Roll out every scenario of a batch with the same gains.
 
@@ -341,7 +362,9 @@ def run_batch(params_template: Params, scenarios: Scenario, config: Config,
       criteria: :class:`FailureCriteria`.
       resume_path: JSON checkpoint file (see module docs); None for none.
       max_chunks: compute at most this many new chunks, then return (complete=False).
-      progress: called with a :class:`Progress` after each chunk.
+      progress: called with a :class:`Progress` before and after each chunk; True for
+        the default display (:func:`jaxvcs.progress.batch_printer`: a live line on a
+        terminal, a line per chunk otherwise); None for none.
       devices: the devices to shard over (default ``jax.devices()``).
 
     Returns:

@@ -127,7 +127,8 @@ def test_interrupted_run_resumes_to_the_same_result(batch, tmp_path):
     path = str(tmp_path / "run.resume.json")
 
     def stop(progress):
-        raise KeyboardInterrupt   # after the first chunk was saved
+        if progress.phase == "chunk_done":
+            raise KeyboardInterrupt   # after the first chunk was saved
 
     with pytest.raises(KeyboardInterrupt):
         mc.run_batch(TEMPLATE, SCENARIOS, CFG, CHUNK, resume_path=path, progress=stop)

@@ -1,7 +1,7 @@
 """``jaxvcs tune``: tune the gains on sampled training scenarios, compare on held-out ones.
 
     jaxvcs tune --controller legendre --train 256 --holdout 256 --steps 40 \
-        --out results/tune.json
+        --publish
 
 1. Samples a training and a held-out batch from a scenario distribution (the
    ``robustness`` preset by default) with two different seeds.
@@ -28,7 +28,8 @@ import sys
 import time
 
 from jaxvcs.cli import number_type as _type
-from jaxvcs.cli import output_paths
+from jaxvcs.cli import HelpFormatter, add_output_options, output_paths
+from tuning.tuner import TunerSettings
 
 CONTROLLERS = ("legendre", "conventional", "none")
 BASELINES = ("auto", "cmaes", "random", "none")
@@ -41,8 +42,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "forward-mode gradients of Cf through the rollout) on sampled "
                     "scenarios under the 40 V limit on the commanded voltage; compare with "
                     "a gradient-free tuner and the paper's gains on held-out scenarios.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--controller", choices=CONTROLLERS, default="legendre")
+        formatter_class=HelpFormatter)
+    p.add_argument("--controller", choices=CONTROLLERS, default="legendre",
+                   help="controller whose gains are tuned")
     p.add_argument("--train", type=_type(int, 1), default=256,
                    help="training scenarios")
     p.add_argument("--holdout", type=_type(int, 1), default=256,
@@ -50,8 +52,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default="robustness", metavar="FILE_OR_PRESET",
                    help="scenario distribution: a preset (paper, increased_uncertainty, "
                         "robustness) or a .json / .toml file")
-    p.add_argument("--train-seed", type=_type(int, 0), default=1)
-    p.add_argument("--holdout-seed", type=_type(int, 0), default=2)
+    p.add_argument("--train-seed", type=_type(int, 0), default=1,
+                   help="seed of the training scenarios")
+    p.add_argument("--holdout-seed", type=_type(int, 0), default=2,
+                   help="seed of the held-out scenarios (must differ from --train-seed)")
     p.add_argument("--steps", type=_type(int, 1), default=40,
                    help="maximum gradient iterations")
     p.add_argument("--gains", default=None, metavar="NAMES",
@@ -59,17 +63,25 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "for legendre)")
     p.add_argument("--bounds", default=None, metavar="FILE",
                    help="JSON / TOML {gain: [lower, upper]} overriding the default boxes")
-    p.add_argument("--lr", type=_type(float, 0, strict=True), default=0.1,
-                   help="Adam step in log-gain units")
+    p.add_argument("--lr", type=_type(float, 0, strict=True),
+                   default=TunerSettings.learning_rate,
+                   help="Adam's initial step in log-gain units (0.05: about 5 %% per "
+                        "step), as TunerSettings.learning_rate")
     p.add_argument("--lr-final", type=_type(float, 0, strict=True), default=0.1,
                    help="cosine decay of the learning rate to this fraction at --steps")
     p.add_argument("--clip", type=_type(float, 0, strict=True), default=1.0,
                    help="global gradient norm clip")
     p.add_argument("--patience", type=_type(int, 0), default=10,
-                   help="early stop after this many iterations without improvement (0: off)")
-    p.add_argument("--checkpoint-every", type=_type(int, 1), default=5)
-    p.add_argument("--risk", choices=("mean", "cvar", "worst"), default="mean")
-    p.add_argument("--cvar-level", type=_type(float, 0, strict=True), default=0.9)
+                   help="early stop after this many iterations without improvement "
+                        "(0: never)")
+    p.add_argument("--checkpoint-every", type=_type(int, 1), default=5,
+                   help="iterations between checkpoints of the tuner's state")
+    p.add_argument("--risk", choices=("mean", "cvar", "worst"), default="mean",
+                   help="what is minimized over the training batch: the mean Cf, the CVaR "
+                        "of Cf at --cvar-level, or the worst Cf")
+    p.add_argument("--cvar-level", type=_type(float, 0, strict=True), default=0.9,
+                   help="with --risk cvar: the level, in (0, 1) (0.9: the mean of the worst "
+                        "10 %%)")
     p.add_argument("--v-target", type=_type(float, 0, strict=True), default=38.0,
                    help="the penalty on the soft peak commanded voltage starts here, V")
     p.add_argument("--penalty", type=_type(float, 0), default=0.05,
@@ -81,9 +93,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--val-dt", type=_type(float, 0, strict=True), default=None,
                    help="integration step of the held-out validation, s (default: the "
                         "controller's)")
-    p.add_argument("--horizon", type=_type(float, 0, strict=True), default=6.0)
-    p.add_argument("--dtype", choices=("float32", "float64"), default="float32")
-    p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward")
+    p.add_argument("--horizon", type=_type(float, 0, strict=True), default=6.0,
+                   help="simulated time of every rollout, s")
+    p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
+                   help="floating point precision of the rollouts")
+    p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward",
+                   help="forward-mode gradients (one JVP per gain; fastest for the 6 "
+                        "gains) or checkpointed reverse mode")
     p.add_argument("--baseline", choices=BASELINES, default="auto",
                    help="gradient-free tuner (auto: cmaes if the cma package is "
                         "installed, else random)")
@@ -98,14 +114,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="seed of the Legendre controller's random P(0)")
     p.add_argument("--chunk", type=_type(int, 1), default=256,
                    help="held-out scenarios per compiled call")
-    p.add_argument("--out", default=os.path.join("results", "tune.json"))
-    p.add_argument("--figure", default=None, help="default: --out with .png")
-    p.add_argument("--no-figure", action="store_true")
+    add_output_options(p, "tune")
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
-                   help="checkpoint to OUT_STEM.ckpt.json and continue from it")
+                   help="checkpoint to OUT_STEM.ckpt.json and continue from it when the "
+                        "same --out is given again")
     p.add_argument("--max-iterations", type=_type(int, 0), default=None, metavar="K",
                    help="stop after K iterations in this call (resume later)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress display (it is also off when stderr is not a "
+                        "terminal; one line per iteration is printed instead)")
     return p
 
 
@@ -181,7 +198,8 @@ def run(args) -> int:
         return _run(args, setup, t_start)
     except KeyboardInterrupt:
         ckpt = args.out[:-5] + ".ckpt.json"
-        kept = f"the tuner's state is kept in {ckpt}; run the same command to continue" \
+        from jaxvcs.run_folder import continue_hint
+        kept = f"the tuner's state is kept in {ckpt}; {continue_hint(args)}" \
             if args.resume else "nothing kept (--no-resume)"
         print(f"jaxvcs tune: interrupted; {kept}", file=sys.stderr)
         from jaxvcs.cli import EXIT_INTERRUPTED
@@ -191,6 +209,28 @@ def run(args) -> int:
 def _log(args, text):
     if not args.quiet:
         print(text, file=sys.stderr, flush=True)
+
+
+def _live_display(args, label, total, unit, first_phase):
+    """A live line (jaxvcs.progress) when stderr is a terminal and not --quiet, else None
+    (then the plain per-row lines are printed)."""
+    from jaxvcs.progress import ProgressDisplay
+    display = ProgressDisplay(label, total, unit, quiet=args.quiet)
+    if not display.live:
+        display.close()
+        return None
+    display.phase(first_phase)
+    return display
+
+
+def _show_row(args, live, row, line):
+    if live is None:
+        _log(args, line)
+        return
+    done = row.get("iteration", row.get("evaluation", 0)) + 1
+    loss = row["loss"]
+    live.update(done, note=f"loss {loss if isinstance(loss, str) else format(loss, '.4g')}, "
+                           f"peak v_cmd {row.get('aux_constraint', float('nan')):.3g} V")
 
 
 def _run(args, setup, t_start) -> int:
@@ -209,6 +249,7 @@ def _run(args, setup, t_start) -> int:
     from tuning.objective import make_evaluator, make_value_and_grad
     from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
     from tuning.validate import evaluate_gain_sets, table, verdict
+    from jaxvcs.run_folder import continue_hint
     from jaxvcs.validate import validate
 
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
@@ -223,6 +264,8 @@ def _run(args, setup, t_start) -> int:
     except ValueError as e:
         print(f"jaxvcs tune: error: {e}", file=sys.stderr)
         return 2
+    from jaxvcs.run_folder import announce
+    announce(args)
     z0 = space.encode(base_gains)
     train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
     vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
@@ -234,7 +277,8 @@ def _run(args, setup, t_start) -> int:
     run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
                          template, train)
 
-    options = {k: v for k, v in vars(args).items() if k not in ("command", "_argv")}
+    options = {k: v for k, v in vars(args).items()
+               if k != "command" and not k.startswith("_")}
     meta = dict(format="jaxvcs-tune/1",
                 created=datetime.datetime.now(datetime.timezone.utc).isoformat(
                     timespec="seconds"),
@@ -254,15 +298,20 @@ def _run(args, setup, t_start) -> int:
         atomic_write_json(args.out, dict(meta, status="running", tuner=_tuner_json(res)))
 
     try:
+        live = _live_display(args, "tune", settings.steps, "iterations",
+                             "compiling the gradient, then iteration 1")
         res = tune(lambda z, it: vg(z, train_dev), z0, space, settings, checkpoint_path=ckpt,
                    run_fingerprint=run_fp,
-                   progress=lambda row: _log(args, format_row(row, space, settings.steps)),
+                   progress=lambda row: _show_row(args, live, row,
+                                                  format_row(row, space, settings.steps)),
                    on_checkpoint=partial, max_iterations=args.max_iterations)
+        if live:
+            live.close()
     except CheckpointMismatch as e:
         raise _usage(f"{e} (or --no-resume)") from None
     if res.status == "running":
         _log(args, f"tune: stopped by --max-iterations after iteration {res.iterations}; "
-                   f"state kept in {ckpt}; run the same command to continue")
+                   f"state kept in {ckpt}; {continue_hint(args)}")
         return 0
     tuned = space.decode(jnp.asarray(res.z_best), base_gains)
     _log(args, f"tune: {res.status} after {res.iterations} iterations ({res.rejected} "
@@ -283,14 +332,20 @@ def _run(args, setup, t_start) -> int:
             loss, aux, _ = ev(jnp.asarray(z, dtype), train_dev)
             return loss, aux
 
+        live_b = _live_display(args, method, evals, "evaluations",
+                               "compiling the loss, then evaluation 1")
+
         def show(row):
-            _log(args, f"baseline eval {row['evaluation'] + 1:>3}/{evals} | loss "
-                       f"{row['loss'] if isinstance(row['loss'], str) else format(row['loss'], '.5g')}"
-                       f" | Cf {row['aux_risk_cf']:.5g} | peak v_cmd "
-                       f"{row['aux_constraint']:.4g} V{'' if row['feasible'] else ' | INFEASIBLE'}"
-                       f" | {row['seconds']:.1f} s")
+            _show_row(args, live_b, row,
+                      f"baseline eval {row['evaluation'] + 1:>3}/{evals} | loss "
+                      f"{row['loss'] if isinstance(row['loss'], str) else format(row['loss'], '.5g')}"
+                      f" | Cf {row['aux_risk_cf']:.5g} | peak v_cmd "
+                      f"{row['aux_constraint']:.4g} V{'' if row['feasible'] else ' | INFEASIBLE'}"
+                      f" | {row['seconds']:.1f} s")
         base_res = bl.search(evaluate, z0, space, evals, method=method, seed=args.seed,
                              v_limit=spec.v_limit, progress=show)
+        if live_b:
+            live_b.close()
         gain_sets[method] = space.decode(jnp.asarray(base_res["z_best"]), base_gains)
 
     _log(args, f"validation: {len(gain_sets)} gain sets on {args.holdout} held-out scenarios "
