@@ -9,10 +9,8 @@ step-to-step change of the applied voltage, V.
 
 from __future__ import annotations
 
-import numpy as np
 
 import jaxvcs
-from jaxvcs.io import atomic_save_figure
 from experiments.cases import CASES, run_case
 
 BASE = dict(noise_x=1e-4, noise_xd=1e-3, noise_ia=1e-2, noise_ia_dot=10.0)
@@ -38,25 +36,3 @@ def noise_study(progress=print, levels=LEVELS, seed=0):
             progress(f"  noise {name:20s} level {level:5g}: Cf {m['cf']:.5f} "
                      f"chatter {m['chatter_rms']:.3f} V")
     return rows
-
-
-def noise_figure(rows, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for name in CONTROLLERS:
-        sel = [r for r in rows if r["case"] == name]
-        lv = np.array([r["level"] for r in sel])
-        axes[0].plot(lv, [r["cf"] for r in sel], "o-", label=name)
-        axes[1].plot(lv, [r["chatter_rms"] for r in sel], "o-", label=name)
-    axes[0].set(xlabel="noise level (1 = 0.1 mm, 1 mm/s, 10 mA, 10 A/s)", ylabel="Cf (m s)",
-                title="Cost against sensor noise", xscale="symlog")
-    axes[1].set(xlabel="noise level", ylabel="voltage chatter RMS (V per step)",
-                title="Voltage chatter against sensor noise", xscale="symlog", yscale="log")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    atomic_save_figure(fig, path, dpi=110)
-    plt.close(fig)

@@ -1,81 +1,112 @@
-"""Convergence figure of a tuning run (written atomically)."""
+"""Convergence figure of a tuning run, from its data (so a committed ``tune.json`` can be
+redrawn: :func:`tune_figure_from_results`)."""
 
 from __future__ import annotations
 
-import os
-import tempfile
-
 import numpy as np
+
+from jaxvcs.figure_style import OKABE_ITO, colors, new_figure, save
+
+METHOD_NAMES = {"cmaes": "CMA-ES", "random": "random search"}
 
 
 def _num(v):
     return float(v) if isinstance(v, (int, float)) else np.nan
 
 
-def convergence_figure(path: str, history: list, baseline: dict | None, space,
-                       v_limit: float, batch: int, validation: dict | None = None) -> None:
-    """Three panels against scenario rollouts: training risk Cf (gradient tuner and the
-    baseline's best-so-far), peak commanded voltage with the limit, tuned gains relative
-    to their start; held-out mean Cf as horizontal lines."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+def tune_figure(history: list, baseline: dict | None, names, v_limit: float, batch: int,
+                validation: dict | None = None):
+    """Three panels against scenario rollouts: (1) the training Cf risk of the gradient
+    tuner's iterates and of the baseline's evaluations with its best feasible so far, and
+    on the right-hand axis the held-out mean Cf of each gain set; (2) the training peak
+    commanded voltage with the limit; (3) the tuned gains relative to their start.
 
-    fig = Figure(figsize=(13, 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax_cf, ax_v, ax_g = fig.subplots(1, 3)
+    history: the tuner's rows; baseline: the baseline's dict (method, history) or None;
+    names: the tuned gains; batch: training scenarios per evaluation; validation:
+    {gain set: {"summary": {"cf": {"mean": ...}}}}.
+    """
+    fig, (ax_cf, ax_v, ax_g) = new_figure(figsize=(13, 5.0), ncols=3)
+    blue, orange, green, pink = OKABE_ITO[:4]
     acc = [h for h in history if not h["rejected"]]
     rej = [h for h in history if h["rejected"]]
     x = np.asarray([(h["iteration"] + 1) * batch for h in acc])
     cf = np.asarray([_num(h.get("aux_risk_cf")) for h in acc])
-    feas = np.asarray([bool(h["feasible"]) for h in acc])
-    ax_cf.plot(x, cf, "o-", ms=3, label="gradient (Adam), every iterate")
+    feas = np.asarray([bool(h["feasible"]) for h in acc], bool)
+    ax_cf.plot(x, cf, "o-", ms=3, color=blue, label="gradient (Adam): iterates")
     if (~feas).any():
-        ax_cf.plot(x[~feas], cf[~feas], "x", color="C3", label="infeasible iterate")
-    for h in rej:
-        ax_cf.axvline((h["iteration"] + 1) * batch, color="C3", ls=":", lw=0.8)
-    if baseline is not None and baseline["history"]:
+        ax_cf.plot(x[~feas], cf[~feas], "x", color=orange, ms=6,
+                   label="gradient: infeasible iterate")
+    for i, h in enumerate(rej):
+        ax_cf.axvline((h["iteration"] + 1) * batch, color=orange, ls=":", lw=0.8,
+                      label="rejected step" if i == 0 else None)
+    if baseline is not None and baseline.get("history"):
+        method = METHOD_NAMES.get(baseline["method"], baseline["method"])
         bh = baseline["history"]
         bx = np.asarray([(h["evaluation"] + 1) * batch for h in bh])
         bcf = np.asarray([_num(h.get("aux_risk_cf")) if h["feasible"] else np.nan
                           for h in bh])
         best = np.fmin.accumulate(np.where(np.isfinite(bcf), bcf, np.inf))
-        ax_cf.plot(bx, np.where(np.isfinite(best), best, np.nan), "-", color="C2",
-                   label=f"{baseline['method']}: best feasible so far")
-        ax_cf.plot(bx, bcf, ".", color="C2", ms=3, alpha=0.5)
+        ax_cf.plot(bx, bcf, "s", color=green, ms=3, alpha=0.6,
+                   label=f"{method}: feasible evaluations")
+        ax_cf.plot(bx, np.where(np.isfinite(best), best, np.nan), "-", color=green,
+                   label=f"{method}: best feasible so far")
+    ax_cf.set(xlabel="scenario rollouts", ylabel="training Cf risk (m s)",
+              title="Training risk and held-out mean Cf")
+    handles, labels = ax_cf.get_legend_handles_labels()
     if validation:
-        for i, (name, v) in enumerate(validation.items()):
+        # a right-hand axis for the held-out values, on the same scale as the left one
+        ax_r = ax_cf.twinx()
+        ax_r.spines["right"].set_visible(True)
+        ax_r.grid(False)
+        own = {"paper": ("k", "--"), "tuned": (blue, "-.")}
+        means = []
+        for name, v in validation.items():
             m = v["summary"]["cf"]["mean"]
             if m is not None:
-                ax_cf.axhline(m, ls="--", lw=0.8, color=f"C{4 + i}",
-                              label=f"held-out mean, {name}")
-    ax_cf.set_xlabel("scenario rollouts")
-    ax_cf.set_ylabel("training Cf risk (m s)")
-    ax_cf.legend(fontsize=7)
-    ax_v.plot(x, [_num(h.get("aux_constraint")) for h in acc], "o-", ms=3,
+                color, ls = own.get(name, (green, ":"))
+                line = ax_r.axhline(m, ls=ls, lw=1.3, color=color,
+                                    label=f"held-out mean, {METHOD_NAMES.get(name, name)} "
+                                          "gains (right axis)")
+                handles.append(line)
+                labels.append(line.get_label())
+                means.append(m)
+        lo, hi = ax_cf.get_ylim()
+        if means:
+            lo, hi = min(lo, min(means)), max(hi, max(means))
+            pad = 0.03 * (hi - lo)
+            lo, hi = lo - pad, hi + pad
+        ax_cf.set_ylim(lo, hi)
+        ax_r.set_ylim(lo, hi)
+        ax_r.set_ylabel("held-out mean Cf (m s)")
+    ax_cf.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
+                 fontsize=7, frameon=False)
+    ax_v.plot(x, [_num(h.get("aux_constraint")) for h in acc], "o-", ms=3, color=blue,
               label="max |v_cmd| (hard)")
     ax_v.plot(x, [_num(h.get("aux_soft_constraint")) for h in acc], ".--", ms=3,
-              label="soft peak (log-sum-exp)")
-    ax_v.axhline(v_limit, color="k", lw=1, label=f"v_max = {v_limit:g} V")
-    ax_v.set_xlabel("scenario rollouts")
-    ax_v.set_ylabel("training peak commanded voltage (V)")
+              color=pink, label="soft peak (log-sum-exp)")
+    ax_v.axhline(v_limit, color="k", lw=1, label=f"limit v_max = {v_limit:g} V")
+    ax_v.set(xlabel="scenario rollouts", ylabel="training peak commanded voltage (V)",
+             title="Voltage constraint (gradient tuner)")
     ax_v.legend(fontsize=7)
     if acc:
         g0 = acc[0]["gains"]
-        for n in space.names:
-            ax_g.semilogy(x, [h["gains"][n] / g0[n] for h in acc], label=n)
-    ax_g.set_xlabel("scenario rollouts")
-    ax_g.set_ylabel("gain / initial gain")
-    ax_g.legend(fontsize=7)
-    fig.suptitle("jaxvcs tune: convergence", fontsize=10)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format=os.path.splitext(path)[1].lstrip(".") or "png", dpi=110)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        for n, c in zip(names, colors(len(names))):
+            ax_g.semilogy(x, [h["gains"][n] / g0[n] for h in acc], color=c, label=n)
+    ax_g.set(xlabel="scenario rollouts", ylabel="gain / initial gain",
+             title="Gains of the gradient tuner")
+    ax_g.legend(fontsize=7, ncol=3, loc="best")
+    fig.suptitle("jaxvcs tune: convergence")
+    return fig
+
+
+def tune_figure_from_results(body: dict):
+    """:func:`tune_figure` from a ``jaxvcs tune`` results file (its JSON as a dict)."""
+    return tune_figure(body["tuner"]["history"], body.get("baseline"),
+                       body["gain_space"]["names"], body["objective"]["v_limit"],
+                       body["options"]["train"], body.get("validation"))
+
+
+def convergence_figure(path: str, history: list, baseline: dict | None, space,
+                       v_limit: float, batch: int, validation: dict | None = None) -> None:
+    """Draw :func:`tune_figure` and save it at path (and a .pdf beside a .png)."""
+    save(tune_figure(history, baseline, space.names, v_limit, batch, validation), path)
