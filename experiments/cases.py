@@ -1,4 +1,4 @@
-"""The paper's cases (SPEC section 5) as data, and how to run one.
+"""The paper's cases (docs/model.md, section 8; results/reproduction.md) as data, and how to run one.
 
 Each case is a Config (structure) plus overrides of the paper's gains / scenario, the
 paper's Cf and its claim. ``run_case`` returns the metrics of ``reproduction.json``

@@ -93,6 +93,48 @@ def findings(data) -> list[str]:
     return out
 
 
+def pairing_section(data) -> list[str]:
+    """The measured readings of the gap (experiments/paper_pairing.py)."""
+    p, cases = data["pairing"], data["cases"]
+    lo, hi = p["common_ratio_range"]
+    rows = {r["case"]: r for r in p["pairing"]}
+    d3 = {r["case"]: r for r in p["d3_zero"]}
+    nr, unc = rows["sim2_no_robust_term"], rows["sim2_increased_uncertainty"]
+    paper_close = nr["paper_cf"] / unc["paper_cf"] - 1
+    ours_nominal = cases["sim2_no_robust_term"]["cf"] / cases["sim2_legendre"]["cf"] - 1
+    lowest = min((r for r in rows.values() if r["common_gap"]), key=lambda r: r["ratio"])
+    raised = all(r["cf"] > r["cf_default"] for r in d3.values())
+    lines = ["| case | run as | paper Cf | our Cf | paper / ours | from d3(0) = 0: our Cf | "
+             "paper / ours | gap closed |", "|---|---|---|---|---|---|---|---|"]
+    for name, r in rows.items():
+        d = d3[name]
+        mark = "" if r["common_gap"] else " (not in the common gap)"
+        lines.append(f"| {name}{mark} | {r['run']} | {r['paper_cf']:.5f} | {r['cf']:.5f} | "
+                     f"{r['ratio']:.3f} | {d['cf']:.5f} | {d['ratio']:.3f} | "
+                     f"{d['gap_closed']:+.0%} |")
+    c_lo, c_hi = p["d3_zero_gap_closed_range"]
+    return [
+        "## Two readings of the gap between the paper's Cf and ours "
+        "(experiments/paper_pairing.py)", "",
+        "- **The paper's u_r = 0 row is consistent with a run at the increased-uncertainty "
+        f"setting.** The paper's u_r = 0 value ({nr['paper_cf']:.5f}) is {paper_close:+.1%} "
+        f"from its increased-uncertainty value ({unc['paper_cf']:.5f}), while in our model "
+        f"removing u_r at the nominal uncertainty changes Cf by {ours_nominal:+.2%} (Cf "
+        f"table). Run at Ĵ = 0.5 J, K̂r = 0.25 Kr, our u_r = 0 Cf is {nr['cf']:.5f}: paper "
+        f"/ ours = {nr['ratio']:.3f}, next to {unc['ratio']:.3f} for the increased-"
+        f"uncertainty row and {rows['sim1_conventional']['ratio']:.3f} for Simulation 1. "
+        f"Paired that way, the rows of the common gap ({', '.join(p['common_gap_rows'])}) "
+        f"have paper / ours between {lo:.3f} and {hi:.3f} (lowest: {lowest['case']}). The "
+        "gamma = 8000 row (our Cf barely moves with gamma) and Simulation 3 (the paper "
+        "does not print the adaptive Jacobian controller) differ for their own reasons.",
+        "- **Starting with the prismatic joint at d3(0) = 0** (the paper gives no initial "
+        "joint values; ours put the tool on the path's plane, d3 = -0.05 m) starts the tool "
+        "0.05 m below the plane" + (" and raises every Cf" if raised else "") + ". On the "
+        f"rows of the common gap it closes {c_lo:.0%} to {c_hi:.0%} of the gap (mean "
+        f"{p['d3_zero_gap_closed_mean']:.0%}).", "",
+        *lines, ""]
+
+
 def markdown(data) -> str:
     prov = data["provenance"]
     parts = [
@@ -128,6 +170,8 @@ def markdown(data) -> str:
                   "the gamma x 1000 hypothesis (X~ in mm) that such a scale suggests makes "
                   "Cf worse for the nominal cases, not better. Starting on the path removes the initial 0.1 m error, "
                   "which is about 40 % of every Cf.", "", *findings(data), ""]
+    if data.get("pairing"):
+        parts += pairing_section(data)
     if data["noise"]:
         parts += ["## Sensor noise (the paper's central claim)", "",
                   "Noise on X for both controllers; on Xdot, Ia and dIa/dt as well for the "

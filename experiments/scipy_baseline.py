@@ -6,12 +6,12 @@ the full state ``(q, qd, Ia, P, Cf)`` is integrated by ``scipy.integrate.solve_i
 (default LSODA, rtol 1e-6, atol 1e-9).  It serves as a speed baseline and as an
 independent check of the JAX simulator; it must not import ``jaxvcs``.
 
-Model (SPEC sections 1-4)
+Model (docs/model.md, sections 1-4)
 -------------------------
 * SCARA, first three joints ``q = (theta1, theta2, d3)``, joint 4 locked at 0
   (link 4 rides rigidly on link 3, d4 = 0.05).  Standard DH
   ``T_i = Rz(theta) Tz(d) Tx(a) Rx(alpha)``; centres of mass and inertia tensors
-  (about the COM, link-frame axes) from SPEC Table 2; gravity 9.81 along -z0.
+  (about the COM, link-frame axes) from the paper's Table 2 (docs/model.md); gravity 9.81 along -z0.
   Closed-form result (derived by hand, checked against Pinocchio in
   ``tests/test_scipy_baseline.py``)::
 
@@ -72,7 +72,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 # ---------------------------------------------------------------------------
-# Robot tables (SPEC section 1)
+# Robot tables (docs/model.md, section 1)
 # ---------------------------------------------------------------------------
 A1, A2 = 0.621, 1.064          # DH a1, a2
 D4 = 0.05                      # DH d4 (link 4 rigid on link 3)
@@ -89,7 +89,7 @@ LINKS = np.array([
 DH = [(0.0, 0.0, A1, 0.0, "R"), (0.0, 0.0, A2, math.pi, "R"),
       (0.0, 0.0, 0.0, 0.0, "P"), (0.0, D4, 0.0, 0.0, "R")]
 
-# Motors (SPEC section 2), identical on every joint
+# Motors (docs/model.md, section 2), identical on every joint
 R_A, L_A, KM, KB, JM, BM, GEAR, VMAX = 1.26, 0.001, 0.26, 0.26, 0.0002, 0.001, 0.01, 40.0
 KR = KB / GEAR                 # = 26
 # Bounds used by the conventional controller (16)

@@ -1,4 +1,4 @@
-"""How far each choice the paper left unstated moves each case (SPEC [choice] marks).
+"""How far each choice the paper left unstated moves each case (the [choice] marks of docs/model.md; section 7 there).
 
 Choices varied, one at a time, from our defaults:
 * P(0): other seeds of U[0, 1), wider ranges U[0, 10) and U[0, 100), and P(0) = 0;

@@ -6,7 +6,7 @@ advances plant (rigid body + motors), controller and adaptation by one integrati
 step of ``config.dt``. Continuous states (q, qdot, Ia, the controller's adaptive
 states and the cost Cf = int ||X~|| dt) are integrated together by the chosen scheme,
 so Cf is as accurate as the trajectory. Discrete items held over a step: the measured
-dIa/dt of the previous step (SPEC [choice]) and the measurement noise sample.
+dIa/dt of the previous step (a [choice], docs/model.md section 4) and the measurement noise sample.
 """
 
 from __future__ import annotations
@@ -463,7 +463,7 @@ Args:
     carries; about sqrt(n_steps) is best). None: plain scan (forward mode, no grad).
 
 Returns:
-  :class:`Rollout` with Cf (SPEC eq. 44, integrated as a state), running stats, the
+  :class:`Rollout` with Cf (docs/model.md eq. 44, integrated as a state), running stats, the
   final error and, for record="full", the trajectory of :class:`Outputs`.
 """
 

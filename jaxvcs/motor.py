@@ -1,4 +1,4 @@
-"""Permanent-magnet DC motors with gears, one per joint (SPEC section 2, eqs. 10 and 12).
+"""Permanent-magnet DC motors with gears, one per joint (docs/model.md, section 2, eqs. 10 and 12).
 
 Mechanical coupling (10), joint side, all n x n diagonal motor matrices:
 

@@ -1,4 +1,4 @@
-"""The paper's setting (SPEC sections 3-5) as ready-made Params and Config.
+"""The paper's setting (docs/model.md, sections 3-4) as ready-made Params and Config.
 
 Numbers: Table 3 motors, the circle (45) of radius 0.1 m around (0.75, 0.75, 0) m in 6 s,
 Kp smoothstep k0 = 5, k1 = 200, T = 2 s (46), lambda = beta = 1, gamma = 1000,

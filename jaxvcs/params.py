@@ -56,13 +56,13 @@ class Config:
       dt: integration step, s (None: DEFAULT_DT of the controller). horizon:
         simulated time, s (steps = horizon / dt).
       integrator: ``rk4`` (default), ``heun`` or ``euler``; Cf is a state of it.
-      ia_dot: how the conventional controller gets dIa/dt (SPEC [choice]):
+      ia_dot: how the conventional controller gets dIa/dt (a [choice], docs/model.md section 7):
         ``algebraic`` (default) the algebraic loop (dIa/dt depends on v, which depends
         on dIa/dt through eta) solved at every evaluation (``ia_dot_solver``),
         warm-started from the previous step's value: the
         continuous-time system, whose Cf converges as dt -> 0 (and matches the SciPy
-        baseline); ``previous_step`` the value measured one step earlier (SPEC's
-        suggestion): a one-step delay, so Cf depends on dt to first order (0.85 % at
+        baseline); ``previous_step`` the value measured one step earlier (an
+        alternative): a one-step delay, so Cf depends on dt to first order (0.85 % at
         dt = 2 ms, 0.2 % at 1 ms, measured by experiments/convergence.py).
       ia_dot_solver: how ``algebraic`` solves the loop, a scalar equation eta = G(eta)
         for the conventional bound: ``fixed_point`` (default) or ``newton`` (G' by
@@ -71,7 +71,7 @@ class Config:
       ia_dot_iterations: iterations of that solver (None: 30 fixed-point iterations,
         6 Newton steps; DEFAULT_IA_DOT_ITERATIONS).
       kinematic_bound: the conventional bound's term ||Kr J^-1 - Krhat Jhat^-1||
-        (SPEC [choice]): ``true_jacobian`` evaluates it with the true J at the current
+        (a [choice], docs/model.md section 7): ``true_jacobian`` evaluates it with the true J at the current
         q (default, favours the controller); ``triangle`` uses only what the
         controller knows, the conservative 2 ||Krhat Jhat^-1||.
       record: ``full`` returns the trajectory; ``summary`` only the scalar metrics.
@@ -136,7 +136,7 @@ class Config:
 class Gains(NamedTuple):
     """Controller gains, all traced scalars.
 
-    k0, k1 (1/s), T (s): the Kp(t) smoothstep of SPEC (46). lam, beta (1/s): the
+    k0, k1 (1/s), T (s): the Kp(t) smoothstep of docs/model.md eq. (46). lam, beta (1/s): the
     robust term's lambda e^{-beta t}. gamma: adaptation rate of (41). omega (rad/s):
     x = sin(omega t) of the basis. r_bound (ohm), l_bound (H), phi_bound (V): the
     conventional controller's bounds ||R||, ||L||, ||phi|| of (16).

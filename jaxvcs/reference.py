@@ -1,4 +1,4 @@
-"""Desired task trajectory, disturbance and the proportional-gain schedule (SPEC section 3)."""
+"""Desired task trajectory, disturbance and the proportional-gain schedule (docs/model.md, section 3, eqs. 45-46)."""
 
 from __future__ import annotations
 

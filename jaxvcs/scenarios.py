@@ -51,7 +51,7 @@ NOISE_FIELDS = ("noise_x", "noise_xd", "noise_ia", "noise_ia_dot")
 META_KEYS = ("seed", "description")
 KINDS = ("uniform", "normal")
 
-# The paper's nominal case (SPEC section 3), written out in float64.
+# The paper's nominal case (docs/model.md, section 3), written out in float64.
 PAPER_VALUES = dict(jhat_scale=0.8, krhat_scale=0.9, link_scale=1.0, r_scale=1.0,
                     l_scale=1.0, km_scale=1.0, payload=0.0, dist_amp=1.0, dist_onset=4.0,
                     q0_offset=0.0, noise_x=0.0, noise_xd=0.0, noise_ia=0.0, noise_ia_dot=0.0)

@@ -29,7 +29,7 @@ def test_initial_state_is_at_rest_at_circle_centre():
     cfg, p = setup()
     x0 = jaxvcs.forward_kinematics(p.robot, p.q0)
     np.testing.assert_allclose(x0, [0.75, 0.75, 0.0], atol=1e-12)
-    assert p.q0[1] > 0  # elbow branch of SPEC section 3
+    assert p.q0[1] > 0  # elbow branch of docs/model.md section 3
     np.testing.assert_allclose(p.q0, [-0.4939, 1.8725, -0.05], atol=1e-4)
 
 

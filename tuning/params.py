@@ -35,7 +35,7 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = dict(
     gamma=(1.0, 1e5), omega=(0.05, 50.0), r_bound=(1e-2, 1e2), l_bound=(1e-5, 1.0),
     phi_bound=(1e-2, 1e2))
 
-# What the tuner varies by default for each controller (SPEC section 3 and issue 5).
+# What the tuner varies by default for each controller (docs/model.md, section 3).
 DEFAULT_TUNED: dict[str, tuple[str, ...]] = dict(
     legendre=("k0", "k1", "T", "lam", "beta", "gamma"),
     conventional=("k0", "k1", "T", "lam", "beta"),

@@ -1,4 +1,4 @@
-"""The proposed controller, Simulation 2 (SPEC section 4, eqs. 30, 35, 36, 41, 43).
+"""The proposed controller, Simulation 2 (docs/model.md, section 4, eqs. 30, 35, 36, 41, 43).
 
     eta_hat = P^T xi(sin(omega t)),   dP/dt = gamma ||mu|| xi,   mu = X~^T Jhat Krhat^{-1}
     v = Krhat Jhat^{-1} (Xd_dot + Kp X~) + y eta_hat / (||y|| + lam e^{-beta t}),  y = eta_hat mu^T

@@ -1,4 +1,4 @@
-"""Pieces shared by the task-space voltage controllers (SPEC section 4)."""
+"""Pieces shared by the task-space voltage controllers (docs/model.md, section 4)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ class Model(NamedTuple):
     """The controller's knowledge and the reference at time t.
 
     jhat (3, n): nominal Jacobian Jhat(q). krhat (n,): diagonal of the Kr estimate.
-    j_true (3, n), kr_true (n,): the true values, used only where SPEC says the
+    j_true (3, n), kr_true (n,): the true values, used only where docs/model.md says the
     controller is told them (the conventional bound's kinematic term). xd, xd_dot (3,):
     desired task position and velocity. kp: scalar proportional gain k(t).
     In the scalar form (``control_sf``) vectors are lists and matrices lists of rows.

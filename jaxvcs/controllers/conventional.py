@@ -1,4 +1,4 @@
-"""Conventional robust voltage control, Simulation 1 (SPEC section 4, eqs. 16, 17, 23, 24).
+"""Conventional robust voltage control, Simulation 1 (docs/model.md, section 4, eqs. 16, 17, 23, 24).
 
     v = Krhat Jhat^{-1} (Xd_dot + Kp X~) + u_r
     eta = ||R|| ||Ia|| + ||L|| ||dIa/dt|| + ||Kr J^{-1} - Krhat Jhat^{-1}|| ||Xdot|| + ||phi||

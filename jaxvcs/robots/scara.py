@@ -1,7 +1,7 @@
 """The paper's SCARA arm (Khorashadizadeh & Fateh 2015, Tables 1 and 2).
 
 Source: Tables 1 (standard DH) and 2 (inertial parameters) of the paper, as restored in
-SPEC.md section 1. Units: m, rad, kg, kg m^2. Joint 4 is locked at theta4 = 0 (the paper
+docs/model.md section 1. Units: m, rad, kg, kg m^2. Joint 4 is locked at theta4 = 0 (the paper
 uses the first three joints, link 4 rides rigidly on link 3), so q = (theta1, theta2, d3).
 The centre of mass of each link is in its own DH frame; the inertia tensor is about the
 centre of mass in frame axes, with the table's entries placed directly
