@@ -83,8 +83,8 @@ def coefficient_figure(tr, title: str, basis: str = "legendre"):
     t = np.asarray(tr.t)
     p = np.asarray(tr.ctrl)
     fig, ax = new_figure(figsize=(6.2, 4.0))
-    for i, c in enumerate(colors(p.shape[1])):
-        ax.plot(t, p[:, i], color=c, lw=1.0, label=f"P{i}")
+    for i, c in enumerate(colors(p.shape[1])):   # ordered colours; odd terms dashed
+        ax.plot(t, p[:, i], color=c, lw=1.1, ls="-" if i % 2 == 0 else "--", label=f"P{i}")
     name = BASIS_NAMES.get(basis, basis)
     ax.set(xlabel="Time (s)", ylabel=f"{name} coefficients P (V)", title=title)
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), ncol=1, frameon=False,

@@ -9,7 +9,7 @@ import pytest
 
 from jaxvcs.cli import build_parser
 
-SCRIPTS = ("reproduce", "benchmark", "convergence", "ablations", "profile_step")
+SCRIPTS = ("reproduce", "benchmark", "convergence", "ablations", "profile_step", "redraw")
 
 
 def _subparsers(parser):

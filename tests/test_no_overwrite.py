@@ -8,9 +8,9 @@ results/ is byte-identical afterwards and that each command wrote into a new
 
 Shortened for CI (the output settings are the defaults): reproduce --quick runs one
 case (--cases sim2_legendre; all 12 take ~50 s here); montecarlo runs 8 scenarios over a 0.2 s horizon (default 1024 over 6 s);
-tune 2 training / 2 held-out scenarios, 1 gradient step and 1 baseline evaluation over
-0.2 s (defaults 256 / 256, 40 steps, 6 s). About 60 s on a loaded 2-core machine, almost
-all of it compilation in the three fresh processes.
+tune 2 training / 2 held-out scenarios, 1 gradient step and no baseline over 0.2 s
+(defaults 256 / 256, 40 steps, CMA-ES, 6 s). The three run side by side; almost all of
+their time is compilation in fresh processes.
 """
 
 import hashlib
@@ -34,13 +34,17 @@ def _digest(folder):
             for d, _, names in os.walk(folder) for f in names}
 
 
-def _run(clone, *argv):
+def _start(clone, *argv):
     env = {**os.environ, "PYTHONPATH": clone, "JAX_PLATFORMS": "cpu"}
     env.pop("XLA_FLAGS", None)
-    r = subprocess.run([sys.executable, *argv], cwd=clone, env=env, capture_output=True,
-                       text=True, timeout=600)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    return r
+    return subprocess.Popen([sys.executable, *argv], cwd=clone, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _finish(proc):
+    out, err = proc.communicate(timeout=900)
+    assert proc.returncode == 0, out[-2000:] + err[-2000:]
+    return out, err
 
 
 def test_default_runs_leave_results_untouched(tmp_path):
@@ -52,12 +56,15 @@ def test_default_runs_leave_results_untouched(tmp_path):
     assert "reproduction.json" in before and "montecarlo.json" in before \
         and "tune.json" in before
 
-    _run(clone, "-m", "experiments.reproduce", "--quick", "--cases", "sim2_legendre")
-    r = _run(clone, "-m", "jaxvcs", "montecarlo", "--n", "8", "--chunk", "8",
-             "--horizon", "0.2")
-    assert "writing to runs" in r.stderr
-    _run(clone, "-m", "jaxvcs", "tune", "--train", "2", "--holdout", "2", "--steps", "1",
-         "--baseline-evals", "1", "--horizon", "0.2", "--chunk", "2")
+    # the three commands are independent: run them side by side (one compile each)
+    procs = [_start(clone, "-m", "experiments.reproduce", "--quick", "--cases",
+                    "sim2_legendre"),
+             _start(clone, "-m", "jaxvcs", "montecarlo", "--n", "8", "--chunk", "8",
+                    "--horizon", "0.2"),
+             _start(clone, "-m", "jaxvcs", "tune", "--train", "2", "--holdout", "2",
+                    "--steps", "1", "--baseline", "none", "--horizon", "0.2", "--chunk", "2")]
+    outputs = [_finish(p) for p in procs]
+    assert "writing to runs" in outputs[1][1] and "writing to runs" in outputs[2][1]
 
     assert _digest(os.path.join(clone, "results")) == before
     runs = sorted(os.listdir(os.path.join(clone, "runs")))
