@@ -67,5 +67,6 @@ def test_every_script_option_has_single_help(module, capsys):
         described = len(head.split("  ")) > 1 or "\n" in block.strip()
         assert described, f"{module}: option without help: {head!r}"
         assert words.count("(default") <= 1, f"{module}: default twice: {words!r}"
-    description = text.split("options:")[0].split("\n\n", 1)[1].strip()
+    description = re.split(r"\n(?:positional arguments|options):", text)[0] \
+        .split("\n\n", 1)[1].strip()
     assert description.endswith("."), f"{module}: description stops mid-sentence"

@@ -263,6 +263,8 @@ def _run(args, setup, t_start) -> int:
         validate(template, cfg_train)  # tables, gains, path, step: before any compilation
     except ValueError as e:
         print(f"jaxvcs tune: error: {e}", file=sys.stderr)
+        from jaxvcs.run_folder import remove_if_empty
+        remove_if_empty(getattr(args, "_run_folder", None))
         return 2
     from jaxvcs.run_folder import announce
     announce(args)
