@@ -22,6 +22,15 @@ from experiments.cases import CASES, judge, run_case
 from jaxvcs.params import DEFAULT_DT
 
 
+def rollouts_of_studies() -> int:
+    """Rollouts of the sensitivity, pairing and noise studies (for the progress line)."""
+    from experiments.noise_study import CONTROLLERS, LEVELS
+    from experiments.paper_pairing import PAPER_ROWS
+    from experiments.sensitivity import SENSITIVITY_CASES, variants
+    return (sum(len(variants(CASES[n])) for n in SENSITIVITY_CASES) + 1 + len(PAPER_ROWS)
+            + len(CONTROLLERS) * len(LEVELS))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         prog="python -m experiments.reproduce",
@@ -61,12 +70,29 @@ def main(argv=None):
     from jaxvcs.io import atomic_write_json, atomic_write_text, provenance
 
     start = time.time()
+    import sys
 
-    def progress(msg):
-        print(f"[{time.time() - start:6.1f} s] {msg}", flush=True)
+    from jaxvcs.progress import ProgressDisplay
+    cases = {k: c for k, c in CASES.items() if not args.cases or k in args.cases}
+    total = len(cases) if args.quick else len(cases) + rollouts_of_studies()
+    # a live line (rollouts done, elapsed, ETA) under the log on a terminal only
+    live = ProgressDisplay("reproduce", total, "rollouts", stream=sys.stdout)
+    if not live.live:
+        live.close()
+        live = None
+    else:
+        live.phase("compiling and rolling out")
+
+    def progress(msg, rollout=True):
+        line = f"[{time.time() - start:6.1f} s] {msg}"
+        if live is None:
+            print(line, flush=True)
+            return
+        live.write(line)
+        if rollout:
+            live.update(live.done + 1)
 
     results, trajectories = {}, {}
-    cases = {k: c for k, c in CASES.items() if not args.cases or k in args.cases}
     for i, (name, case) in enumerate(cases.items()):
         m, r = run_case(case)
         m["paper_cf"] = case.paper_cf
@@ -82,7 +108,7 @@ def main(argv=None):
     gains = CASES["sim1_conventional"].params(CASES["sim1_conventional"].config()).gains
     paths = figures.all_figures(args.out, trajectories, gains,
                                 basis=CASES["sim2_legendre"].basis)
-    progress(f"wrote {len(paths)} figures")
+    progress(f"wrote {len(paths)} figures", rollout=False)
 
     from experiments.robust_term import robust_term_budget
     budget = {name: robust_term_budget(CASES[name].params(CASES[name].config()),
@@ -103,7 +129,9 @@ def main(argv=None):
                                       "experiments.reproduce", seconds=time.time() - start))
     atomic_write_json(os.path.join(args.out, "reproduction.json"), data)
     atomic_write_text(os.path.join(args.out, "reproduction.md"), report.markdown(data))
-    progress(f"wrote {args.out}/reproduction.json and reproduction.md")
+    progress(f"wrote {args.out}/reproduction.json and reproduction.md", rollout=False)
+    if live is not None:
+        live.close()
     print(report.cf_table(results))
 
 

@@ -79,6 +79,19 @@ class ProgressDisplay:
         elif not self.quiet:
             self._print(self._line())
 
+    def write(self, text: str) -> None:
+        """Print a line of the job's own output above the live line (which is redrawn
+        below it); a plain print when not live, nothing when quiet."""
+        if self.quiet:
+            return
+        if not self.live:
+            self._print(text)
+            return
+        with self._lock:
+            self.stream.write("\r" + " " * self._width + "\r" + text + "\n")
+            self._width = 0
+        self._draw()
+
     def close(self, message: str | None = None) -> None:
         """Stop the ticker; leave the last line (or message) on screen."""
         self._stop.set()
