@@ -56,3 +56,19 @@ def test_terminal_line_is_redrawn_in_place_with_eta():
     assert "compiling the gradient" in frames[0] and "0/10 iterations" in frames[0]
     assert "5/10 iterations" in frames[1] and "ETA 2 s" in frames[1] \
         and "2 iterations/s" in frames[1] and "loss 0.04" in frames[1]
+
+
+def test_log_lines_go_above_the_live_line():
+    tty = _Tty()
+    d = ProgressDisplay("reproduce", total=2, unit="rollouts", stream=tty, tick_s=60)
+    d.update(1)
+    d.write("[  3.0 s] case 1/2 sim1_conventional")
+    d.close()
+    lines = tty.getvalue().split("\n")
+    assert lines[0].split("\r")[-1] == "[  3.0 s] case 1/2 sim1_conventional"
+    assert lines[1].split("\r")[-1].startswith("[reproduce] 1/2 rollouts")
+    plain = io.StringIO()
+    d = ProgressDisplay("reproduce", total=2, stream=plain)
+    d.write("a log line")
+    d.close()
+    assert plain.getvalue() == "a log line\n"
