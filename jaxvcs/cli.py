@@ -400,18 +400,21 @@ def run_montecarlo(args) -> int:
     for name in setup["controllers"]:
         run = setup["runs"][name]
         resume = f"{stem}.{name}.resume.json" if args.resume else None
+        printer = batch_printer(name, quiet=args.quiet or not lead)
         try:
             res = mc.run_batch(run["template"], scenarios, run["config"], args.chunk,
                                criteria=setup["criteria"], resume_path=resume,
-                               max_chunks=args.max_chunks,
-                               progress=batch_printer(name, quiet=args.quiet or not lead))
+                               max_chunks=args.max_chunks, progress=printer)
         except mc.ResumeMismatch as e:
             raise UsageError(f"jaxvcs montecarlo: error: {e} (--no-resume)") from None
         except KeyboardInterrupt:
+            printer.close()   # end the live line before the message
             where = f" in {resume}" if resume else " (no resume file: --no-resume)"
             print(f"jaxvcs montecarlo: interrupted; finished chunks are kept{where}; "
                   f"{continue_hint(args)}", file=sys.stderr)
             return EXIT_INTERRUPTED
+        finally:
+            printer.close()
         if not res.complete:
             t = res.timing
             kept = f" kept in {resume}" if resume else " (not kept: --no-resume)"

@@ -264,6 +264,8 @@ def _run_pairs(template: Params, gains: Gains, scenarios: Scenario, config: Conf
     if progress is True:
         from jaxvcs.progress import batch_printer
         progress = batch_printer()
+    elif progress is False:
+        progress = None
     if has_noise(scenarios) and not config.noise:
         raise ValueError("scenarios have non-zero noise levels but Config.noise is False: "
                          "pass config.replace(noise=True)")

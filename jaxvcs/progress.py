@@ -156,7 +156,14 @@ def batch_printer(label: str = "run_batch", stream=None, quiet: bool = False,
                        eta=p.eta_s, note=f"chunk {p.chunks_done}/{p.n_chunks}{resumed}, "
                                          f"compile {p.compile_s:.1f} s")
         if p.chunks_done == p.n_chunks:
-            display.close()
-            state.pop("display")
+            close()
 
+    def close() -> None:
+        """End the line (a batch stopped early, e.g. by max_chunks, never reaches the
+        last chunk); safe to call twice."""
+        display = state.pop("display", None)
+        if display is not None:
+            display.close()
+
+    show.close = close
     return show
