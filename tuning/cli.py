@@ -194,16 +194,30 @@ def run(args) -> int:
         setup = _check_args(args)
     except ValueError as e:
         raise _usage(e) from None
+    from jaxvcs.run_guard import RunRefused, guarded_run, interrupted_code, kept_line
+    prog = "jaxvcs tune"
+    ckpt = args.out[:-5] + ".ckpt.json"
     try:
-        return _run(args, setup, t_start)
-    except KeyboardInterrupt:
-        ckpt = args.out[:-5] + ".ckpt.json"
-        from jaxvcs.run_folder import continue_hint
-        kept = f"the tuner's state is kept in {ckpt}; {continue_hint(args)}" \
-            if args.resume else "nothing kept (--no-resume)"
-        print(f"jaxvcs tune: interrupted; {kept}", file=sys.stderr)
-        from jaxvcs.cli import EXIT_INTERRUPTED
-        return EXIT_INTERRUPTED
+        figure = setup["figure"]
+        twin = [figure[:-4] + ".pdf"] if figure and figure.lower().endswith(".png") else []
+        with guarded_run(prog, args.out, [figure, ckpt] + twin,
+                         ["jaxvcs"] + list(getattr(args, "_argv", []))):
+            try:
+                return _run(args, setup, t_start)
+            except KeyboardInterrupt as e:
+                from jaxvcs.run_folder import continue_hint
+                print(kept_line(prog, e, [ckpt if args.resume else None], continue_hint(args)),
+                      file=sys.stderr)
+                return interrupted_code(e)
+            except OSError as e:   # a checkpoint or partial-results write
+                kept = f"; the last checkpoint is kept in {ckpt}" \
+                    if args.resume and os.path.exists(ckpt) else ""
+                print(f"{prog}: error: cannot write {e.filename!r}: {e.strerror}{kept}",
+                      file=sys.stderr)
+                return 1
+    except RunRefused as e:
+        print(str(e), file=sys.stderr)
+        return e.code
 
 
 def _log(args, text):
@@ -302,13 +316,15 @@ def _run(args, setup, t_start) -> int:
     try:
         live = _live_display(args, "tune", settings.steps, "iterations",
                              "compiling the gradient, then iteration 1")
-        res = tune(lambda z, it: vg(z, train_dev), z0, space, settings, checkpoint_path=ckpt,
-                   run_fingerprint=run_fp,
-                   progress=lambda row: _show_row(args, live, row,
-                                                  format_row(row, space, settings.steps)),
-                   on_checkpoint=partial, max_iterations=args.max_iterations)
-        if live:
-            live.close()
+        try:
+            res = tune(lambda z, it: vg(z, train_dev), z0, space, settings,
+                       checkpoint_path=ckpt, run_fingerprint=run_fp,
+                       progress=lambda row: _show_row(args, live, row,
+                                                      format_row(row, space, settings.steps)),
+                       on_checkpoint=partial, max_iterations=args.max_iterations)
+        finally:
+            if live:
+                live.close()   # end the live line before any message (Ctrl-C included)
     except CheckpointMismatch as e:
         raise _usage(f"{e} (or --no-resume)") from None
     if res.status == "running":
@@ -344,10 +360,12 @@ def _run(args, setup, t_start) -> int:
                       f" | Cf {row['aux_risk_cf']:.5g} | peak v_cmd "
                       f"{row['aux_constraint']:.4g} V{'' if row['feasible'] else ' | INFEASIBLE'}"
                       f" | {row['seconds']:.1f} s")
-        base_res = bl.search(evaluate, z0, space, evals, method=method, seed=args.seed,
-                             v_limit=spec.v_limit, progress=show)
-        if live_b:
-            live_b.close()
+        try:
+            base_res = bl.search(evaluate, z0, space, evals, method=method, seed=args.seed,
+                                 v_limit=spec.v_limit, progress=show)
+        finally:
+            if live_b:
+                live_b.close()
         gain_sets[method] = space.decode(jnp.asarray(base_res["z_best"]), base_gains)
 
     _log(args, f"validation: {len(gain_sets)} gain sets on {args.holdout} held-out scenarios "
@@ -383,14 +401,18 @@ def _run(args, setup, t_start) -> int:
                             cf=v["metrics"]["cf"], v_cmd_peak=v["metrics"]["v_cmd_peak"],
                             failed=v["failed"]) for k, v in val.items()},
                 verdict=ver, verdict_baseline=ver_base if base_res else None, wall_s=wall)
+    # figure first, results file last (the JSON is the record of the run)
     try:
-        atomic_write_json(args.out, body)
         if setup["figure"]:
             from tuning.figure import convergence_figure
             convergence_figure(setup["figure"], res.history, base_res, space,
                                spec.v_limit, args.train, val)
+        atomic_write_json(args.out, body)
     except OSError as e:
-        print(f"jaxvcs tune: error: cannot write results: {e}", file=sys.stderr)
+        kept = f"; the tuner's state is kept in {ckpt}" if ckpt and os.path.exists(ckpt) \
+            else ""
+        print(f"jaxvcs tune: error: cannot write {e.filename!r}: {e.strerror}{kept}",
+              file=sys.stderr)
         return 1
     if ckpt and os.path.exists(ckpt):
         os.unlink(ckpt)
