@@ -1,4 +1,4 @@
-"""Desired task trajectories and the disturbance (SPEC section 3).
+"""Desired task trajectories and the disturbance (docs/model.md, section 3, eq. 45).
 
 A trajectory is any pytree with one method::
 
