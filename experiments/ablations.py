@@ -1,7 +1,7 @@
 """Each speed choice switched off, one at a time: the measured effect of every
 optimization in experiments/PERFORMANCE.md.
 
-    python -m experiments.ablations [--out results/ablations.json]
+    python -m experiments.ablations [--out FILE | --publish]
 
 Every row times the default against the same program with one choice reverted, in the
 same process (or, for XLA flags, which are read once per process, in two child
@@ -12,7 +12,7 @@ that the two give the same Cf. Rows:
   scalar, for one rollout (f64) and for a batch of 1024 (f32);
 * ``ia_dot_solver``: the conventional controller's algebraic loop by 30 fixed-point
   iterations (default) vs 6 Newton steps (one f64 rollout; dt 0.5 ms);
-* ``grouped jacfwd``: the forward-mode gradient w.r.t. all 10 gains in groups of 6
+* ``grouped jacfwd``: the forward-mode gradient w.r.t. all the Legendre controller's gains (7) in groups of 6
   vs ``jax.jacfwd`` (B = 64, f32);
 * ``multi-output fusion``: XLA flag on vs off (child processes), one rollout and B=1024.
 
@@ -116,7 +116,7 @@ def in_process_rows():
     a, cfa = _best(jax.jit(lambda p: jaxvcs.cost(p, ccfg)), pc)
     b, cfb = _best(jax.jit(lambda p: jaxvcs.cost(p, ncfg)), pc)
     row("ia_dot_solver", "conventional f64 (30 fp vs 6 Newton)", a, b, cfa, cfb)
-    # grouped forward-mode Jacobian vs jax.jacfwd, all 10 gains
+    # grouped forward-mode Jacobian vs jax.jacfwd, all the controller's gains
     gcfg = batched(cfg)
     gtpl = jaxvcs.paper_params(gcfg, dtype=jnp.float32)
     gsc = jax.tree_util.tree_map(jnp.asarray, tree_astype(
@@ -131,14 +131,16 @@ def in_process_rows():
     a, ja = _best(jax.jit(lambda g: value_and_jacfwd(loss, g)[1]), g0, repeat=2)
     b, jb = _best(jax.jit(jax.jacfwd(loss)), g0, repeat=2)
     nz = np.abs(np.asarray(jb)) > 0
-    row("grouped jacfwd", "10 gains, B=64 f32 (groups vs one)", a, b,
+    row("grouped jacfwd", f"{len(names)} gains, B=64 f32 (groups vs one)", a, b,
         np.asarray(ja)[nz], np.asarray(jb)[nz])
     return rows
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="results/ablations.json")
+    from jaxvcs.run_folder import add_script_options, script_output  # JAX flags set below
+    ap = argparse.ArgumentParser(prog="python -m experiments.ablations",
+                                 description=" ".join(__doc__.split("\n\n")[0].split()))
+    add_script_options(ap, "ablations", "ablations.json")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:   # one measurement under the XLA_FLAGS it was started with
@@ -147,6 +149,7 @@ def main(argv=None):
         print("RESULT " + json.dumps(measure_single_and_batch()), flush=True)
         return
     from jaxvcs.xla_flags import MULTI_OUTPUT_FUSION_FLAG, use_multi_output_fusion
+    args.out = script_output(args, "ablations", "ablations.json")
     t_start = time.perf_counter()
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     child = {}

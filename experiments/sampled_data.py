@@ -1,7 +1,7 @@
 """At what control rate does the guarantee break? Sampled-data control on the
 robustness distribution.
 
-    python -m experiments.sampled_data [--n 64] [--out results] [--force] [--quick]
+    python -m experiments.sampled_data [--n 64] [--out FOLDER | --publish] [--quick]
 
 For the conventional (Sim 1), Legendre (Sim 2) and adaptive Jacobian (Sim 3)
 controllers, each with its paper gains, the same N scenarios of the ``robustness``
@@ -22,7 +22,8 @@ controller's verdict names the lowest rate at which it still tracks as in contin
 time (no failure, Cf mean within TRACK_TOL of continuous) and the highest rate at which
 it stops tracking (a failure, or Cf mean above twice continuous).
 
-Writes OUT/sampled_data.json, .md and .png; refuses to overwrite them without --force.
+Writes sampled_data.json, .md and .png into a new runs/sampled_data-<UTC time>/ (or
+--out FOLDER); --publish writes the committed results/ (--force to replace them).
 n = 64 took 984 s (16 min) on a shared, loaded 2-core machine (39 compiled programs;
 compile time dominates, so a smaller n saves little).
 """
@@ -220,14 +221,23 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="scenario seed")
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
-    ap.add_argument("--out", default="results", help="output folder (default results)")
+    ap.add_argument("--out", default=None, metavar="FOLDER",
+                    help="output folder (default: a new runs/sampled_data-<UTC time>/)")
+    ap.add_argument("--publish", action="store_true",
+                    help="write the committed results/sampled_data.* instead")
     ap.add_argument("--force", action="store_true",
-                    help="overwrite OUT/sampled_data.* if they exist")
+                    help="replace OUT/sampled_data.* if they exist")
     ap.add_argument("--quick", action="store_true",
                     help="three rates and one delay (a smoke test)")
     args = ap.parse_args(argv)
     if args.n < 2:
         ap.error("--n must be >= 2")
+    from jaxvcs.run_folder import PUBLISHED, new_run_folder
+    if args.publish and args.out is not None:
+        ap.error("--publish writes results/: leave out --out")
+    if args.out is None:
+        args.out = PUBLISHED if args.publish else new_run_folder("sampled_data")
+    print(f"writing to {args.out}{os.sep}", flush=True)
     paths = {ext: os.path.join(args.out, f"sampled_data.{ext}") for ext in ("json", "md", "png")}
     existing = [p for p in paths.values() if os.path.exists(p)]
     if existing and not args.force:

@@ -1,4 +1,4 @@
-"""The paper's setting (SPEC sections 3-5) as ready-made Params and Config.
+"""The paper's setting (docs/model.md, sections 3-4) as ready-made Params and Config.
 
 Numbers: Table 3 motors, the circle (45) of radius 0.1 m around (0.75, 0.75, 0) m in 6 s,
 Kp smoothstep k0 = 5, k1 = 200, T = 2 s (46), lambda = beta = 1, gamma = 1000,
@@ -37,7 +37,7 @@ def paper_gains(controller: str = "legendre", robot=None, motors=None, **overrid
     gamma = 1000, omega = 2 (legendre), ||R|| = 1.3, ||L|| = 0.002, ||phi|| = 2
     (conventional). Other controllers: their ``default_gains(robot, motors)`` (robot
     defaults to the SCARA). overrides: leaf names (``k1=100``, ``gamma=8000``), each
-    > 0; a wrong name raises ValueError listing the controller's gains.
+    > 0; a wrong name raises InputError listing the controller's gains.
     """
     ctrl = controllers.get(controller)
     if robot is None:

@@ -47,7 +47,7 @@ def default_tuned(controller: str) -> tuple[str, ...]:
     """What the tuner varies by default for a controller: its ``tunable`` gains."""
     names = tuple(controllers.get(controller).tunable)
     if not names:
-        raise ValueError(f"controller {controller!r} declares no tunable gains "
+        raise InputError(f"controller {controller!r} declares no tunable gains "
                          "(Controller.tunable); name them with --gains")
     return names
 
@@ -138,7 +138,7 @@ class GainSpace:
         leaves = named_leaves(gains)
         unknown = [n for n in self.names if n not in leaves]
         if unknown:
-            raise ValueError(f"GainSpace: unknown gains {unknown}; the gains are "
+            raise InputError(f"GainSpace: unknown gains {unknown}; the gains are "
                              f"{list(leaves)}")
         return leaves
 
