@@ -3,6 +3,8 @@
     jaxvcs montecarlo ...   batched robustness study (this file)
     jaxvcs tune ...         gradient gain tuning (``tuning/cli.py``: add_parser(subparsers)
                             and run(args), looked up only when ``tune`` is asked for)
+    jaxvcs bound ...        optimal-control lower bound Cf* (``jaxvcs/bound_cli.py``, the
+                            same two functions)
 
 Bad options and bad config files end with exit code 2 and one line on stderr (no
 traceback); Ctrl-C ends with 130 after saying what was kept. ``python -m jaxvcs`` is the
@@ -164,12 +166,19 @@ def _load_tune():
         return None, str(e)
 
 
+# Subcommands in their own modules (add_parser(subparsers), run(args)), imported only
+# when asked for: a new one is one line here.
+MODULE_COMMANDS = {"bound": "jaxvcs.bound_cli"}
+
+
 def build_parser(with_tune: bool = False):
     parser = _Parser(prog="jaxvcs", description=__doc__.split("\n\n")[0])
     from jaxvcs import __version__
     parser.add_argument("--version", action="version", version=f"jaxvcs {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="{montecarlo,tune}")
+    sub = parser.add_subparsers(dest="command", metavar="{montecarlo,tune,bound}")
     add_montecarlo_parser(sub)
+    for module in MODULE_COMMANDS.values():
+        importlib.import_module(module).add_parser(sub)
     tune = None
     if with_tune:
         tune, _ = _load_tune()
@@ -203,11 +212,14 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
         args._argv = list(argv)
         if args.command is None:
-            print("jaxvcs: error: a subcommand is required (montecarlo, tune; see --help)",
+            print("jaxvcs: error: a subcommand is required (montecarlo, tune, bound; see "
+                  "--help)",
                   file=sys.stderr)
             return EXIT_USAGE
         if args.command == "tune":
             return int(tune.run(args) or 0)
+        if args.command in MODULE_COMMANDS:
+            return int(importlib.import_module(MODULE_COMMANDS[args.command]).run(args) or 0)
         # one host device per core: the chunk is sharded, 2.5x on 2 cores (PERFORMANCE.md)
         use_host_devices(args.host_devices, warn=False)
         return run_montecarlo(args)

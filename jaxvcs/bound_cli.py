@@ -1,0 +1,242 @@
+"""``jaxvcs bound``: the open-loop optimal-control lower bound Cf* of one scenario.
+
+    jaxvcs bound                               # the paper's nominal case, 6 s
+    jaxvcs bound --scenarios robustness --index 3 --horizon 2
+
+Solves :func:`jaxvcs.optimal_control.solve_bound` (float64), replays the optimal voltages
+through the plant, repeats the solve with the knot spacing and the step halved (the
+refinement check, ``--no-refine`` to skip), rolls out the controllers with the paper's
+gains on the same scenario (``--no-compare`` to skip) and writes the optimal voltages,
+the refinement and the comparison to ``--out`` (JSON) and a figure beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import sys
+import time
+
+from jaxvcs.cli import number_type, output_paths
+
+COMPARED = ("conventional", "legendre", "none")
+
+
+def default_out(command: str = "bound") -> str:
+    """runs/<command>-<UTC time>/<command>.json: a new folder, never the committed results/."""
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    return os.path.join("runs", f"{command}-{stamp}", f"{command}.json")
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "bound", help="optimal-control lower bound Cf* of a scenario (any controller's Cf "
+                      "is above it)",
+        description="Compute the smallest Cf any voltage signal |v| <= v_max reaches on a "
+                    "scenario's true plant from the paper's start (open-loop optimal "
+                    "control by stabilized single shooting and L-BFGS, float64), check it "
+                    "on a grid twice as fine, and compare with the controllers.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--scenarios", default="paper", metavar="FILE_OR_PRESET",
+                   help="scenario distribution (preset or .json / .toml); the scenario is "
+                        "its draw number --index")
+    p.add_argument("--index", type=number_type(int, 0), default=0,
+                   help="which sampled scenario")
+    p.add_argument("--seed", type=number_type(int, 0), default=None,
+                   help="scenario seed (default: the distribution's)")
+    p.add_argument("--horizon", type=number_type(float, 0, strict=True), default=6.0,
+                   help="task duration, s")
+    p.add_argument("--dt", type=number_type(float, 0, strict=True), default=1e-3,
+                   help="integration step, s")
+    p.add_argument("--knot-dt", type=number_type(float, 0, strict=True), default=5e-3,
+                   help="spacing of the voltage knots, s (a multiple of --dt)")
+    p.add_argument("--window", type=number_type(float, 0, strict=True), default=1.0,
+                   help="optimize on [0, WINDOW] first, then polish on the horizon, s")
+    p.add_argument("--iterations", type=number_type(int, 0), default=150,
+                   help="L-BFGS iterations per smoothing stage")
+    p.add_argument("--polish", type=number_type(int, 0), default=20,
+                   help="L-BFGS iterations on the whole horizon after the window")
+    p.add_argument("--feedback-gain", type=number_type(float, 0), default=50.0,
+                   help="k_fb of the stabilizing term, 1/s (conditioning only)")
+    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=True,
+                   help="solve again with knot spacing and step halved and report the change")
+    p.add_argument("--compare", action=argparse.BooleanOptionalAction, default=True,
+                   help="roll out the controllers with the paper's gains on the scenario")
+    p.add_argument("--out", default=None,
+                   help="results file (JSON; default runs/bound-<time>/bound.json)")
+    p.add_argument("--figure", default=None, help="figure file (default: --out with .png)")
+    p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def _log(args, text):
+    if not args.quiet:
+        print(text, file=sys.stderr, flush=True)
+
+
+def scenario_params(source, index: int = 0, seed=None, config=None):
+    """Params of draw ``index`` of a scenario distribution (the paper's gains)."""
+    import jax
+    import numpy as np
+
+    from jaxvcs.paper import paper_params
+    from jaxvcs.scenarios import load_scenario_config, sample_scenarios
+    dist = load_scenario_config(source)
+    seed = int(dist.get("seed", 0)) if seed is None else seed
+    sc = sample_scenarios(dist, index + 1, seed=seed)
+    one = jax.tree_util.tree_map(lambda a: np.asarray(a)[index], sc)
+    return paper_params(config, scenario=one) if config is not None else \
+        paper_params(scenario=one), dist, seed
+
+
+def run(args) -> int:
+    from jaxvcs.cli import EXIT_FAILURE, UsageError
+    t_start = time.perf_counter()
+    if args.out is None:
+        args.out = default_out()
+    try:
+        figure = output_paths(args)
+        ratio = args.knot_dt / args.dt
+        if abs(ratio - round(ratio)) > 1e-6 * ratio or ratio < 1:
+            raise ValueError(f"--knot-dt {args.knot_dt} must be a whole multiple of --dt "
+                             f"{args.dt}")
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        from jaxvcs.params import Config
+        config = Config(controller="none", dt=args.dt, horizon=args.horizon)
+        params, dist, seed = scenario_params(args.scenarios, args.index, args.seed, config)
+        from jaxvcs.validate import validate
+        validate(params, config)
+    except ValueError as e:
+        raise UsageError(f"jaxvcs bound: error: {e}") from None
+
+    import jaxvcs
+    import numpy as np
+    from jaxvcs import optimal_control as oc
+    from jaxvcs.io import atomic_write_json, provenance
+
+    _log(args, f"bound: {args.scenarios} scenario {args.index} (seed {seed}), horizon "
+               f"{args.horizon:g} s, dt {args.dt:g} s, knots {args.knot_dt:g} s, window "
+               f"{args.window:g} s; compiling ...")
+
+    def show(row):
+        if row["iteration"] % 25 == 0:
+            _log(args, f"iter {row['iteration']:>4} | stage {row['stage']} eps "
+                       f"{row['eps']:.0e} m | loss {row['loss']:.7g} | {row['seconds']:.0f} s")
+    kw = dict(knot_dt=args.knot_dt, feedback_gain=args.feedback_gain,
+              iterations=args.iterations, window=args.window, polish_iterations=args.polish,
+              progress=show)
+    res = oc.solve_bound(params, config, **kw)
+    _log(args, f"bound: Cf* = {res.cf:.7g} m s ({res.iterations} iterations, "
+               f"{res.wall_s:.0f} s); start (exact-model feedback) {res.start_cf:.5g}")
+    refinement = None
+    if args.refine:
+        _log(args, "refinement: knot spacing and step halved, warm-started ...")
+        kw_f = dict(kw, window=None, iterations=args.polish, smoothing=oc.DEFAULT_SMOOTHING[-1:])
+        kw_f.pop("knot_dt")
+        ref = oc.refinement_check(params, config, res, **kw_f)
+        refinement = {k: v for k, v in ref.items() if k != "fine_result"}
+    compare = {}
+    if args.compare:
+        for name in COMPARED:
+            cfg = jaxvcs.Config(controller=name, horizon=args.horizon)
+            p = params._replace(p0=jaxvcs.paper_params(cfg).p0)
+            r = jaxvcs.rollout(p, cfg)
+            cf_t = np.asarray(r.trajectory.cf)
+            k = int(round(res.first_window / cfg.dt))
+            compare[name] = dict(cf=float(r.cf), ratio=float(r.cf) / res.cf,
+                                 cf_first=float(cf_t[k]) if k < len(cf_t) else float(r.cf),
+                                 dt=cfg.dt,
+                                 v_cmd_peak=float(r.stats.v_cmd_peak),
+                                 t=np.asarray(r.trajectory.t)[::10].tolist(),
+                                 err=np.linalg.norm(np.asarray(r.trajectory.xd)
+                                                    - np.asarray(r.trajectory.x),
+                                                    axis=1)[::10].tolist())
+    wall = time.perf_counter() - t_start
+    body = dict(
+        format="jaxvcs-bound/1",
+        created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        command=["jaxvcs"] + list(getattr(args, "_argv", [])), provenance=provenance(),
+        options={k: v for k, v in vars(args).items() if k not in ("command", "_argv")},
+        scenario_distribution=dist, seed=seed, index=args.index,
+        method="stabilized single shooting, L-BFGS, smoothing continuation "
+               f"{list(oc.DEFAULT_SMOOTHING)} m (jaxvcs.optimal_control)",
+        cf=res.cf, cf_policy=res.cf_policy, window=res.window, window_cf=res.window_cf,
+        cf_first=res.cf_first, first_window=res.first_window, start_cf=res.start_cf,
+        saturated_fraction=res.saturated_fraction, iterations=res.iterations,
+        solve_wall_s=res.wall_s, dt=res.dt, knot_dt=res.knot_dt, horizon=res.horizon,
+        feedback_gain=res.feedback_gain, refinement=refinement, controllers=compare,
+        t=res.t, v=res.v, u=res.u, err=res.err, history=res.history, wall_s=wall)
+    try:
+        atomic_write_json(args.out, body)
+        if figure:
+            bound_figure(figure, body)
+    except OSError as e:
+        print(f"jaxvcs bound: error: cannot write results: {e}", file=sys.stderr)
+        return EXIT_FAILURE
+    print(summary(body))
+    print(f"wrote {args.out}" + (f" and {figure}" if figure else ""))
+    return 0
+
+
+def summary(body: dict) -> str:
+    """The printed result: Cf*, where it is spent, the refinement, the controllers."""
+    lines = [f"Cf* = {body['cf']:.7g} m s on [0, {body['horizon']:g}] s (dt {body['dt']:g} s, "
+             f"knots {body['knot_dt']:g} s); optimum on [0, {body['window']:g}] s alone "
+             f"{body['window_cf']:.7g}; spent in the first {body['first_window']:g} s: "
+             f"{body['cf_first']:.7g} ({100 * body['cf_first'] / body['cf']:.1f} %); "
+             f"saturated {100 * body['saturated_fraction']:.1f} % of motor-steps"]
+    ref = body.get("refinement")
+    if ref:
+        lines.append(f"refinement: dt {ref['coarse']['dt']:g} -> {ref['fine']['dt']:g} s, knots "
+                     f"{ref['coarse']['knot_dt']:g} -> {ref['fine']['knot_dt']:g} s: Cf* "
+                     f"{ref['coarse']['cf']:.7g} -> {ref['fine']['cf']:.7g} (change "
+                     f"{ref['change']:+.2e} m s, {100 * ref['relative_change']:+.3f} %)")
+    for name, c in body.get("controllers", {}).items():
+        lines.append(f"{name:<13} paper gains: Cf {c['cf']:.5g} m s = {c['ratio']:.2f} x Cf*; "
+                     f"first {body['first_window']:g} s {c['cf_first']:.5g}, rest "
+                     f"{c['cf'] - c['cf_first']:.5g} (Cf*: {body['cf_first']:.5g}, "
+                     f"{body['cf'] - body['cf_first']:.3g}); peak v_cmd {c['v_cmd_peak']:.4g} V")
+    return "\n".join(lines)
+
+
+def bound_figure(path: str, body: dict) -> None:
+    """Optimal voltages over the window, task error (log) and running Cf vs the controllers."""
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from jaxvcs.io import atomic_save_figure
+
+    t, v, err = (np.asarray(body[k]) for k in ("t", "v", "err"))
+    fig = Figure(figsize=(13, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_v, ax_e, ax_c = fig.subplots(1, 3)
+    w = t <= max(body["window"], 0.5) if body["window"] < body["horizon"] else t <= 1.0
+    for i in range(v.shape[1]):
+        ax_v.step(t[w], v[w, i], where="post", lw=1.0, label=f"motor {i + 1}")
+    vmax = float(np.max(np.abs(v))) if v.size else 40.0
+    for s in (1, -1):
+        ax_v.axhline(s * 40.0, color="k", ls="--", lw=0.8,
+                     label="±40 V limit" if s == 1 else None)
+    ax_v.set(xlabel="t (s)", ylabel="applied voltage (V)",
+             title=f"optimal voltages (peak {vmax:.1f} V)")
+    ax_v.legend(fontsize=8, loc="lower right")
+    ax_e.semilogy(t, np.maximum(err, 1e-12), "k", lw=1.2, label="optimum")
+    dt = body["dt"]
+    cum = np.concatenate([[0.0], np.cumsum(err[:-1]) * dt])
+    ax_c.plot(t, cum, "k", lw=1.5, label=f"optimum, Cf* = {body['cf']:.4g}")
+    for name, c in body.get("controllers", {}).items():
+        tc, ec = np.asarray(c["t"]), np.asarray(c["err"])
+        ax_e.semilogy(tc, np.maximum(ec, 1e-12), lw=0.9, label=f"{name} (paper gains)")
+        ax_c.plot(tc, np.concatenate([[0.0], np.cumsum(ec[:-1] * np.diff(tc))]), lw=0.9,
+                  label=f"{name}: {c['cf']:.4g} ({c['ratio']:.2f}x)")
+    ax_e.set(xlabel="t (s)", ylabel="‖X̃‖ (m)", title="task error")
+    ax_e.legend(fontsize=8)
+    ax_c.set(xlabel="t (s)", ylabel="∫‖X̃‖dt (m·s)", title="running cost")
+    ax_c.legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"open-loop optimal control, |v| ≤ 40 V, dt {dt:g} s, knots "
+                 f"{body['knot_dt']:g} s", fontsize=10)
+    atomic_save_figure(fig, path, dpi=150)
