@@ -85,7 +85,7 @@ def test_resume_after_interruption_equals_uninterrupted_run(tmp_path):
     ckpt = str(tmp_path / "tune.ckpt.json")
 
     def crash(row):
-        if row["iteration"] == 2:
+        if row["iteration"] == 3:   # iterations count from 1
             raise KeyboardInterrupt   # killed after iteration 3's work, before its checkpoint
     with pytest.raises(KeyboardInterrupt):
         tune(f, z0, SPACE, s, checkpoint_path=ckpt, progress=crash)
@@ -265,3 +265,38 @@ def test_tune_command_help(capsys):
     from jaxvcs.cli import main
     assert main(["tune", "--help"]) == 0
     assert "--holdout" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------- held-out gate
+
+@functools.lru_cache(maxsize=None)
+def holdout_batch():
+    return sample_scenarios("robustness", 4, seed=5)
+
+
+def test_gains_over_the_limit_on_held_out_are_never_the_answer():
+    from tuning.validate import first_feasible_on_holdout
+    template, _, _ = setup()
+    hot = jaxvcs.paper_gains(k0=150.0)          # v_cmd(0) far above 40 V on every scenario
+    row_hot = dict(gains=SPACE.as_dict(SPACE.encode(hot)), loss=0.1)
+    row_paper = dict(gains=SPACE.as_dict(SPACE.encode(jaxvcs.paper_gains())), loss=0.2)
+    cands = [("iteration 3", hot, row_hot), ("iteration 1", jaxvcs.paper_gains(), row_paper)]
+    gate = first_feasible_on_holdout(template, holdout_batch(), CFG, cands, chunk_size=4)
+    assert [c["feasible"] for c in gate["checks"]] == [False, True]
+    assert gate["checks"][0]["peak_v_cmd"] > 40.0 and gate["checks"][0]["miss_v"] > 0
+    assert gate["chosen"] == 1 and gate["gains"] == row_paper["gains"]
+    assert gate["checks"][1]["peak_v_cmd"] <= 40.0
+    # only infeasible candidates: no answer, and the miss is stated
+    gate = first_feasible_on_holdout(template, holdout_batch(), CFG, cands[:1], chunk_size=4)
+    assert gate["chosen"] is None and gate["gains"] is None
+    miss = gate["checks"][0]["miss_v"]
+    assert f"{miss:.4g} V over" in gate["why"]
+
+
+def test_feasible_candidates_are_the_lowest_training_losses_with_distinct_gains():
+    from tuning.validate import feasible_candidates
+    rows = [dict(z=[0.0], loss=3.0, feasible=True), dict(z=[1.0], loss=1.0, feasible=False),
+            dict(z=[2.0], loss=2.0, feasible=True), dict(z=[2.0], loss=2.0, feasible=True),
+            dict(z=[3.0], loss="nan", feasible=True), dict(z=[4.0], loss=0.5, feasible=True)]
+    got = feasible_candidates(rows, 3)
+    assert [r["z"] for r in got] == [[4.0], [2.0], [0.0]]

@@ -39,7 +39,7 @@ def _record(history, z, loss, aux, t0, space, v_limit):
     aux = {k: np.asarray(v).item() for k, v in aux.items()}
     feasible = (math.isfinite(loss) and int(aux.get("n_failed", 0)) == 0
                 and float(aux.get("constraint", -np.inf)) <= v_limit)
-    row = dict(evaluation=len(history), loss=loss if math.isfinite(loss) else str(loss),
+    row = dict(evaluation=len(history) + 1, loss=loss if math.isfinite(loss) else str(loss),
                z=np.asarray(z, float).tolist(), gains=space.as_dict(z), feasible=feasible,
                seconds=time.perf_counter() - t0, **{f"aux_{k}": v for k, v in aux.items()})
     history.append(row)

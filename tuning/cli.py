@@ -72,6 +72,23 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--cvar-level", type=_type(float, 0, strict=True), default=0.9)
     p.add_argument("--v-target", type=_type(float, 0, strict=True), default=38.0,
                    help="the penalty on the soft peak commanded voltage starts here, V")
+    p.add_argument("--v-margin", type=_type(float, 0), default=2.0,
+                   help="an iterate is feasible on the training batch only if its peak "
+                        "commanded voltage over all training scenarios (the max) stays this "
+                        "far below the 40 V limit, V: a margin for unseen scenarios")
+    p.add_argument("--holdout-candidates", type=_type(int, 1), default=5, metavar="K",
+                   help="the answer must also meet the 40 V limit with no failure on the "
+                        "held-out scenarios: the K best training-feasible iterates are "
+                        "checked in order of training loss and the first that passes is "
+                        "returned (none passes: the run says so and returns no gains)")
+    p.add_argument("--target", type=_type(float, 0, strict=True), default=None,
+                   metavar="PERCENT",
+                   help="print a verdict: held-out mean Cf at least PERCENT %% below the "
+                        "paper's gains at <= 40 V with no failure (default: no verdict)")
+    p.add_argument("--bound", default="auto", metavar="FILE|auto|none",
+                   help="Cf* of the nominal scenario for the ratios: a 'jaxvcs bound' JSON, "
+                        "auto (results/bound.json when its horizon matches, else computed "
+                        "in a subprocess, a few minutes) or none")
     p.add_argument("--penalty", type=_type(float, 0), default=0.05,
                    help="penalty weight per V^2 of excess (per scenario)")
     p.add_argument("--sharpness", type=_type(float, 0, strict=True), default=4.0,
@@ -85,8 +102,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward")
     p.add_argument("--baseline", choices=BASELINES, default="auto",
-                   help="gradient-free tuner (auto: cmaes if the cma package is "
-                        "installed, else random)")
+                   help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
+                        "the cma package is missing, random search with a warning, named "
+                        "in the results file)")
     p.add_argument("--baseline-evals", type=_type(int, 1), default=None,
                    help="baseline loss evaluations (default: the gradient tuner's "
                         "iterations, i.e. the same number of rollouts)")
@@ -156,10 +174,15 @@ def _check_args(args):
                               record="summary")
     spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level, v_target=args.v_target,
                          penalty=args.penalty, sharpness=args.sharpness)
+    if not args.v_margin < spec.v_limit:
+        raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
+    if args.bound not in ("auto", "none") and not os.path.isfile(args.bound):
+        raise ValueError(f"--bound {args.bound!r}: not a file (a 'jaxvcs bound' JSON), auto "
+                         "or none")
     settings = TunerSettings(steps=args.steps, learning_rate=args.lr, lr_final=args.lr_final,
                              clip_norm=args.clip,
                              patience=args.patience, checkpoint_every=args.checkpoint_every,
-                             v_limit=spec.v_limit, seed=args.seed,
+                             v_limit=spec.v_limit - args.v_margin, seed=args.seed,
                              init_jitter=args.init_jitter)
     baseline = args.baseline
     if baseline == "cmaes":
@@ -208,7 +231,8 @@ def _run(args, setup, t_start) -> int:
     from tuning import baseline as bl
     from tuning.objective import make_evaluator, make_value_and_grad
     from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
-    from tuning.validate import evaluate_gain_sets, table, verdict
+    from tuning.validate import (evaluate_gain_sets, feasible_candidates,
+                                 first_feasible_on_holdout, table)
     from jaxvcs.validate import validate
 
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
@@ -264,15 +288,20 @@ def _run(args, setup, t_start) -> int:
         _log(args, f"tune: stopped by --max-iterations after iteration {res.iterations}; "
                    f"state kept in {ckpt}; run the same command to continue")
         return 0
-    tuned = space.decode(jnp.asarray(res.z_best), base_gains)
+    best_it = "none" if res.best_iteration is None else res.best_iteration
     _log(args, f"tune: {res.status} after {res.iterations} iterations ({res.rejected} "
-               f"rejected), best feasible iterate {res.best_iteration}: {res.gains_best}")
+               f"rejected), best training-feasible iterate {best_it} (peak v_cmd <= "
+               f"{settings.v_limit:g} V on every training scenario): {res.gains_best}")
 
-    gain_sets = {"paper": base_gains, "tuned": tuned}
     base_res = None
     method = args.baseline
+    fallback = None
     if method == "auto":
         method = bl.available_methods()[0]
+        if method != "cmaes":
+            fallback = ("the cma package is not installed (pip install cma): the baseline is "
+                        "a (1+1) random search instead of CMA-ES")
+            print(f"jaxvcs tune: WARNING: {fallback}", file=sys.stderr, flush=True)
     if method != "none":
         evals = args.baseline_evals or res.iterations
         ev = make_evaluator(space, template, cfg_train, spec)
@@ -284,50 +313,92 @@ def _run(args, setup, t_start) -> int:
             return loss, aux
 
         def show(row):
-            _log(args, f"baseline eval {row['evaluation'] + 1:>3}/{evals} | loss "
+            _log(args, f"baseline eval {row['evaluation']:>3}/{evals} | loss "
                        f"{row['loss'] if isinstance(row['loss'], str) else format(row['loss'], '.5g')}"
                        f" | Cf {row['aux_risk_cf']:.5g} | peak v_cmd "
                        f"{row['aux_constraint']:.4g} V{'' if row['feasible'] else ' | INFEASIBLE'}"
                        f" | {row['seconds']:.1f} s")
         base_res = bl.search(evaluate, z0, space, evals, method=method, seed=args.seed,
-                             v_limit=spec.v_limit, progress=show)
-        gain_sets[method] = space.decode(jnp.asarray(base_res["z_best"]), base_gains)
+                             v_limit=settings.v_limit, progress=show)
 
-    _log(args, f"validation: {len(gain_sets)} gain sets on {args.holdout} held-out scenarios "
-               f"(seed {args.holdout_seed}), dt = {cfg_val.dt:g} s")
+    _log(args, f"validation on {args.holdout} held-out scenarios (seed {args.holdout_seed}), "
+               f"dt = {cfg_val.dt:g} s")
     val_template = paper_params(cfg_val, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
-    val = evaluate_gain_sets(val_template, holdout, cfg_val, gain_sets,
+    val = evaluate_gain_sets(val_template, holdout, cfg_val, {"paper": base_gains},
                              chunk_size=args.chunk)
-    ver = verdict(val, v_limit=spec.v_limit)
+    # The held-out set gates the answer: the best training-feasible iterates, in order of
+    # training loss, until one meets the limit on the held-out scenarios too.
+    gates = {}
+    tuners = [("tuned", res.history, "iteration")]
     if base_res is not None:
-        ver_base = verdict(val, candidate=method, v_limit=spec.v_limit)
+        tuners.append((method, base_res["history"], "evaluation"))
+    for name, history, key in tuners:
+        cands = [(f"{key} {h[key]}", space.decode(jnp.asarray(h["z"]), base_gains), h)
+                 for h in feasible_candidates(history, args.holdout_candidates)]
+        gate = first_feasible_on_holdout(val_template, holdout, cfg_val, cands,
+                                         v_limit=spec.v_limit, chunk_size=args.chunk)
+        gates[name] = gate
+        for c in gate["checks"]:
+            _log(args, f"held-out check [{name}] {c['label']}: peak v_cmd "
+                       f"{_num(c['peak_v_cmd'], '.4g')} V, failed {c['n_failed']}: "
+                       f"{'FEASIBLE' if c['feasible'] else 'infeasible'}")
+        if gate["result"] is not None:
+            val[name if gate["chosen"] is not None else f"{name} (infeasible)"] = gate["result"]
+    ver = _verdicts(val, gates, spec.v_limit, args.target)
+    nominal = None
+    if args.bound != "none":
+        nominal = nominal_comparison(args, template, cfg_val, dtype, base_gains, gates,
+                                     space, res, base_res)
     wall = time.perf_counter() - t_start
 
     print(f"held-out: {args.holdout} scenarios ({args.scenarios}, seed {args.holdout_seed}), "
           f"{args.dtype}, dt = {cfg_val.dt:g} s; Cf in m s, voltages in V")
     print(table(val))
-    print(f"tuned gains: " + ", ".join(f"{k} = {v:.5g}" for k, v in res.gains_best.items()))
-    if base_res is not None:
-        print(f"{method} gains: " + ", ".join(f"{k} = {v:.5g}"
-                                                for k, v in base_res["gains_best"].items()))
-    red = ver["mean_cf_reduction"]
-    print(f"target (mean Cf -25 % vs paper, held-out peak v_cmd <= {spec.v_limit:g} V, no "
-          f"failure): {'PASSED' if ver['passed'] else 'NOT MET'}: mean Cf "
-          f"{'n/a' if red is None else format(-100 * red, '+.1f') + ' %'}, peak v_cmd "
-          f"{ver['peak_v_cmd']:.4g} V, failed {ver['n_failed']}")
+    for name, gate in gates.items():
+        if gate["chosen"] is not None:
+            c = gate["checks"][gate["chosen"]]
+            print(f"{name} gains ({c['label']}, held-out peak v_cmd {c['peak_v_cmd']:.4g} V): "
+                  + ", ".join(f"{k} = {v:.5g}" for k, v in gate["gains"].items()))
+        else:
+            print(f"{name}: NO FEASIBLE GAINS: " + gate["why"])
+    if fallback:
+        print(f"baseline: {method} ({fallback})")
+    if args.target is not None:
+        v = ver["tuned"]
+        red = v["mean_cf_reduction"]
+        print(f"target (held-out mean Cf -{args.target:g} % vs paper, peak v_cmd <= "
+              f"{spec.v_limit:g} V, no failure): {'PASSED' if v['passed'] else 'NOT MET'}: "
+              f"mean Cf {'n/a' if red is None else format(-100 * red, '+.1f') + ' %'}, peak "
+              f"v_cmd {_num(v['peak_v_cmd'], '.4g')} V, failed {v['n_failed']}")
+    if nominal is not None:
+        print(nominal["text"])
     print(f"rollouts: gradient tuner {res.iterations} x {args.train} (wall "
           f"{res.wall_s:.0f} s in this call)" + (
               f", {method} {base_res['evaluations']} x {args.train} (wall "
               f"{base_res['wall_s']:.0f} s)" if base_res else "") + f"; total wall {wall:.0f} s")
 
+    gains_path = args.out[:-5] + ".gains.json"
+    answer = gates["tuned"]
     body = dict(meta, status=res.status, tuner=_tuner_json(res),
-                baseline=base_res, validation={
+                baseline=base_res, baseline_method=method, baseline_fallback=fallback,
+                answer=dict(feasible=answer["chosen"] is not None, gains=answer["gains"],
+                            candidate=None if answer["chosen"] is None
+                            else answer["checks"][answer["chosen"]]["label"],
+                            why=answer["why"],
+                            gains_file=gains_path if answer["chosen"] is not None else None),
+                holdout_gate={k: dict(chosen=g["chosen"], checks=g["checks"], why=g["why"])
+                              for k, g in gates.items()},
+                v_margin=args.v_margin,
+                validation={
                     k: dict(summary=v["summary"], timing=v["timing"],
                             cf=v["metrics"]["cf"], v_cmd_peak=v["metrics"]["v_cmd_peak"],
                             failed=v["failed"]) for k, v in val.items()},
-                verdict=ver, verdict_baseline=ver_base if base_res else None, wall_s=wall)
+                verdict=ver, nominal=nominal, wall_s=wall)
     try:
         atomic_write_json(args.out, body)
+        if answer["chosen"] is not None:
+            # read directly by `jaxvcs montecarlo --gains` (a table per controller)
+            atomic_write_json(gains_path, {args.controller: answer["gains"]})
         if setup["figure"]:
             from tuning.figure import convergence_figure
             convergence_figure(setup["figure"], res.history, base_res, space,
@@ -337,8 +408,104 @@ def _run(args, setup, t_start) -> int:
         return 1
     if ckpt and os.path.exists(ckpt):
         os.unlink(ckpt)
-    print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else ""))
+    print(f"wrote {args.out}" + (f", {gains_path}" if answer["chosen"] is not None else "")
+          + (f" and {setup['figure']}" if setup["figure"] else ""))
     return 0
+
+
+def _num(x, spec):
+    return "n/a" if x is None else format(x, spec)
+
+
+def _verdicts(val, gates, v_limit, target):
+    """Held-out numbers of each tuner's answer against the paper's gains; ``passed`` only
+    when a target was asked for."""
+    from tuning.validate import verdict
+    out = {}
+    for name, gate in gates.items():
+        key = name if gate["chosen"] is not None else f"{name} (infeasible)"
+        if key not in val:
+            out[name] = dict(candidate=name, feasible=False, mean_cf_reduction=None,
+                             peak_v_cmd=None, n_failed=None, passed=False if target else None)
+            continue
+        v = verdict(val, candidate=key, v_limit=v_limit,
+                    min_reduction=0.0 if target is None else target / 100.0)
+        v["feasible"] = gate["chosen"] is not None
+        v["passed"] = bool(v["passed"] and v["feasible"]) if target is not None else None
+        if target is None:
+            v["min_reduction"] = None
+        out[name] = v
+    return out
+
+
+def _bound_file(args) -> tuple[str | None, str]:
+    """The bound JSON to use and where it comes from."""
+    import json
+    if args.bound not in ("auto", "none"):
+        return args.bound, "given"
+    committed = os.path.join("results", "bound.json")
+    if os.path.isfile(committed):
+        with open(committed, encoding="utf-8") as f:
+            b = json.load(f)
+        if abs(b.get("horizon", -1) - args.horizon) < 1e-9 and b.get("index") == 0 and \
+                b.get("options", {}).get("scenarios") == "paper":
+            return committed, "committed results/bound.json"
+    path = args.out[:-5] + ".bound.json"
+    if os.path.isfile(path):
+        return path, "computed earlier for this run"
+    import subprocess
+    cmd = [sys.executable, "-m", "jaxvcs", "bound", "--horizon", f"{args.horizon:g}",
+           "--no-refine", "--no-compare", "--no-figure", "--quiet", "--out", path]
+    print(f"tune: computing Cf* of the nominal scenario ({' '.join(cmd[1:])}) ...",
+          file=sys.stderr, flush=True)
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        return None, f"jaxvcs bound failed: {done.stderr.strip()[-300:]}"
+    return path, "computed (jaxvcs bound, no refinement)"
+
+
+def nominal_comparison(args, template, cfg, dtype, base_gains, gates, space, res, base_res):
+    """Cf of the paper's and the tuned gains on the nominal scenario (the paper's
+    Simulation 2 case) against its bound Cf*, and where the gap lies (first 0.5 s vs the
+    rest)."""
+    import json
+
+    import numpy as np
+
+    import jaxvcs
+    from tuning.validate import gains_from_dict
+    path, source = _bound_file(args)
+    if path is None:
+        return dict(text=f"nominal scenario: no Cf* ({source})", bound=None)
+    with open(path, encoding="utf-8") as f:
+        b = json.load(f)
+    cf_star, cf_star_first, w = b["cf"], b["cf_first"], b["first_window"]
+    cfg_full = cfg.replace(record="full")
+    sets = {"paper": base_gains}
+    for name, gate in gates.items():
+        if gate["chosen"] is not None:
+            sets[name] = gains_from_dict(base_gains, gate["gains"])
+    rows, lines = {}, [f"nominal scenario (paper's Simulation 2 case), horizon "
+                       f"{args.horizon:g} s: Cf* = {cf_star:.5g} m s ({source}; first {w:g} s "
+                       f"{cf_star_first:.5g}, rest {cf_star - cf_star_first:.3g})"]
+    for name, gains in sets.items():
+        p = jaxvcs.paper_params(cfg_full, dtype=dtype, gains=gains, p0_seed=args.p0_seed)
+        r = jaxvcs.rollout(p, cfg_full)
+        cf_t = np.asarray(r.trajectory.cf, float)
+        k = int(round(w / cfg.dt))
+        cf, first = float(r.cf), float(cf_t[k]) if k < len(cf_t) else float(r.cf)
+        gap = cf - cf_star
+        gap_first = first - cf_star_first
+        rows[name] = dict(cf=cf, ratio=cf / cf_star, cf_first=first, gap=gap,
+                          gap_first=gap_first, gap_rest=gap - gap_first,
+                          v_cmd_peak=float(r.stats.v_cmd_peak))
+        lines.append(f"  {name:<10} Cf {cf:.5g} = {cf / cf_star:.2f} x Cf*; gap {gap:.4g}: "
+                     f"{gap_first:.4g} in the first {w:g} s "
+                     f"({100 * gap_first / gap if gap > 0 else float('nan'):.0f} %), "
+                     f"{gap - gap_first:.3g} after; peak v_cmd {float(r.stats.v_cmd_peak):.4g} V")
+    return dict(text="\n".join(lines), bound=dict(file=path, source=source, cf=cf_star,
+                                                  cf_first=cf_star_first, first_window=w),
+                gains=rows)
 
 
 def _tuner_json(res) -> dict:

@@ -25,17 +25,17 @@ def convergence_figure(path: str, history: list, baseline: dict | None, space,
     ax_cf, ax_v, ax_g = fig.subplots(1, 3)
     acc = [h for h in history if not h["rejected"]]
     rej = [h for h in history if h["rejected"]]
-    x = np.asarray([(h["iteration"] + 1) * batch for h in acc])
+    x = np.asarray([h["iteration"] * batch for h in acc])
     cf = np.asarray([_num(h.get("aux_risk_cf")) for h in acc])
     feas = np.asarray([bool(h["feasible"]) for h in acc])
     ax_cf.plot(x, cf, "o-", ms=3, label="gradient (Adam), every iterate")
     if (~feas).any():
         ax_cf.plot(x[~feas], cf[~feas], "x", color="C3", label="infeasible iterate")
     for h in rej:
-        ax_cf.axvline((h["iteration"] + 1) * batch, color="C3", ls=":", lw=0.8)
+        ax_cf.axvline(h["iteration"] * batch, color="C3", ls=":", lw=0.8)
     if baseline is not None and baseline["history"]:
         bh = baseline["history"]
-        bx = np.asarray([(h["evaluation"] + 1) * batch for h in bh])
+        bx = np.asarray([h["evaluation"] * batch for h in bh])
         bcf = np.asarray([_num(h.get("aux_risk_cf")) if h["feasible"] else np.nan
                           for h in bh])
         best = np.fmin.accumulate(np.where(np.isfinite(bcf), bcf, np.inf))

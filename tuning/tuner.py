@@ -313,7 +313,7 @@ def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
             else float("nan")
         aux = _aux_row(aux)
         finite = math.isfinite(loss_f) and bool(np.all(np.isfinite(grad_np)))
-        row = dict(iteration=it, loss=_float_or_str(loss_f), grad_norm=_float_or_str(gnorm),
+        row = dict(iteration=it + 1, loss=_float_or_str(loss_f), grad_norm=_float_or_str(gnorm),
                    grad=[_float_or_str(float(g)) for g in grad_np],
                    z=np.asarray(z, float).tolist(), gains=space.as_dict(np.asarray(z)),
                    step_scale=st["step_scale"], rejected=not finite, reason=None,
@@ -340,7 +340,8 @@ def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
             best = st["best"]
             if feasible and (best is None or loss_f < best["loss"]
                              - settings.min_delta * abs(best["loss"])):
-                st["best"] = dict(z=np.asarray(z, float).tolist(), iteration=it, loss=loss_f)
+                st["best"] = dict(z=np.asarray(z, float).tolist(), iteration=it + 1,
+                                  loss=loss_f)
                 st["stale"] = 0
             else:
                 st["stale"] += 1
@@ -376,7 +377,7 @@ def format_row(row: dict, space: GainSpace, steps: int) -> str:
     def num(key, spec):
         v = row.get(key)
         return "n/a" if v is None or isinstance(v, str) else format(v, spec)
-    head = f"iter {row['iteration'] + 1:>3}/{steps}"
+    head = f"iter {row['iteration']:>3}/{steps}"
     if row["rejected"]:
         return f"{head} | REJECTED: {row['reason']} | {gains}"
     return (f"{head} | loss {num('loss', '.5g')} | Cf {num('aux_risk_cf', '.5g')} m s | "

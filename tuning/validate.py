@@ -4,9 +4,11 @@ Each gain set (the paper's, the gradient tuner's, the gradient-free baseline's) 
 out on the same held-out batch with :func:`jaxvcs.montecarlo.run_batch` (the plain
 rollout, the validation step ``dt``, hard ``clip`` saturation, no soft surrogate) and
 summarized by :func:`jaxvcs.montecarlo.summarize`: Cf mean / std / percentiles / worst /
-CVaR95, failures, saturation and the peak commanded voltage. The pass criteria of
-issue 5 are evaluated here: mean Cf at least ``min_reduction`` below the paper's, and
-held-out max |v_cmd| <= v_limit.
+CVaR95, failures, saturation and the peak commanded voltage. The held-out set also
+gates what a tuner returns (:func:`first_feasible_on_holdout`): gains that exceed the
+limit or fail on a held-out scenario are never the answer. :func:`verdict` compares the
+answer with the paper's gains (mean Cf at least ``min_reduction`` below, held-out max
+|v_cmd| <= v_limit, no failure).
 """
 
 from __future__ import annotations
@@ -31,6 +33,66 @@ def evaluate_gain_sets(template: Params, scenarios: Scenario, config: Config,
         out[name] = dict(summary=res.summary, metrics=res.metrics, failed=res.failed,
                          timing=res.timing)
     return out
+
+
+def feasible_candidates(history: list, k: int) -> list:
+    """The k training-feasible rows of a tuner's history of lowest loss (distinct z)."""
+    rows = [h for h in history if h.get("feasible") and isinstance(h.get("loss"), float)]
+    out, seen = [], set()
+    for h in sorted(rows, key=lambda h: h["loss"]):
+        key = tuple(np.round(np.asarray(h["z"], float), 12))
+        if key not in seen:
+            seen.add(key)
+            out.append(h)
+        if len(out) == k:
+            break
+    return out
+
+
+def first_feasible_on_holdout(template: Params, scenarios: Scenario, config: Config,
+                              candidates: list, *, v_limit: float = 40.0,
+                              chunk_size: int = 256,
+                              criteria: FailureCriteria = FailureCriteria()) -> dict:
+    """Check candidates (label, Gains, history row) in order on the held-out scenarios
+    and stop at the first with peak |v_cmd| <= v_limit and no failure.
+
+    The held-out set only *gates* (a yes / no on the voltage limit and failures, in the
+    order the training loss gave); it never ranks the candidates by their held-out Cf.
+
+    Returns dict(chosen: index into checks or None, gains: {name: value} of the chosen
+    one (None), result: its validation (or the first candidate's when none passed,
+    None without candidates), checks: [dict(label, peak_v_cmd, n_failed, feasible,
+    miss_v)], why: None, or the sentence saying why no candidate passed).
+    """
+    checks, first = [], None
+    for label, gains, row in candidates:
+        r = evaluate_gain_sets(template, scenarios, config, {label: gains},
+                               chunk_size=chunk_size, criteria=criteria)[label]
+        first = first or r
+        s = r["summary"]
+        peak = s["v_cmd_peak"]["max"]
+        ok = peak is not None and peak <= v_limit and s["n_failed"] == 0
+        checks.append(dict(label=label, peak_v_cmd=peak, n_failed=s["n_failed"],
+                           feasible=bool(ok), training_loss=row.get("loss"),
+                           miss_v=None if peak is None else max(0.0, peak - v_limit)))
+        if ok:
+            return dict(chosen=len(checks) - 1, gains=dict(row["gains"]), result=r,
+                        checks=checks, why=None)
+    if not checks:
+        why = ("no iterate was feasible on the training scenarios (peak v_cmd within the "
+               "margin below the limit, no failure)")
+    else:
+        best = min(checks, key=lambda c: (c["n_failed"], c["miss_v"] if c["miss_v"]
+                                          is not None else float("inf")))
+        why = (f"none of the {len(checks)} best training-feasible iterates meets the "
+               f"{v_limit:g} V limit with no failure on the held-out scenarios; the closest, "
+               f"{best['label']}, peaks at {_fmt(best['peak_v_cmd'])} V ("
+               f"{_fmt(best['miss_v'])} V over) with {best['n_failed']} failed")
+    return dict(chosen=None, gains=None, result=first, checks=checks, why=why)
+
+
+def _fmt(x):
+    return "n/a" if x is None else f"{x:.4g}"
 
 
 def verdict(results: Mapping[str, dict], reference: str = "paper", candidate: str = "tuned",
@@ -76,4 +138,5 @@ def gains_from_dict(base: Gains, values: Mapping[str, float]) -> Gains:
     return base._replace(**{k: np.asarray(v, float) for k, v in values.items()})
 
 
-__all__ = ["evaluate_gain_sets", "gains_from_dict", "table", "verdict"]
+__all__ = ["evaluate_gain_sets", "feasible_candidates", "first_feasible_on_holdout",
+           "gains_from_dict", "table", "verdict"]

@@ -1,0 +1,87 @@
+"""The optimal-control lower bound: the open-loop plant, its gradient, and the bound itself.
+
+Short horizons (0.1-0.3 s): the paper's transient is where Cf is spent, and what is
+tested (the plant reproduces the closed loop, the bound is below every controller) holds
+on any horizon.
+"""
+
+import functools
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxvcs
+from jaxvcs import optimal_control as oc
+
+HORIZON = 0.3
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@functools.lru_cache(maxsize=None)
+def bound():
+    cfg = jaxvcs.Config(controller="none", horizon=HORIZON)
+    return oc.solve_bound(jaxvcs.paper_params(cfg), cfg, iterations=40, window=None)
+
+
+def _tuned_gains(name):
+    """Gains the tuner returned, as committed in results/ (k0 ... gamma)."""
+    with open(os.path.join(ROOT, "results", name), encoding="utf-8") as f:
+        return jaxvcs.paper_gains(**json.load(f)["tuner"]["gains_best"])
+
+
+def test_open_loop_plant_fed_the_closed_loop_voltages_reproduces_it():
+    cfg = jaxvcs.Config(controller="legendre", horizon=HORIZON)
+    params = jaxvcs.paper_params(cfg)
+    r = jaxvcs.rollout(params, cfg)
+    tr = r.trajectory
+    sim = jax.jit(lambda v: oc.simulate_open_loop(params, cfg, v, hold="linear"))(tr.v)
+    # the closed loop's voltage varies inside a step; linear interpolation of its samples
+    # is O(dt^2) from it: Cf to ~1e-6 relative, the joints to ~1e-7
+    assert abs(float(sim.cf_final) / float(r.cf) - 1) < 1e-5
+    np.testing.assert_allclose(np.asarray(sim.q), np.asarray(tr.q), atol=2e-6)
+    np.testing.assert_allclose(np.asarray(sim.x), np.asarray(tr.x), atol=2e-6)
+    np.testing.assert_allclose(np.asarray(sim.cf), np.asarray(tr.cf), rtol=1e-5, atol=1e-9)
+    # and the same identity in array form: the plant's derivative at the start
+    x0 = oc.PlantState(q=tr.q[0], qd=tr.qd[0], ia=tr.ia[0], cf=jnp.zeros(()))
+    d = oc.plant_derivatives(params, x0, 0.0, tr.v[0], jnp.zeros(3))
+    np.testing.assert_allclose(np.asarray(d.ia), np.asarray(tr.ia_dot[0]), rtol=1e-12)
+
+
+def test_bound_objective_gradient_matches_finite_differences():
+    cfg = jaxvcs.Config(controller="none", horizon=0.1)
+    f = oc.bound_objective(jaxvcs.paper_params(cfg), cfg)
+    shape = (oc.n_knots(cfg, 0.005), 3)
+    u = jnp.asarray(np.random.default_rng(0).normal(0.0, 5.0, shape))
+    eps = jnp.asarray(1e-4)
+    vg = jax.jit(jax.value_and_grad(f))
+    val = jax.jit(f)
+    _, g = vg(u, eps)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        d = jnp.asarray(rng.standard_normal(shape))
+        h = 1e-4
+        fd = (float(val(u + h * d, eps)) - float(val(u - h * d, eps))) / (2 * h)
+        np.testing.assert_allclose(float(jnp.sum(g * d)), fd, rtol=1e-6)
+
+
+def test_bound_signal_is_admissible_and_its_replay_gives_its_cf():
+    b = bound()
+    assert np.max(np.abs(b.v)) <= 40.0
+    assert abs(b.cf - b.cf_policy) <= 1e-12 * b.cf
+    assert b.cf < b.start_cf        # the optimizer improved on the exact-model controller
+
+
+@pytest.mark.parametrize("controller", ["conventional", "legendre", "none", "adaptive_jacobian"])
+def test_bound_is_below_every_controller(controller):
+    b = bound()
+    cfg = jaxvcs.Config(controller=controller, horizon=HORIZON)
+    gain_sets = dict(paper=jaxvcs.paper_gains(), tuned=_tuned_gains("tune.json"),
+                     tuned_neighbourhood=_tuned_gains("tune_paper.json"),
+                     aggressive=jaxvcs.paper_gains(k0=150.0))   # saturates at the start
+    for name, gains in gain_sets.items():
+        r = jaxvcs.rollout(jaxvcs.paper_params(cfg, gains=gains), cfg)
+        assert float(r.cf) > b.cf, (name, float(r.cf), b.cf)
