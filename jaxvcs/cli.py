@@ -254,10 +254,33 @@ def _gains_overrides(path, controller):
             continue
         out[key] = value
     out.update(data.get(controller, {}))
+    # [issue 14] what `jaxvcs tune --schedule spline:M --nominal-cap V` writes beside the
+    # gains: the schedule's knots and the nominal cap (read by _schedule_options)
+    out.pop("kp_spline", None)
+    out.pop("nominal_cap", None)
     for key, value in out.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"gains file {path!r}: {key} = {value!r} must be a number")
     return out
+
+
+def _schedule_options(path, controller) -> tuple:
+    """[issue 14] (MonotoneSpline or None, nominal cap or None) of a gains file's table."""
+    if path is None:
+        return None, None
+    from jaxvcs.scenarios import load_table
+    table = load_table(path, what="gains").get(controller, {})
+    spline, cap = table.get("kp_spline"), table.get("nominal_cap")
+    if spline is not None:
+        from jaxvcs.schedules import MonotoneSpline
+        if not (isinstance(spline, dict) and "knots" in spline and "T" in spline):
+            raise ValueError(f"gains file {path!r}: kp_spline must be a table with knots "
+                             "and T")
+        spline = MonotoneSpline.from_knots(spline["knots"], spline["T"])
+    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, (int, float))
+                            or not cap > 0):
+        raise ValueError(f"gains file {path!r}: nominal_cap = {cap!r} must be a number > 0")
+    return spline, cap
 
 
 def _progress_printer(name, quiet):
@@ -363,11 +386,15 @@ def _prepare(args):
     for name in controllers:
         overrides = _gains_overrides(args.gains, name)
         gains = paper_gains(**overrides)
+        spline, cap = _schedule_options(args.gains, name)
         step = {} if args.dt is None else dict(dt=args.dt)
         config = Config(controller=name, horizon=args.horizon, integrator=args.integrator,
-                        record="summary", noise=noise, **step)
+                        record="summary", noise=noise, nominal_cap=cap, **step)
         template = paper_params(config, dtype=dtype, gains=gains, p0_seed=args.p0_seed,
                                 scenario=paper_scenario())
+        if spline is not None:
+            from jaxvcs.params import tree_astype
+            template = template._replace(kp=tree_astype(spline, dtype))
         validate(template, config)  # tables, gains, path, step: before any compilation
         runs[name] = dict(config=config, template=template, overrides=overrides)
     return dict(controllers=controllers, figure=figure, criteria=criteria, dist=dist,

@@ -28,6 +28,7 @@ from jaxvcs.motor import (Motors, current_rate_sf, joint_force_rhs_sf, motor_lis
 from jaxvcs.params import Config, Params, State, Stats
 from jaxvcs.reference import desired, desired_sf, disturbance, disturbance_sf, kp_schedule
 from jaxvcs.robot import Robot, with_payload
+from jaxvcs.schedules import nominal_rate_factor_sf
 from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec, scho_solve_spd, sdet3, smul, snorm,
                              to_list, vadd, vsub)
 
@@ -206,12 +207,17 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     xd, xd_dot = desired_sf(params.task, t)
     g = params.gains
     sc = params.scenario
+    # [issue 14] a Kp schedule pytree in params.kp (jaxvcs.schedules) replaces (46)
+    kp = kp_schedule(g.k0, g.k1, g.T, t) if params.kp is None else params.kp.evaluate(t)
     model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in j_nom],
                   krhat=prep.krhat, j_true=j_true, kr_true=prep.kr_true, xd=xd,
-                  xd_dot=xd_dot, kp=kp_schedule(g.k0, g.k1, g.T, t))
+                  xd_dot=xd_dot, kp=kp)
     n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
     meas = Measurement(t=t, q=x.q, qd=x.qd, x=_plus(pos, n_x), x_dot=_plus(x_dot, n_xd),
                        ia=_plus(x.ia, n_ia), ia_dot=None)
+    if config.nominal_cap is not None:   # [issue 14] saturation-aware nominal term
+        model = model._replace(kp=kp * nominal_rate_factor_sf(model, meas.x,
+                                                              config.nominal_cap))
     m = prep.motors
 
     def response(v_cmd):

@@ -76,6 +76,10 @@ class Config:
         controller knows, the conservative 2 ||Krhat Jhat^-1||.
       record: ``full`` returns the trajectory; ``summary`` only the scalar metrics.
       noise: static switch for measurement noise (the levels are traced, in Scenario).
+      nominal_cap: None (the paper's controller) or a voltage cap, V: the feedback rate
+        Kp X~ of the nominal term is scaled down (factor in [0, 1]) so that the nominal
+        voltage Krhat Jhat^-1 (Xd_dot + a Kp X~) stays within the cap on every motor
+        while the error is large (jaxvcs.schedules); a documented extension.
       stage_carry: memory layout of the RK4 stage loop, a speed choice only (results
         equal to rounding): ``packed`` flat vectors (fast for one rollout), ``tree`` one
         buffer per state scalar (fast under vmap), ``auto`` (default) packed for
@@ -97,6 +101,8 @@ class Config:
     noise: bool = False
     ia_dot_solver: str = "fixed_point"
     stage_carry: str = "auto"
+    # [issue 14] saturation-aware nominal term (jaxvcs.schedules.nominal_rate_factor_sf)
+    nominal_cap: float | None = None
 
     def __post_init__(self):
         if self.controller in DEFAULT_DT and self.dt is None:
@@ -119,6 +125,8 @@ class Config:
             raise ValueError(f"Config.basis = {self.basis!r}: must be one of {sorted(BASES)}")
         if not (isinstance(self.n_terms, int) and self.n_terms >= 1):
             raise ValueError(f"Config.n_terms = {self.n_terms!r}: must be an int >= 1")
+        if self.nominal_cap is not None and not self.nominal_cap > 0:
+            raise ValueError(f"Config.nominal_cap = {self.nominal_cap}: must be None or > 0 V")
         if self.dt is None or not (self.dt > 0 and self.horizon > 0):
             raise ValueError(f"Config.dt = {self.dt}, horizon = {self.horizon}: both must be > 0")
         steps = self.horizon / self.dt
@@ -193,7 +201,9 @@ class Params(NamedTuple):
     robot, motors: the nominal tables (the true plant is these modified by scenario).
     task: desired path. gains, scenario: as above. q0: (n,) nominal initial joint
     position (the plant starts at rest, Ia = 0). p0: (n_terms,) initial basis
-    coefficients P(0). ctrl: controller-specific parameters (pytree or ()).
+    coefficients P(0). ctrl: controller-specific parameters (pytree or ()). kp: None
+    (Kp(t) is the smoothstep (46) of gains k0, k1, T) or a schedule with evaluate(t),
+    1/s, e.g. :class:`jaxvcs.schedules.MonotoneSpline`.
     """
 
     robot: Robot
@@ -204,6 +214,7 @@ class Params(NamedTuple):
     q0: jax.Array
     p0: jax.Array
     ctrl: Any = ()
+    kp: Any = None   # [issue 14] a Kp(t) schedule pytree (jaxvcs.schedules); None: (46)
 
 
 class Stats(NamedTuple):

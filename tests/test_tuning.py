@@ -300,3 +300,21 @@ def test_feasible_candidates_are_the_lowest_training_losses_with_distinct_gains(
             dict(z=[3.0], loss="nan", feasible=True), dict(z=[4.0], loss=0.5, feasible=True)]
     got = feasible_candidates(rows, 3)
     assert [r["z"] for r in got] == [[4.0], [2.0], [0.0]]
+
+
+def test_schedule_parameters_round_trip_through_the_gain_space():
+    from jaxvcs.schedules import MonotoneSpline
+    from tuning.params import schedule_names
+    sp = MonotoneSpline.paper_like(4)
+    space = GainSpace.create(schedule_names(4) + ("gamma",))
+    template = jaxvcs.paper_params(CFG)._replace(kp=sp)
+    z = space.encode(template.gains, sp)
+    np.testing.assert_allclose(np.exp(z[1:5]), np.asarray(sp.increments), rtol=1e-12)
+    p = space.apply(jnp.asarray(z) + 0.1, template)
+    np.testing.assert_allclose(np.asarray(p.kp.increments), np.asarray(sp.increments)
+                               * math.exp(0.1), rtol=1e-12)
+    np.testing.assert_allclose(float(p.kp.T), 2.0 * math.exp(0.1), rtol=1e-12)
+    np.testing.assert_allclose(float(p.gains.gamma), 1000.0 * math.exp(0.1), rtol=1e-12)
+    assert float(p.gains.k0) == 5.0          # the smoothstep's gains are left alone
+    with pytest.raises(ValueError, match="needs a Kp schedule"):
+        space.encode(template.gains)

@@ -85,6 +85,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="PERCENT",
                    help="print a verdict: held-out mean Cf at least PERCENT %% below the "
                         "paper's gains at <= 40 V with no failure (default: no verdict)")
+    p.add_argument("--schedule", default="paper", metavar="paper|spline:M",
+                   help="Kp(t): the paper's smoothstep (46) (tuning k0, k1, T) or a "
+                        "monotone spline with M intervals (jaxvcs.schedules.MonotoneSpline, "
+                        "started on the smoothstep; tuning kp.k0, kp.inc0..M-1, kp.T)")
+    p.add_argument("--nominal-cap", type=_type(float, 0, strict=True), default=None,
+                   metavar="V",
+                   help="saturation-aware nominal term: scale Kp X~ so the nominal voltage "
+                        "stays within V volts (Config.nominal_cap; default: off, the "
+                        "paper's controller)")
     p.add_argument("--bound", default="auto", metavar="FILE|auto|none",
                    help="Cf* of the nominal scenario for the ratios: a 'jaxvcs bound' JSON, "
                         "auto (results/bound.json when its horizon matches, else computed "
@@ -157,11 +166,24 @@ def _check_args(args):
                 raise ValueError(f"bounds file {args.bounds!r}: {k} = {v!r} must be a pair "
                                  "[lower, upper] of numbers")
             bounds[k] = (float(v[0]), float(v[1]))
+    schedule = None
+    if args.schedule != "paper":
+        kind, _, m = args.schedule.partition(":")
+        if kind != "spline" or not m.isdigit() or int(m) < 1:
+            raise ValueError(f"--schedule {args.schedule!r}: must be paper or spline:M "
+                             "(M >= 1 intervals)")
+        from jaxvcs.schedules import MonotoneSpline
+        schedule = MonotoneSpline.paper_like(int(m))
+    default = DEFAULT_TUNED[args.controller]
+    if schedule is not None:
+        from tuning.params import schedule_names
+        default = schedule_names(int(args.schedule.partition(":")[2])) + tuple(
+            n for n in default if n not in ("k0", "k1", "T"))
     names = (tuple(n.strip() for n in args.gains.split(",") if n.strip())
-             if args.gains else DEFAULT_TUNED[args.controller])
+             if args.gains else default)
     space = GainSpace.create(names, bounds)
     from jaxvcs.paper import paper_gains
-    space.encode(paper_gains())   # the start must lie in the box
+    space.encode(paper_gains(), schedule)   # the start must lie in the box
     if bounds:
         unknown = set(bounds) - set(space.names)
         if unknown:
@@ -171,7 +193,7 @@ def _check_args(args):
     configs = {}
     for key, dt in (("train", args.dt), ("val", args.val_dt)):
         configs[key] = Config(controller=args.controller, dt=dt, horizon=args.horizon,
-                              record="summary")
+                              record="summary", nominal_cap=args.nominal_cap)
     spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level, v_target=args.v_target,
                          penalty=args.penalty, sharpness=args.sharpness)
     if not args.v_margin < spec.v_limit:
@@ -191,7 +213,7 @@ def _check_args(args):
             raise ValueError("--baseline cmaes needs the cma package (pip install cma); or "
                              "use --baseline random")
     return dict(space=space, dist=dist, configs=configs, spec=spec, settings=settings,
-                figure=figure, bounds=bounds)
+                figure=figure, bounds=bounds, schedule=schedule)
 
 
 def run(args) -> int:
@@ -242,12 +264,15 @@ def _run(args, setup, t_start) -> int:
     holdout = sample_scenarios(setup["dist"], args.holdout, seed=args.holdout_seed)
     base_gains = paper_gains()
     template = paper_params(cfg_train, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
+    schedule = setup["schedule"]
+    if schedule is not None:
+        template = template._replace(kp=tree_astype(schedule, dtype))
     try:
         validate(template, cfg_train)  # tables, gains, path, step: before any compilation
     except ValueError as e:
         print(f"jaxvcs tune: error: {e}", file=sys.stderr)
         return 2
-    z0 = space.encode(base_gains)
+    z0 = space.encode(base_gains, schedule)
     train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
     vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
     _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
@@ -323,9 +348,12 @@ def _run(args, setup, t_start) -> int:
 
     _log(args, f"validation on {args.holdout} held-out scenarios (seed {args.holdout_seed}), "
                f"dt = {cfg_val.dt:g} s")
-    val_template = paper_params(cfg_val, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
-    val = evaluate_gain_sets(val_template, holdout, cfg_val, {"paper": base_gains},
-                             chunk_size=args.chunk)
+    val_template = template._replace(p0=paper_params(cfg_val, p0_seed=args.p0_seed,
+                                                     dtype=dtype).p0)
+    paper_template = paper_params(cfg_val, dtype=dtype, gains=base_gains,
+                                  p0_seed=args.p0_seed)
+    val = evaluate_gain_sets(paper_template, holdout, cfg_val.replace(nominal_cap=None),
+                             {"paper": base_gains}, chunk_size=args.chunk)
     # The held-out set gates the answer: the best training-feasible iterates, in order of
     # training loss, until one meets the limit on the held-out scenarios too.
     gates = {}
@@ -333,7 +361,7 @@ def _run(args, setup, t_start) -> int:
     if base_res is not None:
         tuners.append((method, base_res["history"], "evaluation"))
     for name, history, key in tuners:
-        cands = [(f"{key} {h[key]}", space.decode(jnp.asarray(h["z"]), base_gains), h)
+        cands = [(f"{key} {h[key]}", space.apply(jnp.asarray(h["z"]), val_template), h)
                  for h in feasible_candidates(history, args.holdout_candidates)]
         gate = first_feasible_on_holdout(val_template, holdout, cfg_val, cands,
                                          v_limit=spec.v_limit, chunk_size=args.chunk)
@@ -398,7 +426,8 @@ def _run(args, setup, t_start) -> int:
         atomic_write_json(args.out, body)
         if answer["chosen"] is not None:
             # read directly by `jaxvcs montecarlo --gains` (a table per controller)
-            atomic_write_json(gains_path, {args.controller: answer["gains"]})
+            atomic_write_json(gains_path, gains_file_body(args, answer["gains"], space,
+                                                          template))
         if setup["figure"]:
             from tuning.figure import convergence_figure
             convergence_figure(setup["figure"], res.history, base_res, space,
@@ -411,6 +440,22 @@ def _run(args, setup, t_start) -> int:
     print(f"wrote {args.out}" + (f", {gains_path}" if answer["chosen"] is not None else "")
           + (f" and {setup['figure']}" if setup["figure"] else ""))
     return 0
+
+
+def gains_file_body(args, gains: dict, space, template) -> dict:
+    """The answer as a gains file that ``jaxvcs montecarlo --gains`` reads: a table for
+    the controller with its gains, the schedule's knots (``kp_spline``) and the
+    nominal cap when used."""
+    import jax.numpy as jnp
+    import numpy as np
+    table = {k: v for k, v in gains.items() if "." not in k}
+    if template.kp is not None:
+        p = space.apply(jnp.asarray(np.log([gains[n] for n in space.names])), template)
+        table["kp_spline"] = dict(knots=np.asarray(p.kp.knots, float).tolist(),
+                                  T=float(np.asarray(p.kp.T)))
+    if args.nominal_cap is not None:
+        table["nominal_cap"] = args.nominal_cap
+    return {args.controller: table}
 
 
 def _num(x, spec):
@@ -470,10 +515,10 @@ def nominal_comparison(args, template, cfg, dtype, base_gains, gates, space, res
     rest)."""
     import json
 
+    import jax.numpy as jnp
     import numpy as np
 
     import jaxvcs
-    from tuning.validate import gains_from_dict
     path, source = _bound_file(args)
     if path is None:
         return dict(text=f"nominal scenario: no Cf* ({source})", bound=None)
@@ -481,16 +526,17 @@ def nominal_comparison(args, template, cfg, dtype, base_gains, gates, space, res
         b = json.load(f)
     cf_star, cf_star_first, w = b["cf"], b["cf_first"], b["first_window"]
     cfg_full = cfg.replace(record="full")
-    sets = {"paper": base_gains}
+    paper = jaxvcs.paper_params(cfg_full, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
+    sets = {"paper": (paper, cfg_full.replace(nominal_cap=None))}
     for name, gate in gates.items():
         if gate["chosen"] is not None:
-            sets[name] = gains_from_dict(base_gains, gate["gains"])
+            z = np.log([gate["gains"][n] for n in space.names])
+            sets[name] = (space.apply(jnp.asarray(z), template._replace(p0=paper.p0)), cfg_full)
     rows, lines = {}, [f"nominal scenario (paper's Simulation 2 case), horizon "
                        f"{args.horizon:g} s: Cf* = {cf_star:.5g} m s ({source}; first {w:g} s "
                        f"{cf_star_first:.5g}, rest {cf_star - cf_star_first:.3g})"]
-    for name, gains in sets.items():
-        p = jaxvcs.paper_params(cfg_full, dtype=dtype, gains=gains, p0_seed=args.p0_seed)
-        r = jaxvcs.rollout(p, cfg_full)
+    for name, (p, c) in sets.items():
+        r = jaxvcs.rollout(p, c)
         cf_t = np.asarray(r.trajectory.cf, float)
         k = int(round(w / cfg.dt))
         cf, first = float(r.cf), float(cf_t[k]) if k < len(cf_t) else float(r.cf)

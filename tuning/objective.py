@@ -151,7 +151,7 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
 def batch_metrics(z, space: GainSpace, template: Params, scenarios: Scenario,
                   config: Config, sharpness: float = 4.0, remat: bool = False) -> Metrics:
     """:class:`Metrics` of every scenario (leading axis B) with the gains decode(z)."""
-    params = template._replace(gains=space.decode(z, template.gains))
+    params = space.apply(z, template)
     config = batched(config)   # the RK4 stage layout that is fast under vmap
     return jax.vmap(lambda sc: scenario_metrics(params._replace(scenario=sc), config,
                                                 sharpness, remat))(scenarios)

@@ -35,6 +35,21 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = dict(
     gamma=(1.0, 1e5), omega=(0.05, 50.0), r_bound=(1e-2, 1e2), l_bound=(1e-5, 1.0),
     phi_bound=(1e-2, 1e2))
 
+# [issue 14] parameters of a Kp(t) schedule pytree in Params.kp (jaxvcs.schedules.
+# MonotoneSpline): "kp.k0" (1/s), "kp.T" (s) and the knot rises "kp.inc0" ... (1/s).
+SCHEDULE_BOUNDS: dict[str, tuple[float, float]] = {
+    "kp.k0": (0.5, 1000.0), "kp.T": (0.05, 6.0), "kp.inc": (1e-3, 2000.0)}
+
+
+def is_schedule_name(name: str) -> bool:
+    return name in ("kp.k0", "kp.T") or (name.startswith("kp.inc") and name[6:].isdigit())
+
+
+def schedule_names(m: int) -> tuple[str, ...]:
+    """The tuned names of an m-interval MonotoneSpline."""
+    return ("kp.k0",) + tuple(f"kp.inc{i}" for i in range(m)) + ("kp.T",)
+
+
 # What the tuner varies by default for each controller (SPEC section 3 and issue 5).
 DEFAULT_TUNED: dict[str, tuple[str, ...]] = dict(
     legendre=("k0", "k1", "T", "lam", "beta", "gamma"),
@@ -61,10 +76,10 @@ class GainSpace:
             raise ValueError("GainSpace.names: at least one gain must be tuned")
         if len(set(self.names)) != len(self.names):
             raise ValueError(f"GainSpace.names = {self.names}: a gain is named twice")
-        unknown = [n for n in self.names if n not in Gains._fields]
+        unknown = [n for n in self.names if n not in Gains._fields and not is_schedule_name(n)]
         if unknown:
             raise ValueError(f"GainSpace.names: unknown gains {unknown}; known are "
-                             f"{list(Gains._fields)}")
+                             f"{list(Gains._fields)} and kp.k0, kp.inc<i>, kp.T")
         if not (len(self.lower) == len(self.upper) == len(self.names)):
             raise ValueError("GainSpace: names, lower and upper must have the same length")
         for n, lo, hi in zip(self.names, self.lower, self.upper):
@@ -77,12 +92,14 @@ class GainSpace:
                bounds: Mapping[str, tuple[float, float]] | None = None) -> "GainSpace":
         """Space of ``names`` with DEFAULT_BOUNDS, overridden by ``bounds``."""
         b = dict(DEFAULT_BOUNDS)
+        b.update(SCHEDULE_BOUNDS)
+        b.update({n: b["kp.inc"] for n in names if n.startswith("kp.inc") and n not in b})
         b.update(bounds or {})
         names = tuple(names)
-        unknown = [n for n in names if n not in Gains._fields]
+        unknown = [n for n in names if n not in Gains._fields and not is_schedule_name(n)]
         if unknown:
             raise ValueError(f"GainSpace: unknown gains {unknown}; known are "
-                             f"{list(Gains._fields)}")
+                             f"{list(Gains._fields)} and kp.k0, kp.inc<i>, kp.T")
         missing = [n for n in names if n not in b]
         if missing:
             raise ValueError(f"GainSpace: no bounds for {missing}")
@@ -119,13 +136,22 @@ class GainSpace:
         z = np.asarray(z)
         return np.clip(z, self.z_lower, self.z_upper).astype(z.dtype)
 
-    def encode(self, gains: Gains) -> np.ndarray:
-        """z = log of the tuned fields of gains (float64 NumPy).
+    def encode(self, gains: Gains, kp=None) -> np.ndarray:
+        """z = log of the tuned fields of gains (and of the schedule kp, a MonotoneSpline,
+        for kp.* names), float64 NumPy.
 
         Raises:
           ValueError: a tuned gain that is not > 0 and finite, or outside its box.
         """
-        values = np.asarray([float(np.asarray(getattr(gains, n))) for n in self.names])
+        def value(n):
+            if not is_schedule_name(n):
+                return float(np.asarray(getattr(gains, n)))
+            if kp is None:
+                raise ValueError(f"tuned {n} needs a Kp schedule (Params.kp)")
+            if n.startswith("kp.inc"):
+                return float(np.asarray(kp.increments)[int(n[6:])])
+            return float(np.asarray(getattr(kp, n[3:])))
+        values = np.asarray([value(n) for n in self.names])
         for n, v, lo, hi in zip(self.names, values, self.lower, self.upper):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"gain {n} = {v}: must be finite and > 0")
@@ -137,7 +163,27 @@ class GainSpace:
         """Gains with the tuned fields exp(z) (traceable), the others from base."""
         dtype = jnp.asarray(base.k0).dtype
         g = jnp.exp(jnp.asarray(z).astype(dtype))
-        return base._replace(**{n: g[i] for i, n in enumerate(self.names)})
+        return base._replace(**{n: g[i] for i, n in enumerate(self.names)
+                                if not is_schedule_name(n)})
+
+    def apply(self, z, params):
+        """params with the tuned gains and the tuned schedule parameters exp(z)."""
+        params = params._replace(gains=self.decode(z, params.gains))
+        if not any(is_schedule_name(n) for n in self.names):
+            return params
+        kp = params.kp
+        if kp is None:
+            raise ValueError("the tuned kp.* parameters need a schedule in Params.kp")
+        dtype = jnp.asarray(kp.k0).dtype
+        g = jnp.exp(jnp.asarray(z).astype(dtype))
+        inc = jnp.asarray(kp.increments, dtype)
+        fields = {}
+        for i, n in enumerate(self.names):
+            if n in ("kp.k0", "kp.T"):
+                fields[n[3:]] = g[i]
+            elif n.startswith("kp.inc"):
+                inc = inc.at[int(n[6:])].set(g[i])
+        return params._replace(kp=kp._replace(increments=inc, **fields))
 
     def as_dict(self, z) -> dict[str, float]:
         """{name: gain} in physical units (host floats)."""
@@ -148,4 +194,5 @@ class GainSpace:
         return dict(names=list(self.names), lower=list(self.lower), upper=list(self.upper))
 
 
-__all__ = ["DEFAULT_BOUNDS", "DEFAULT_TUNED", "GainSpace"]
+__all__ = ["DEFAULT_BOUNDS", "DEFAULT_TUNED", "GainSpace", "SCHEDULE_BOUNDS",
+           "is_schedule_name", "schedule_names"]

@@ -59,14 +59,17 @@ def first_feasible_on_holdout(template: Params, scenarios: Scenario, config: Con
     The held-out set only *gates* (a yes / no on the voltage limit and failures, in the
     order the training loss gave); it never ranks the candidates by their held-out Cf.
 
+    candidates: (label, Gains or Params, history row) in the order to check.
     Returns dict(chosen: index into checks or None, gains: {name: value} of the chosen
     one (None), result: its validation (or the first candidate's when none passed,
     None without candidates), checks: [dict(label, peak_v_cmd, n_failed, feasible,
     miss_v)], why: None, or the sentence saying why no candidate passed).
     """
     checks, first = [], None
-    for label, gains, row in candidates:
-        r = evaluate_gain_sets(template, scenarios, config, {label: gains},
+    for label, cand, row in candidates:
+        # a candidate is Gains, or whole Params (gains and a Kp schedule)
+        tpl = cand if isinstance(cand, Params) else template._replace(gains=cand)
+        r = evaluate_gain_sets(tpl, scenarios, config, {label: tpl.gains},
                                chunk_size=chunk_size, criteria=criteria)[label]
         first = first or r
         s = r["summary"]
@@ -112,7 +115,8 @@ def verdict(results: Mapping[str, dict], reference: str = "paper", candidate: st
 
 def table(results: Mapping[str, dict], reference: str = "paper") -> str:
     """Printed side-by-side table (Cf in m s, voltages in V)."""
-    head = (f"{'gains':<14}{'n':>5}{'failed':>7}{'Cf mean':>11}{'vs ' + reference:>11}"
+    w = max([14] + [len(name) + 1 for name in results])
+    head = (f"{'gains':<{w}}{'n':>5}{'failed':>7}{'Cf mean':>11}{'vs ' + reference:>11}"
             f"{'p50':>10}{'p95':>10}{'worst':>10}{'CVaR95':>10}{'Vcmd max':>10}"
             f"{'Vcmd p50':>10}{'sat.frac':>10}")
     rows = [head, "-" * len(head)]
@@ -124,7 +128,7 @@ def table(results: Mapping[str, dict], reference: str = "paper") -> str:
         s = r["summary"]
         cf = s["cf"]
         rel = None if ref is None or cf["mean"] is None else cf["mean"] / ref - 1.0
-        rows.append(f"{name:<14}{s['n']:>5}{s['n_failed']:>7}{f(cf['mean']):>11}"
+        rows.append(f"{name:<{w}}{s['n']:>5}{s['n_failed']:>7}{f(cf['mean']):>11}"
                     f"{'n/a' if rel is None else format(100 * rel, '+.1f') + ' %':>11}"
                     f"{f(cf['p50']):>10}{f(cf['p95']):>10}{f(cf['worst']):>10}"
                     f"{f(cf['cvar95']):>10}{f(s['v_cmd_peak']['max'], '.4g'):>10}"

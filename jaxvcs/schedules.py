@@ -1,0 +1,135 @@
+"""Proportional-gain schedules Kp(t) of the task-space voltage controllers, as pytrees.
+
+Every schedule is a NamedTuple of traced arrays with ``evaluate(t) -> Kp(t)`` in 1/s, so
+it can be vmapped over scenarios and differentiated by the tuner. The paper's (46) is the
+smoothstep ``Smoothstep(k0, k1, T)`` (defined beside this class by the core's
+restructuring); this file adds a richer one that stays the paper's controller (only the
+gain curve changes):
+
+* :class:`MonotoneSpline`: a non-decreasing C1 curve through m + 1 knots at
+  t_j = j T / m, interpolated by monotone cubic Hermite (Fritsch-Carlson) slopes, held at
+  its last value after T. Its parameters are the start value and the m increments
+  (all >= 0: the tuner works on their logarithms), so every parameter vector is a valid,
+  monotone schedule: a low gain while the error and hence the commanded voltage are
+  large, rising as the arm reaches the path, which is the paper's reason for (46) with
+  m - 1 more degrees of freedom to shape it.
+
+:func:`limit_task_rate` is the documented saturation-aware option of the nominal term:
+it shrinks the feedback rate Kp X~ so that the nominal voltage Krhat Jhat^-1 (Xd_dot +
+a Kp X~) stays at most ``v_cap`` on every motor (a in (0, 1]) while the error is large,
+and leaves it unchanged (a = 1) once tracking, so the controller never asks for volts
+the motor does not have instead of being clipped by the motor.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class MonotoneSpline(NamedTuple):
+    """Non-decreasing Kp(t), 1/s: knots k_j = k0 + sum_{i<j} increments_i at t_j = j T / m.
+
+    k0: scalar start value, 1/s (> 0). increments: (m,) knot-to-knot rises, 1/s (>= 0).
+    T: time of the last knot, s (> 0); Kp = k0 + sum(increments) after T.
+    """
+
+    k0: jax.Array
+    increments: jax.Array
+    T: jax.Array
+
+    @classmethod
+    def from_knots(cls, values, T) -> "MonotoneSpline":
+        """The spline through non-decreasing knot values (m + 1,) spaced evenly on [0, T]."""
+        v = np.asarray(values, float)
+        if v.ndim != 1 or v.size < 2:
+            raise ValueError(f"knot values have shape {v.shape}: need (m + 1,) with m >= 1")
+        d = np.diff(v)
+        if not (np.all(np.isfinite(v)) and v[0] > 0 and np.all(d >= 0)):
+            raise ValueError(f"knot values {v.tolist()}: must be finite, start > 0 and "
+                             "never decrease")
+        if not T > 0:
+            raise ValueError(f"T = {T}: must be > 0 s")
+        return cls(k0=jnp.asarray(v[0]), increments=jnp.asarray(d), T=jnp.asarray(float(T)))
+
+    @classmethod
+    def paper_like(cls, m: int = 6, k0: float = 5.0, k1: float = 200.0,
+                   T: float = 2.0) -> "MonotoneSpline":
+        """Knots on the paper's smoothstep (46): the start of a tuning (close to it, not
+        equal between the knots)."""
+        s = np.linspace(0.0, 1.0, m + 1)
+        return cls.from_knots(k0 + (k1 - k0) * s * s * (3.0 - 2.0 * s), T)
+
+    @property
+    def knots(self) -> jax.Array:
+        """Knot values (m + 1,), 1/s."""
+        inc = jnp.asarray(self.increments)
+        return jnp.concatenate([jnp.reshape(self.k0, (1,)), self.k0 + jnp.cumsum(inc)])
+
+    def evaluate(self, t) -> jax.Array:
+        """Kp(t), 1/s (traceable in t and in the parameters)."""
+        k = self.knots
+        m = k.shape[0] - 1
+        h = self.T / m
+        s = jnp.clip(t / h, 0.0, float(m))
+        j = jnp.clip(jnp.floor(s), 0, m - 1).astype(jnp.int32)
+        u = s - j
+        delta = jnp.diff(k)                       # rise per interval (h = 1 in s units)
+        # Fritsch-Carlson slopes: harmonic mean of the neighbouring secants where both
+        # rise, 0 where either is flat; one-sided at the ends. Monotone for delta >= 0.
+        inner = jnp.where((delta[:-1] > 0) & (delta[1:] > 0),
+                          2.0 * delta[:-1] * delta[1:]
+                          / jnp.where((delta[:-1] + delta[1:]) > 0,
+                                      delta[:-1] + delta[1:], 1.0), 0.0)
+        # (the harmonic mean is <= 2 min(neighbours) < 3 min: no overshoot, monotone)
+        slopes = jnp.concatenate([delta[:1], inner, delta[-1:]]) if m > 1 else \
+            jnp.concatenate([delta, delta])
+        y0, y1, d0, d1 = k[j], k[j + 1], slopes[j], slopes[j + 1]
+        h00 = (1 + 2 * u) * (1 - u) ** 2
+        h10 = u * (1 - u) ** 2
+        h01 = u * u * (3 - 2 * u)
+        h11 = u * u * (u - 1)
+        return h00 * y0 + h10 * d0 + h01 * y1 + h11 * d1
+
+
+def limit_task_rate(xd_dot, kp_err, krhat, jhat_inv, v_cap):
+    """Saturation-aware nominal rate: Xd_dot + a Kp X~ with a in [0, 1] such that
+    |Krhat Jhat^-1 (Xd_dot + a Kp X~)| <= v_cap on every motor (a = 1 when already so;
+    conservative: a motor's feedback share is limited as if it pushed away from zero;
+    a = 0 when Xd_dot alone uses the cap).
+
+    xd_dot, kp_err (3,): the reference rate and Kp X~, m/s. krhat (n,). jhat_inv (n, 3):
+    the controller's inverse Jacobian. v_cap: the voltage allowed to the nominal term, V.
+    """
+    base = krhat * (jhat_inv @ xd_dot)
+    fb = krhat * (jhat_inv @ kp_err)
+    room = jnp.maximum(v_cap - jnp.abs(base), 0.0)
+    # per motor: the largest a with |base + a fb| <= v_cap, for fb pushing outward
+    a = jnp.where(jnp.abs(fb) > room, room / jnp.maximum(jnp.abs(fb), 1e-300), 1.0)
+    return xd_dot + jnp.min(jnp.minimum(a, 1.0)) * kp_err
+
+
+def nominal_rate_factor_sf(model, x: list, v_cap):
+    """The factor a of :func:`limit_task_rate` in the closed loop's scalar form: the
+    Kp X~ share of the nominal voltage Krhat Jhat^-1 (Xd_dot + Kp X~) is scaled by a so
+    every motor's nominal voltage stays within v_cap (Config.nominal_cap)."""
+    from jaxvcs.controllers.common import jhat_inverse_apply_sf
+    from jaxvcs.smallmat import vscale, vsub
+    base = jhat_inverse_apply_sf(model.jhat, model.xd_dot)
+    fb = jhat_inverse_apply_sf(model.jhat, vscale(model.kp, vsub(model.xd, x)))
+    factors = []
+    for k, b, f in zip(model.krhat, base, fb):
+        room = jnp.maximum(v_cap - jnp.abs(k * b), 0.0)
+        over = jnp.abs(k * f) > room
+        # the division only where it is taken (a zero feedback has no NaN gradient)
+        factors.append(jnp.where(over, room / jnp.where(over, jnp.abs(k * f), 1.0), 1.0))
+    out = factors[0]
+    for a in factors[1:]:
+        out = jnp.minimum(out, a)
+    return out
+
+
+__all__ = ["MonotoneSpline", "limit_task_rate", "nominal_rate_factor_sf"]

@@ -1,0 +1,85 @@
+"""Kp(t) schedules: the monotone spline is monotone, C1, through its knots, held after T,
+differentiable in its parameters; the saturation-aware rate keeps the nominal voltage
+under its cap."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from jaxvcs.schedules import MonotoneSpline, limit_task_rate
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.floats(0.0, 300.0), min_size=1, max_size=8), st.floats(1.0, 20.0),
+       st.floats(0.2, 4.0))
+def test_spline_is_monotone_through_its_knots_and_held_after_T(incs, k0, T):
+    sp = MonotoneSpline(k0=jnp.asarray(k0), increments=jnp.asarray(incs), T=jnp.asarray(T))
+    t = jnp.linspace(0.0, 1.5 * T, 2001)
+    k = jax.vmap(sp.evaluate)(t)
+    assert np.all(np.diff(np.asarray(k)) >= -1e-9 * np.max(np.asarray(k)))
+    knots = np.asarray(sp.knots)
+    tk = np.linspace(0.0, T, len(incs) + 1)
+    np.testing.assert_allclose(np.asarray(jax.vmap(sp.evaluate)(jnp.asarray(tk))), knots,
+                               rtol=1e-12)
+    after = np.asarray(k)[np.asarray(t) >= T]
+    np.testing.assert_allclose(after, knots[-1], rtol=1e-12)
+
+
+def test_spline_is_c1_at_the_knots_and_differentiable_in_its_parameters():
+    sp = MonotoneSpline.from_knots([5.0, 20.0, 90.0, 160.0, 200.0], 2.0)
+    dk = jax.vmap(jax.grad(sp.evaluate))
+    for tk in (0.5, 1.0, 1.5):
+        left, right = dk(jnp.asarray([tk - 1e-7, tk + 1e-7]))
+        assert abs(float(left) - float(right)) < 1e-4 * abs(float(left)) + 1e-6
+    g = jax.grad(lambda p: p.evaluate(0.7))(sp)
+    h = 1e-6
+    for i in range(4):
+        e = jnp.zeros(4).at[i].set(h)
+        up = sp._replace(increments=sp.increments + e).evaluate(0.7)
+        dn = sp._replace(increments=sp.increments - e).evaluate(0.7)
+        np.testing.assert_allclose(float(g.increments[i]), float(up - dn) / (2 * h),
+                                   rtol=1e-6, atol=1e-9)
+
+
+def test_paper_like_spline_follows_the_smoothstep():
+    sp = MonotoneSpline.paper_like(m=8)
+    t = np.linspace(0.0, 3.0, 301)
+    s = np.clip(t / 2.0, 0, 1)
+    smooth = 5.0 + 195.0 * s * s * (3 - 2 * s)
+    k = np.asarray(jax.vmap(sp.evaluate)(jnp.asarray(t)))
+    assert np.max(np.abs(k - smooth)) < 0.02 * 200.0
+
+
+def test_limit_task_rate_keeps_the_nominal_voltage_under_the_cap():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        jinv = jnp.asarray(rng.normal(size=(3, 3)))
+        kr = jnp.asarray(rng.uniform(10, 30, 3))
+        xd_dot = jnp.asarray(rng.normal(0, 0.01, 3))
+        kp_err = jnp.asarray(rng.normal(0, 1.0, 3))
+        w = limit_task_rate(xd_dot, kp_err, kr, jinv, 38.0)
+        v = np.abs(np.asarray(kr * (jinv @ w)))
+        base = np.abs(np.asarray(kr * (jinv @ xd_dot)))
+        if np.all(base <= 38.0):
+            assert np.all(v <= 38.0 + 1e-9)
+    # far inside the cap it changes nothing
+    w = limit_task_rate(jnp.zeros(3), jnp.full(3, 1e-4), jnp.ones(3), jnp.eye(3), 38.0)
+    np.testing.assert_allclose(np.asarray(w), 1e-4)
+
+
+def test_closed_loop_with_a_spline_and_the_nominal_cap():
+    import jaxvcs
+    cfg = jaxvcs.Config(controller="none", horizon=0.2, nominal_cap=38.0)
+    sp = MonotoneSpline.from_knots([150.0, 160.0, 200.0], 1.0)   # far above (46) at t = 0
+    params = jaxvcs.paper_params(cfg)._replace(kp=sp)
+    r = jaxvcs.rollout(params, cfg)
+    # u_r = 0 for "none": the commanded voltage is the nominal term, capped at 38 V
+    assert float(r.stats.v_cmd_peak) <= 38.0 + 1e-9
+    assert float(r.stats.v_cmd_peak) > 37.0          # and the cap is what limits it
+    kp = np.asarray(jax.vmap(sp.evaluate)(r.trajectory.t))
+    np.testing.assert_allclose(kp[0], 150.0)
+    # without the cap the same schedule asks for far more than 40 V
+    r2 = jaxvcs.rollout(params, cfg.replace(nominal_cap=None))
+    assert float(r2.stats.v_cmd_peak) > 100.0
+    assert float(r.cf) < float(r2.cf) * 1.5
