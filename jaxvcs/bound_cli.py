@@ -55,7 +55,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="optimize on [0, WINDOW] first, then polish on the horizon, s")
     p.add_argument("--iterations", type=number_type(int, 0), default=150,
                    help="L-BFGS iterations per smoothing stage")
-    p.add_argument("--polish", type=number_type(int, 0), default=20,
+    p.add_argument("--polish", type=number_type(int, 0), default=60,
                    help="L-BFGS iterations on the whole horizon after the window")
     p.add_argument("--feedback-gain", type=number_type(float, 0), default=50.0,
                    help="k_fb of the stabilizing term, 1/s (conditioning only)")

@@ -21,7 +21,7 @@ is sampled at each step's midpoint, as the closed loop does.
 Method: *stabilized single shooting* with L-BFGS (:func:`lbfgs`), float64, and a smoothing
 continuation. The applied voltage of step k is
 
-    v_k = v_max tanh((u_j(k) + f(x_k, t_k)) / v_max),
+    v_k = soft_clip(u_j(k) + f(x_k, t_k), v_max)     (:func:`soft_clip`),
     f(x, t) = Kr J(q)^+ (Xd_dot(t) + k_fb X~(t)) + phi(t)     (the true Kr, J and phi),
 
 with the decision variables u held over ``knot_dt`` (5 ms: 5 steps) and f the exact-model
@@ -30,9 +30,9 @@ cancelled, sampled at the step's start (adding the resistive drop R Ia made the 
 better, 0.0131 against 0.0165 m s, but the optimization slower: 0.00996 against
 0.00985 after 500 iterations on a 0.5 s horizon). Why this form:
 
-* tanh maps every real w onto (-v_max, v_max): the box |v| <= v_max holds by
-  construction and an unconstrained quasi-Newton method applies (no projection);
-* for any admissible signal there is a u that gives it (u = v_max atanh(v/v_max) - f
+* soft_clip (identity up to 0.75 v_max, a tanh beyond) maps every real w onto
+  (-v_max, v_max): the box |v| <= v_max holds by construction and an unconstrained quasi-Newton method applies (no projection);
+* for any admissible signal there is a u that gives it (u = soft_clip^-1(v) - f
   along its own trajectory), so the feedback changes the *conditioning*, not the
   problem: with f = 0 (plain single shooting) a voltage early on moves the whole later
   trajectory, the Hessian spans many orders of magnitude, and projected Adam and
@@ -242,16 +242,32 @@ def _knot_steps(config: Config, knot_dt: float) -> int:
     return int(round(ratio))
 
 
+def soft_clip(w, v_max, knee: float = 0.75):
+    """w itself for |w| <= knee v_max, above it a tanh that approaches v_max: onto
+    (-v_max, v_max), C1, and exact in the interior (a plain v_max tanh(w / v_max)
+    distorts a steady 8 V by 1.3 %, a steady tracking error the knots must undo)."""
+    a = knee * v_max
+    s = jnp.abs(w)
+    over = a + (v_max - a) * jnp.tanh((s - a) / (v_max - a))
+    return jnp.where(s <= a, w, jnp.sign(w) * over)
+
+
 def n_knots(config: Config, knot_dt: float) -> int:
     """Number of voltage knots on the horizon (the last one may be shorter)."""
     return -(-config.n_steps // _knot_steps(config, knot_dt))
 
 
 def policy_rollout(u, params: Params, config: Config, knot_dt: float,
-                   feedback_gain=50.0, eps=0.0) -> OpenLoopTrajectory:
-    """The plant under v_k = v_max tanh((u_j(k) + f(x_k, t_k)) / v_max) (module docs).
+                   feedback_gain=50.0, eps=0.0, resistive_from=None) -> OpenLoopTrajectory:
+    """The plant under v_k = soft_clip(u_j(k) + f(x_k, t_k), v_max) (module docs).
 
     u: (n_knots, n) knot values, V. Traceable; the applied voltages are in ``.v``.
+    resistive_from: from this time on (s; None: never) f also supplies R Ia_load, the
+    resistive drop of the current that holds the bias forces at the present state,
+    Ia_load = (r (C qd + G) + Bm r^-1 qd) / Km, so that u = 0 tracks without a steady
+    error after the transient (the vertical joint's gravity load needs a standing
+    current). (Cancelling R Ia itself instead removes the electrical damping: measured,
+    the tail then oscillates, Cf* 0.0138 against 0.0104 m s.)
     """
     plant = _plant(params)
     x0 = _start(params, config)
@@ -271,7 +287,17 @@ def policy_rollout(u, params: Params, config: Config, knot_dt: float,
         qd_ref = mtvec(jac, scho_solve_spd(mmul(jac, mtrans(jac)), w))
         phi = disturbance_sf(sc.dist_amp, sc.dist_onset, t + 0.5 * config.dt, len(x.q))
         uk = u[k // ks]
-        vk = [vm * jnp.tanh((uk[i] + kr[i] * qd_ref[i] + phi[i]) / vm)
+        if resistive_from is None:
+            load = [0.0] * len(x.q)
+        else:
+            m = plant.motors
+            rots, origins = _frames(plant, x.q)
+            bias = rnea_sf(plant.joint_types, plant.inertials, rots, origins, x.qd,
+                           [0.0] * len(x.q), plant.gravity)
+            on = (t >= resistive_from).astype(dtype)
+            load = [on * m["R"][i] * (m["r"][i] * bias[i] + m["bm_r"][i] * x.qd[i])
+                    / m["Km"][i] for i in range(len(x.q))]
+        vk = [soft_clip(uk[i] + kr[i] * qd_ref[i] + phi[i] + load[i], vm)
               for i, vm in enumerate(vmax)]
         out = _row(x, t, pos, xd, vk, dtype)
         return _plant_step(plant, params, config, x, t, lambda c: vk, eps), out
@@ -367,16 +393,19 @@ class BoundResult(NamedTuple):
     knot_dt: float
     horizon: float
     feedback_gain: float
+    resistive_from: float | None
     window: float
     window_cf: float
 
 
 def bound_objective(params: Params, config: Config, knot_dt: float = 0.005,
-                    feedback_gain: float = 50.0, scale: float = 0.01) -> Callable:
+                    feedback_gain: float = 50.0, scale: float = 0.01,
+                    resistive_from=None) -> Callable:
     """``f(u, eps) -> Cf_eps(u) / scale``: the smoothed cost of the parameterized signal
     (not jitted; differentiable in u, the function the solver minimizes)."""
     def f(u, eps):
-        return policy_rollout(u, params, config, knot_dt, feedback_gain, eps).cf_final / scale
+        return policy_rollout(u, params, config, knot_dt, feedback_gain, eps,
+                              resistive_from).cf_final / scale
     return f
 
 
@@ -385,7 +414,8 @@ def solve_bound(params: Params, config: Config = Config(controller="none"), *,
                 smoothing: Sequence[float] = DEFAULT_SMOOTHING,
                 iterations: int | Sequence[int] = 150, tol: float = 1e-7,
                 u0=None, memory_size: int = 20, first_window: float = 0.5,
-                window: float | None = 1.0, polish_iterations: int = 20,
+                window: float | None = 1.0, polish_iterations: int = 60,
+                resistive_from: float | None = None,
                 progress: Callable[[dict], None] | None = None) -> BoundResult:
     """Cf* of the scenario in ``params`` on the horizon and step of ``config``.
 
@@ -404,8 +434,10 @@ def solve_bound(params: Params, config: Config = Config(controller="none"), *,
         on [0, window] only (the transient, where Cf* is spent: a full-horizon iteration
         costs horizon / window times more), then the signal, extended by the feedback
         alone (u = 0), is polished on the whole horizon with ``polish_iterations`` at the
-        last eps. ``window_cf`` (the optimum on [0, window]) bounds Cf* from below to the
+        last eps; after the window the feedback also cancels R Ia (``resistive_from`` =
+        window). ``window_cf`` (the optimum on [0, window]) bounds Cf* from below to the
         solver's accuracy, ``cf`` (an admissible signal's exact cost) from above.
+      resistive_from: see :func:`policy_rollout` (set from ``window`` when it applies).
       progress: called with each history row.
     """
     if not jax.config.jax_enable_x64:
@@ -428,16 +460,19 @@ def solve_bound(params: Params, config: Config = Config(controller="none"), *,
         u0 = np.zeros(shape)
         u0[:head.u.shape[0]] = head.u
         smoothing, iters = smoothing[-1:], (int(polish_iterations),)
+        resistive_from = window
     u = jnp.zeros(shape) if u0 is None else jnp.asarray(u0, jnp.float64)
     if u.shape != shape:
         raise ValueError(f"u0 has shape {u.shape}: expected {shape} (n_knots, n)")
-    f = bound_objective(params, config, knot_dt, feedback_gain)
+    f = bound_objective(params, config, knot_dt, feedback_gain,
+                        resistive_from=resistive_from)
     # One compiled program (value and gradient) and the L-BFGS recursion on the host:
     # optax.lbfgs's zoom line search, jitted with it, traces the reverse-mode rollout
     # several times (measured: 300 s of compilation for a 0.5 s horizon, against
     # ~0.3 s per iteration).
     vg = jax.jit(jax.value_and_grad(f))
-    exact = jax.jit(lambda u: policy_rollout(u, params, config, knot_dt, feedback_gain))
+    exact = jax.jit(lambda u: policy_rollout(u, params, config, knot_dt, feedback_gain,
+                                             resistive_from=resistive_from))
     t0 = time.perf_counter()
     start_cf = float(exact(jnp.zeros(shape)).cf_final)
     history: list = [] if head is None else list(head.history)
@@ -476,7 +511,7 @@ def solve_bound(params: Params, config: Config = Config(controller="none"), *,
         saturated_fraction=float(np.mean(np.abs(v) >= 0.99 * vmax)), start_cf=start_cf,
         history=history, iterations=len(history), wall_s=time.perf_counter() - t0,
         dt=float(config.dt), knot_dt=float(knot_dt), horizon=float(config.horizon),
-        feedback_gain=float(feedback_gain),
+        feedback_gain=float(feedback_gain), resistive_from=resistive_from,
         window=float(config.horizon) if head is None else float(window),
         window_cf=float(replay.cf_final) if head is None else head.cf)
 
@@ -494,6 +529,7 @@ def refinement_check(params: Params, config: Config, result: BoundResult, **kwar
     """
     fine_cfg = config.replace(dt=config.dt / 2)
     kwargs.setdefault("feedback_gain", result.feedback_gain)
+    kwargs.setdefault("resistive_from", result.resistive_from)
     fine = solve_bound(params, fine_cfg, knot_dt=result.knot_dt / 2,
                        u0=refine_knots(result.u), **kwargs)
     change = fine.cf - result.cf
@@ -503,6 +539,6 @@ def refinement_check(params: Params, config: Config, result: BoundResult, **kwar
 
 
 __all__ = ["BoundResult", "DEFAULT_SMOOTHING", "HOLDS", "OpenLoopTrajectory", "PlantState",
-           "bound_objective", "lbfgs", "n_knots", "plant_derivatives", "policy_rollout",
+           "bound_objective", "lbfgs", "soft_clip", "n_knots", "plant_derivatives", "policy_rollout",
            "refine_knots", "refinement_check", "running_cost", "simulate_open_loop",
            "solve_bound"]
