@@ -83,3 +83,23 @@ def test_closed_loop_with_a_spline_and_the_nominal_cap():
     r2 = jaxvcs.rollout(params, cfg.replace(nominal_cap=None))
     assert float(r2.stats.v_cmd_peak) > 100.0
     assert float(r.cf) < float(r2.cf) * 1.5
+
+
+def test_gains_file_of_a_spline_answer_is_read_by_montecarlo(tmp_path):
+    import json
+
+    import pytest
+
+    from jaxvcs.cli import _gains_overrides, _schedule_options
+    path = tmp_path / "tune.gains.json"
+    path.write_text(json.dumps({"legendre": {
+        "gamma": 1700.0, "kp_spline": {"knots": [13.0, 33.0, 139.0], "T": 0.9},
+        "nominal_cap": 35.0}}))
+    assert _gains_overrides(str(path), "legendre") == {"gamma": 1700.0}
+    sp, cap = _schedule_options(str(path), "legendre")
+    assert cap == 35.0
+    np.testing.assert_allclose(np.asarray(sp.knots), [13.0, 33.0, 139.0])
+    assert _schedule_options(str(path), "none") == (None, None)
+    path.write_text(json.dumps({"legendre": {"kp_spline": {"knots": [5.0, 3.0], "T": 1}}}))
+    with pytest.raises(ValueError, match="never decrease"):
+        _schedule_options(str(path), "legendre")
