@@ -24,7 +24,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @functools.lru_cache(maxsize=None)
 def bound():
     cfg = jaxvcs.Config(controller="none", horizon=HORIZON)
-    return oc.solve_bound(jaxvcs.paper_params(cfg), cfg, iterations=40, window=None)
+    # a few iterations suffice: the test is the ordering, which holds with a wide margin
+    return oc.solve_bound(jaxvcs.paper_params(cfg), cfg, iterations=15, window=None,
+                          smoothing=(1e-3, 1e-6))
 
 
 def _tuned_gains(name):

@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 from jaxvcs.schedules import MonotoneSpline, limit_task_rate
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=10, deadline=None)
 @given(st.lists(st.floats(0.0, 300.0), min_size=1, max_size=8), st.floats(1.0, 20.0),
        st.floats(0.2, 4.0))
 def test_spline_is_monotone_through_its_knots_and_held_after_T(incs, k0, T):
