@@ -51,7 +51,7 @@ def schedule_names(m: int) -> tuple[str, ...]:
     return ("kp.k0",) + tuple(f"kp.inc{i}" for i in range(m)) + ("kp.T",)
 
 
-# What the tuner varies by default for each controller (SPEC section 3 and issue 5).
+# What the tuner varies by default for each controller (docs/model.md, section 3).
 DEFAULT_TUNED: dict[str, tuple[str, ...]] = dict(
     legendre=("k0", "k1", "T", "lam", "beta", "gamma"),
     conventional=("k0", "k1", "T", "lam", "beta"),
