@@ -18,15 +18,9 @@ import os
 import sys
 import time
 
-from jaxvcs.cli import number_type, output_paths
+from jaxvcs.cli import HelpFormatter, add_output_options, number_type, output_paths
 
 COMPARED = ("conventional", "legendre", "none")
-
-
-def default_out(command: str = "bound") -> str:
-    """runs/<command>-<UTC time>/<command>.json: a new folder, never the committed results/."""
-    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
-    return os.path.join("runs", f"{command}-{stamp}", f"{command}.json")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -37,7 +31,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "scenario's true plant from the paper's start (open-loop optimal "
                     "control by stabilized single shooting and L-BFGS, float64), check it "
                     "on a grid twice as fine, and compare with the controllers.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("--scenarios", default="paper", metavar="FILE_OR_PRESET",
                    help="scenario distribution (preset or .json / .toml); the scenario is "
                         "its draw number --index")
@@ -63,10 +57,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="solve again with knot spacing and step halved and report the change")
     p.add_argument("--compare", action=argparse.BooleanOptionalAction, default=True,
                    help="roll out the controllers with the paper's gains on the scenario")
-    p.add_argument("--out", default=None,
-                   help="results file (JSON; default runs/bound-<time>/bound.json)")
-    p.add_argument("--figure", default=None, help="figure file (default: --out with .png)")
-    p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    add_output_options(p, "bound")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
@@ -94,8 +85,6 @@ def scenario_params(source, index: int = 0, seed=None, config=None):
 def run(args) -> int:
     from jaxvcs.cli import EXIT_FAILURE, UsageError
     t_start = time.perf_counter()
-    if args.out is None:
-        args.out = default_out()
     try:
         figure = output_paths(args)
         ratio = args.knot_dt / args.dt
@@ -116,6 +105,8 @@ def run(args) -> int:
     import numpy as np
     from jaxvcs import optimal_control as oc
     from jaxvcs.io import atomic_write_json, provenance
+    from jaxvcs.run_folder import announce
+    announce(args)
 
     _log(args, f"bound: {args.scenarios} scenario {args.index} (seed {seed}), horizon "
                f"{args.horizon:g} s, dt {args.dt:g} s, knots {args.knot_dt:g} s, window "

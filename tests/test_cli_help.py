@@ -42,7 +42,7 @@ def test_every_jaxvcs_option_has_single_help():
     parser, tune = build_parser(with_tune=True)
     assert tune is not None
     subs = _subparsers(parser)
-    assert set(subs) == {"montecarlo", "tune"}
+    assert set(subs) == {"montecarlo", "tune", "bound"}
     for name, sub in subs.items():
         _check_options(sub, f"jaxvcs {name}")
         assert sub.description and sub.description.rstrip().endswith((".", ")"))

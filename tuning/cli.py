@@ -108,8 +108,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "paper's controller)")
     p.add_argument("--bound", default="auto", metavar="FILE|auto|none",
                    help="Cf* of the nominal scenario for the ratios: a 'jaxvcs bound' JSON, "
-                        "auto (results/bound.json when its horizon matches, else computed "
-                        "in a subprocess, a few minutes) or none")
+                        "auto (the committed results/bound.json when its horizon matches) "
+                        "or none")
     p.add_argument("--penalty", type=_type(float, 0), default=0.05,
                    help="penalty weight per V^2 of excess (per scenario)")
     p.add_argument("--sharpness", type=_type(float, 0, strict=True), default=4.0,
@@ -564,29 +564,23 @@ def _verdicts(val, gates, v_limit, target):
 
 
 def _bound_file(args) -> tuple[str | None, str]:
-    """The bound JSON to use and where it comes from."""
+    """The bound JSON to use and where it comes from: --bound FILE, or (auto) the
+    committed results/bound.json of the repository when it is the nominal case on this
+    horizon; else none (say how to make one: `jaxvcs bound` takes minutes)."""
     import json
     if args.bound not in ("auto", "none"):
         return args.bound, "given"
-    committed = os.path.join("results", "bound.json")
+    import jaxvcs
+    committed = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
+        jaxvcs.__file__))), "results", "bound.json")
     if os.path.isfile(committed):
         with open(committed, encoding="utf-8") as f:
             b = json.load(f)
         if abs(b.get("horizon", -1) - args.horizon) < 1e-9 and b.get("index") == 0 and \
                 b.get("options", {}).get("scenarios") == "paper":
             return committed, "committed results/bound.json"
-    path = args.out[:-5] + ".bound.json"
-    if os.path.isfile(path):
-        return path, "computed earlier for this run"
-    import subprocess
-    cmd = [sys.executable, "-m", "jaxvcs", "bound", "--horizon", f"{args.horizon:g}",
-           "--no-refine", "--no-compare", "--no-figure", "--quiet", "--out", path]
-    print(f"tune: computing Cf* of the nominal scenario ({' '.join(cmd[1:])}) ...",
-          file=sys.stderr, flush=True)
-    done = subprocess.run(cmd, capture_output=True, text=True)
-    if done.returncode != 0:
-        return None, f"jaxvcs bound failed: {done.stderr.strip()[-300:]}"
-    return path, "computed (jaxvcs bound, no refinement)"
+    return None, (f"no bound of the nominal case on a {args.horizon:g} s horizon: run "
+                  f"`jaxvcs bound --horizon {args.horizon:g}` and pass --bound FILE")
 
 
 def nominal_comparison(args, template, cfg, dtype, base_gains, gates, space, res, base_res):
