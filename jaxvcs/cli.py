@@ -3,6 +3,8 @@
     jaxvcs montecarlo ...   batched robustness study (this file)
     jaxvcs tune ...         gradient gain tuning (``tuning/cli.py``: add_parser(subparsers)
                             and run(args), looked up only when ``tune`` is asked for)
+    jaxvcs bound ...        optimal-control lower bound Cf* (``jaxvcs/bound_cli.py``, the
+                            same two functions)
 
 Bad options and bad config files end with exit code 2 and one line on stderr (no
 traceback), so does a second run writing the same ``--out`` while one is running; an I/O
@@ -236,6 +238,11 @@ def _load_tune():
         return None, str(e)
 
 
+# Subcommands in their own modules (add_parser(subparsers), run(args)), imported only
+# when asked for: a new one is one line here.
+MODULE_COMMANDS = {"bound": "jaxvcs.bound_cli"}
+
+
 def build_parser(with_tune: bool = False):
     parser = _Parser(
         prog="jaxvcs",
@@ -246,8 +253,10 @@ def build_parser(with_tune: bool = False):
                "described in docs/model.md.")
     from jaxvcs import __version__
     parser.add_argument("--version", action="version", version=f"jaxvcs {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="{montecarlo,tune}")
+    sub = parser.add_subparsers(dest="command", metavar="{montecarlo,tune,bound}")
     add_montecarlo_parser(sub)
+    for module in MODULE_COMMANDS.values():
+        importlib.import_module(module).add_parser(sub)
     tune = None
     if with_tune:
         tune, _ = _load_tune()
@@ -303,11 +312,13 @@ def _dispatch(argv, use_host_devices) -> int:
     args = parser.parse_args(argv)
     args._argv = list(argv)
     if args.command is None:
-        print("jaxvcs: error: a subcommand is required (montecarlo, tune; see --help)",
-              file=sys.stderr)
+        print("jaxvcs: error: a subcommand is required (montecarlo, tune, bound; see "
+              "--help)", file=sys.stderr)
         return EXIT_USAGE
     if args.command == "tune":
         return int(tune.run(args) or 0)
+    if args.command in MODULE_COMMANDS:
+        return int(importlib.import_module(MODULE_COMMANDS[args.command]).run(args) or 0)
     # one host device per core: the chunk is sharded, 2.5x on 2 cores (PERFORMANCE.md)
     use_host_devices(args.host_devices, warn=False)
     return run_montecarlo(args)
@@ -333,10 +344,33 @@ def _gains_overrides(path, controller, run_controllers=()):
             continue
         out[key] = value
     out.update(data.get(controller, {}))
+    # [issue 14] what `jaxvcs tune --schedule spline:M --nominal-cap V` writes beside the
+    # gains: the schedule's knots and the nominal cap (read by _schedule_options)
+    out.pop("kp_spline", None)
+    out.pop("nominal_cap", None)
     for key, value in out.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"gains file {path!r}: {key} = {value!r} must be a number")
     return out
+
+
+def _schedule_options(path, controller) -> tuple:
+    """[issue 14] (MonotoneSpline or None, nominal cap or None) of a gains file's table."""
+    if path is None:
+        return None, None
+    from jaxvcs.scenarios import load_table
+    table = load_table(path, what="gains").get(controller, {})
+    spline, cap = table.get("kp_spline"), table.get("nominal_cap")
+    if spline is not None:
+        from jaxvcs.schedules import MonotoneSpline
+        if not (isinstance(spline, dict) and "knots" in spline and "T" in spline):
+            raise ValueError(f"gains file {path!r}: kp_spline must be a table with knots "
+                             "and T")
+        spline = MonotoneSpline.from_knots(spline["knots"], spline["T"])
+    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, (int, float))
+                            or not cap > 0):
+        raise ValueError(f"gains file {path!r}: nominal_cap = {cap!r} must be a number > 0")
+    return spline, cap
 
 
 def _fmt(x, spec=".5g"):
@@ -412,12 +446,16 @@ def _prepare(args):
     runs = {}
     for name in controllers:
         overrides = _gains_overrides(args.gains, name, controllers)
+        spline, cap = _schedule_options(args.gains, name)
         step = {} if args.dt is None else dict(dt=args.dt)
         config = Config(controller=name, horizon=args.horizon, integrator=args.integrator,
-                        record="summary", noise=noise, **step)
+                        record="summary", noise=noise, nominal_cap=cap, **step)
         template = paper_params(config, dtype=dtype, gains=overrides, p0_seed=args.p0_seed,
                                 scenario=base if base is not None else paper_scenario(),
                                 **plant)
+        if spline is not None:
+            from jaxvcs.params import tree_astype
+            template = template._replace(kp=tree_astype(spline, dtype))
         validate(template, config)  # tables, gains, path, step: before any compilation
         runs[name] = dict(config=config, template=template, overrides=overrides)
     return dict(controllers=controllers, figure=figure, criteria=criteria, dist=dist,

@@ -29,6 +29,7 @@ from jaxvcs.motor import (Motors, current_rate_sf, joint_force_rhs_sf, motor_lis
 from jaxvcs.params import Config, Params, State, Stats
 from jaxvcs.reference import desired, disturbance, disturbance_sf
 from jaxvcs.robot import Robot, with_payload
+from jaxvcs.schedules import Constant, nominal_rate_factor_sf
 from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, mmul, mtrans, mvec, scho_solve_spd, sdet3, smul, snorm,
                              to_list, vadd, vsub)
 
@@ -202,6 +203,16 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
     meas = Measurement(t=t, q=x.q, qd=x.qd, x=_plus(pos, n_x), x_dot=_plus(x_dot, n_xd),
                        ia=_plus(x.ia, n_ia), ia_dot=None)
+    # [issue 14] a Kp schedule pytree in params.kp replaces the controller's gains.kp, and
+    # the saturation-aware nominal term (Config.nominal_cap) scales Kp(t) at this t: the
+    # controller then reads the rate through its gains' schedule as usual.
+    if params.kp is not None or config.nominal_cap is not None:
+        sched = params.kp if params.kp is not None else params.gains.kp
+        if config.nominal_cap is not None:
+            kp = sched.evaluate(t)
+            sched = Constant(k=kp * nominal_rate_factor_sf(model, meas.x, config.nominal_cap,
+                                                           kp))
+        params = params._replace(gains=params.gains._replace(kp=sched))
     m = prep.motors
 
     def response(v_cmd):

@@ -203,6 +203,13 @@ def desired(task, t):
     return xd, xd_dot
 
 
+def desired_sf(task, t):
+    """(Xd, Xd_dot) of any trajectory at t as 3-lists (scalar form), through evaluate."""
+    from jaxvcs.smallmat import to_list
+    xd, xd_dot, _ = task.evaluate(t)
+    return to_list(xd), to_list(xd_dot)
+
+
 def disturbance(amplitude, onset, t, n: int):
     """phi(t): a step of `amplitude` volts on every motor from t >= onset, (n,)."""
     return jnp.where(t >= onset, amplitude, 0.0) * jnp.ones(n, jnp.result_type(t, amplitude))

@@ -87,6 +87,32 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "10 %%)")
     p.add_argument("--v-target", type=_type(float, 0, strict=True), default=38.0,
                    help="the penalty on the soft peak commanded voltage starts here, V")
+    p.add_argument("--v-margin", type=_type(float, 0), default=2.0,
+                   help="an iterate is feasible on the training batch only if its peak "
+                        "commanded voltage over all training scenarios (the max) stays this "
+                        "far below the 40 V limit, V: a margin for unseen scenarios")
+    p.add_argument("--holdout-candidates", type=_type(int, 1), default=5, metavar="K",
+                   help="the answer must also meet the 40 V limit with no failure on the "
+                        "held-out scenarios: the K best training-feasible iterates are "
+                        "checked in order of training loss and the first that passes is "
+                        "returned (none passes: the run says so and returns no gains)")
+    p.add_argument("--target", type=_type(float, 0, strict=True), default=None,
+                   metavar="PERCENT",
+                   help="print a verdict: held-out mean Cf at least PERCENT %% below the "
+                        "paper's gains at <= 40 V with no failure (default: no verdict)")
+    p.add_argument("--schedule", default="paper", metavar="paper|spline:M",
+                   help="Kp(t): the paper's smoothstep (46) (tuning k0, k1, T) or a "
+                        "monotone spline with M intervals (jaxvcs.schedules.MonotoneSpline, "
+                        "started on the smoothstep; tuning kp.k0, kp.inc0..M-1, kp.T)")
+    p.add_argument("--nominal-cap", type=_type(float, 0, strict=True), default=None,
+                   metavar="V",
+                   help="saturation-aware nominal term: scale Kp X~ so the nominal voltage "
+                        "stays within V volts (Config.nominal_cap; default: off, the "
+                        "paper's controller)")
+    p.add_argument("--bound", default="auto", metavar="FILE|auto|none",
+                   help="Cf* of the nominal scenario for the ratios: a 'jaxvcs bound' JSON, "
+                        "auto (the committed results/bound.json when its horizon matches) "
+                        "or none")
     p.add_argument("--penalty", type=_type(float, 0), default=0.05,
                    help="penalty weight per V^2 of excess (per scenario)")
     p.add_argument("--sharpness", type=_type(float, 0, strict=True), default=4.0,
@@ -104,8 +130,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="forward-mode gradients (one JVP per gain; fastest for the 6 "
                         "gains) or checkpointed reverse mode")
     p.add_argument("--baseline", choices=BASELINES, default="auto",
-                   help="gradient-free tuner (auto: cmaes if the cma package is "
-                        "installed, else random)")
+                   help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
+                        "the cma package is missing, random search with a warning, named "
+                        "in the results file)")
     p.add_argument("--baseline-evals", type=_type(int, 1), default=None,
                    help="baseline loss evaluations (default: the gradient tuner's "
                         "iterations, i.e. the same number of rollouts)")
@@ -163,12 +190,25 @@ def _check_args(args):
     check_controllers([args.controller])
     from jaxvcs.cli import task_and_robot
     plant = task_and_robot(args)
+    schedule = None
+    if args.schedule != "paper":
+        kind, _, m = args.schedule.partition(":")
+        if kind != "spline" or not m.isdigit() or int(m) < 1:
+            raise ValueError(f"--schedule {args.schedule!r}: must be paper or spline:M "
+                             "(M >= 1 intervals)")
+        from jaxvcs.schedules import MonotoneSpline
+        schedule = MonotoneSpline.paper_like(int(m))
+    default = default_tuned(args.controller)
+    if schedule is not None:
+        from tuning.params import schedule_names
+        default = schedule_names(int(args.schedule.partition(":")[2])) + tuple(
+            n for n in default if n not in ("k0", "k1", "T"))
     names = (tuple(n.strip() for n in args.gains.split(",") if n.strip())
-             if args.gains else default_tuned(args.controller))
+             if args.gains else default)
     from jaxvcs.paper import paper_gains
     start = paper_gains(args.controller, plant.get("robot"), plant.get("motors"))
     space = GainSpace.create(names, bounds, controller=args.controller, gains=start)
-    space.encode(start)   # the start must lie in the box
+    space.encode(start, schedule)   # the start must lie in the box
     if bounds:
         unknown = set(bounds) - set(space.names)
         if unknown:
@@ -180,13 +220,18 @@ def _check_args(args):
     configs = {}
     for key, dt in (("train", args.dt), ("val", args.val_dt)):
         configs[key] = Config(controller=args.controller, dt=dt, horizon=args.horizon,
-                              record="summary")
+                              record="summary", nominal_cap=args.nominal_cap)
     spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level, v_target=args.v_target,
                          penalty=args.penalty, sharpness=args.sharpness)
+    if not args.v_margin < spec.v_limit:
+        raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
+    if args.bound not in ("auto", "none") and not os.path.isfile(args.bound):
+        raise ValueError(f"--bound {args.bound!r}: not a file (a 'jaxvcs bound' JSON), auto "
+                         "or none")
     settings = TunerSettings(steps=args.steps, learning_rate=args.lr, lr_final=args.lr_final,
                              clip_norm=args.clip,
                              patience=args.patience, checkpoint_every=args.checkpoint_every,
-                             v_limit=spec.v_limit, seed=args.seed,
+                             v_limit=spec.v_limit - args.v_margin, seed=args.seed,
                              init_jitter=args.init_jitter)
     baseline = args.baseline
     if baseline == "cmaes":
@@ -195,7 +240,8 @@ def _check_args(args):
             raise ValueError("--baseline cmaes needs the cma package (pip install cma); or "
                              "use --baseline random")
     return dict(space=space, dist=dist, configs=configs, spec=spec, settings=settings,
-                figure=figure, bounds=bounds, plant=plant, start=start)
+                figure=figure, bounds=bounds, plant=plant, start=start,
+                schedule=schedule)
 
 
 def run(args) -> int:
@@ -210,7 +256,8 @@ def run(args) -> int:
     try:
         figure = setup["figure"]
         twin = [figure[:-4] + ".pdf"] if figure and figure.lower().endswith(".png") else []
-        with guarded_run(prog, args.out, [figure, ckpt] + twin,
+        gains_file = args.out[:-5] + ".gains.json"
+        with guarded_run(prog, args.out, [figure, ckpt, gains_file] + twin,
                          ["jaxvcs"] + list(getattr(args, "_argv", []))):
             try:
                 return _run(args, setup, t_start)
@@ -261,7 +308,7 @@ def _show_row(args, live, row, line):
     if live is None:
         _log(args, line)
         return
-    done = row.get("iteration", row.get("evaluation", 0)) + 1
+    done = row.get("iteration", row.get("evaluation", 0))   # both count from 1
     loss = row["loss"]
     live.update(done, note=f"loss {loss if isinstance(loss, str) else format(loss, '.4g')}, "
                            f"peak v_cmd {row.get('aux_constraint', float('nan')):.3g} V")
@@ -282,7 +329,8 @@ def _run(args, setup, t_start) -> int:
     from tuning import baseline as bl
     from tuning.objective import make_evaluator, make_value_and_grad
     from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
-    from tuning.validate import evaluate_gain_sets, table, verdict
+    from tuning.validate import (evaluate_gain_sets, feasible_candidates,
+                                 first_feasible_on_holdout, table)
     from jaxvcs.run_folder import continue_hint
     from jaxvcs.validation import validate
 
@@ -296,6 +344,9 @@ def _run(args, setup, t_start) -> int:
     base_gains = setup["start"]
     template = paper_params(cfg_train, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed,
                             **_plant_kwargs(plant))
+    schedule = setup["schedule"]
+    if schedule is not None:
+        template = template._replace(kp=tree_astype(schedule, dtype))
     try:
         validate(template, cfg_train)  # tables, gains, path, step: before any compilation
     except ValueError as e:
@@ -305,7 +356,7 @@ def _run(args, setup, t_start) -> int:
         return 2
     from jaxvcs.run_folder import announce
     announce(args)
-    z0 = space.encode(base_gains)
+    z0 = space.encode(base_gains, schedule)
     train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
     vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
     _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
@@ -354,15 +405,20 @@ def _run(args, setup, t_start) -> int:
         _log(args, f"tune: stopped by --max-iterations after iteration {res.iterations}; "
                    f"state kept in {ckpt}; {continue_hint(args)}")
         return 0
-    tuned = space.decode(jnp.asarray(res.z_best), base_gains)
+    best_it = "none" if res.best_iteration is None else res.best_iteration
     _log(args, f"tune: {res.status} after {res.iterations} iterations ({res.rejected} "
-               f"rejected), best feasible iterate {res.best_iteration}: {res.gains_best}")
+               f"rejected), best training-feasible iterate {best_it} (peak v_cmd <= "
+               f"{settings.v_limit:g} V on every training scenario): {res.gains_best}")
 
-    gain_sets = {"paper": base_gains, "tuned": tuned}
     base_res = None
     method = args.baseline
+    fallback = None
     if method == "auto":
         method = bl.available_methods()[0]
+        if method != "cmaes":
+            fallback = ("the cma package is not installed (pip install cma): the baseline is "
+                        "a (1+1) random search instead of CMA-ES")
+            print(f"jaxvcs tune: WARNING: {fallback}", file=sys.stderr, flush=True)
     if method != "none":
         evals = args.baseline_evals or res.iterations
         ev = make_evaluator(space, template, cfg_train, spec)
@@ -378,55 +434,100 @@ def _run(args, setup, t_start) -> int:
 
         def show(row):
             _show_row(args, live_b, row,
-                      f"baseline eval {row['evaluation'] + 1:>3}/{evals} | loss "
+                      f"baseline eval {row['evaluation']:>3}/{evals} | loss "
                       f"{row['loss'] if isinstance(row['loss'], str) else format(row['loss'], '.5g')}"
                       f" | Cf {row['aux_risk_cf']:.5g} | peak v_cmd "
                       f"{row['aux_constraint']:.4g} V{'' if row['feasible'] else ' | INFEASIBLE'}"
                       f" | {row['seconds']:.1f} s")
         try:
             base_res = bl.search(evaluate, z0, space, evals, method=method, seed=args.seed,
-                                 v_limit=spec.v_limit, progress=show)
+                                 v_limit=settings.v_limit, progress=show)
         finally:
             if live_b:
                 live_b.close()
-        gain_sets[method] = space.decode(jnp.asarray(base_res["z_best"]), base_gains)
 
-    _log(args, f"validation: {len(gain_sets)} gain sets on {args.holdout} held-out scenarios "
-               f"(seed {args.holdout_seed}), dt = {cfg_val.dt:g} s")
-    val_template = paper_params(cfg_val, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed,
-                                **_plant_kwargs(plant))
-    val = evaluate_gain_sets(val_template, holdout, cfg_val, gain_sets,
-                             chunk_size=args.chunk)
-    ver = verdict(val, v_limit=spec.v_limit)
+    _log(args, f"validation on {args.holdout} held-out scenarios (seed {args.holdout_seed}), "
+               f"dt = {cfg_val.dt:g} s")
+    val_template = template._replace(p0=paper_params(cfg_val, p0_seed=args.p0_seed,
+                                                     dtype=dtype, **_plant_kwargs(plant)).p0)
+    paper_template = paper_params(cfg_val, dtype=dtype, gains=base_gains,
+                                  p0_seed=args.p0_seed, **_plant_kwargs(plant))
+    val = evaluate_gain_sets(paper_template, holdout, cfg_val.replace(nominal_cap=None),
+                             {"paper": base_gains}, chunk_size=args.chunk)
+    # The held-out set gates the answer: the best training-feasible iterates, in order of
+    # training loss, until one meets the limit on the held-out scenarios too.
+    gates = {}
+    tuners = [("tuned", res.history, "iteration")]
     if base_res is not None:
-        ver_base = verdict(val, candidate=method, v_limit=spec.v_limit)
+        tuners.append((method, base_res["history"], "evaluation"))
+    for name, history, key in tuners:
+        cands = [(f"{key} {h[key]}", space.apply(jnp.asarray(h["z"]), val_template), h)
+                 for h in feasible_candidates(history, args.holdout_candidates)]
+        gate = first_feasible_on_holdout(val_template, holdout, cfg_val, cands,
+                                         v_limit=spec.v_limit, chunk_size=args.chunk)
+        gates[name] = gate
+        for c in gate["checks"]:
+            _log(args, f"held-out check [{name}] {c['label']}: peak v_cmd "
+                       f"{_num(c['peak_v_cmd'], '.4g')} V, failed {c['n_failed']}: "
+                       f"{'FEASIBLE' if c['feasible'] else 'infeasible'}")
+        if gate["result"] is not None:
+            val[name if gate["chosen"] is not None else f"{name} (infeasible)"] = gate["result"]
+    ver = _verdicts(val, gates, spec.v_limit, args.target)
+    nominal = None
+    if args.bound != "none":
+        nominal = nominal_comparison(args, template, cfg_val, dtype, base_gains, gates,
+                                     space, res, base_res)
     wall = time.perf_counter() - t_start
 
     print(f"held-out: {args.holdout} scenarios ({args.scenarios}, seed {args.holdout_seed}), "
           f"{args.dtype}, dt = {cfg_val.dt:g} s; Cf in m s, voltages in V")
     print(table(val))
-    print(f"tuned gains: " + ", ".join(f"{k} = {v:.5g}" for k, v in res.gains_best.items()))
-    if base_res is not None:
-        print(f"{method} gains: " + ", ".join(f"{k} = {v:.5g}"
-                                                for k, v in base_res["gains_best"].items()))
-    red = ver["mean_cf_reduction"]
-    print(f"target (mean Cf -25 % vs paper, held-out peak v_cmd <= {spec.v_limit:g} V, no "
-          f"failure): {'PASSED' if ver['passed'] else 'NOT MET'}: mean Cf "
-          f"{'n/a' if red is None else format(-100 * red, '+.1f') + ' %'}, peak v_cmd "
-          f"{ver['peak_v_cmd']:.4g} V, failed {ver['n_failed']}")
+    for name, gate in gates.items():
+        if gate["chosen"] is not None:
+            c = gate["checks"][gate["chosen"]]
+            print(f"{name} gains ({c['label']}, held-out peak v_cmd {c['peak_v_cmd']:.4g} V): "
+                  + ", ".join(f"{k} = {v:.5g}" for k, v in gate["gains"].items()))
+        else:
+            print(f"{name}: NO FEASIBLE GAINS: " + gate["why"])
+    if fallback:
+        print(f"baseline: {method} ({fallback})")
+    if args.target is not None:
+        v = ver["tuned"]
+        red = v["mean_cf_reduction"]
+        print(f"target (held-out mean Cf -{args.target:g} % vs paper, peak v_cmd <= "
+              f"{spec.v_limit:g} V, no failure): {'PASSED' if v['passed'] else 'NOT MET'}: "
+              f"mean Cf {'n/a' if red is None else format(-100 * red, '+.1f') + ' %'}, peak "
+              f"v_cmd {_num(v['peak_v_cmd'], '.4g')} V, failed {v['n_failed']}")
+    if nominal is not None:
+        print(nominal["text"])
     print(f"rollouts: gradient tuner {res.iterations} x {args.train} (wall "
           f"{res.wall_s:.0f} s in this call)" + (
               f", {method} {base_res['evaluations']} x {args.train} (wall "
               f"{base_res['wall_s']:.0f} s)" if base_res else "") + f"; total wall {wall:.0f} s")
 
+    gains_path = args.out[:-5] + ".gains.json"
+    answer = gates["tuned"]
     body = dict(meta, status=res.status, tuner=_tuner_json(res),
-                baseline=base_res, validation={
+                baseline=base_res, baseline_method=method, baseline_fallback=fallback,
+                answer=dict(feasible=answer["chosen"] is not None, gains=answer["gains"],
+                            candidate=None if answer["chosen"] is None
+                            else answer["checks"][answer["chosen"]]["label"],
+                            why=answer["why"],
+                            gains_file=gains_path if answer["chosen"] is not None else None),
+                holdout_gate={k: dict(chosen=g["chosen"], checks=g["checks"], why=g["why"])
+                              for k, g in gates.items()},
+                v_margin=args.v_margin,
+                validation={
                     k: dict(summary=v["summary"], timing=v["timing"],
                             cf=v["metrics"]["cf"], v_cmd_peak=v["metrics"]["v_cmd_peak"],
                             failed=v["failed"]) for k, v in val.items()},
-                verdict=ver, verdict_baseline=ver_base if base_res else None, wall_s=wall)
-    # figure first, results file last (the JSON is the record of the run)
+                verdict=ver, nominal=nominal, wall_s=wall)
+    # figure and gains file first, results file last (the JSON is the record of the run)
     try:
+        if answer["chosen"] is not None:
+            # read directly by `jaxvcs montecarlo --gains` (a table per controller)
+            atomic_write_json(gains_path, gains_file_body(args, answer["gains"], space,
+                                                          template))
         if setup["figure"]:
             from tuning.figure import convergence_figure
             convergence_figure(setup["figure"], res.history, base_res, space,
@@ -440,8 +541,115 @@ def _run(args, setup, t_start) -> int:
         return 1
     if ckpt and os.path.exists(ckpt):
         os.unlink(ckpt)
-    print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else ""))
+    print(f"wrote {args.out}" + (f", {gains_path}" if answer["chosen"] is not None else "")
+          + (f" and {setup['figure']}" if setup["figure"] else ""))
     return 0
+
+
+def gains_file_body(args, gains: dict, space, template) -> dict:
+    """The answer as a gains file that ``jaxvcs montecarlo --gains`` reads: a table for
+    the controller with its gains, the schedule's knots (``kp_spline``) and the
+    nominal cap when used."""
+    import jax.numpy as jnp
+    import numpy as np
+    table = {k: v for k, v in gains.items() if "." not in k}
+    if template.kp is not None:
+        p = space.apply(jnp.asarray(np.log([gains[n] for n in space.names])), template)
+        table["kp_spline"] = dict(knots=np.asarray(p.kp.knots, float).tolist(),
+                                  T=float(np.asarray(p.kp.T)))
+    if args.nominal_cap is not None:
+        table["nominal_cap"] = args.nominal_cap
+    return {args.controller: table}
+
+
+def _num(x, spec):
+    return "n/a" if x is None else format(x, spec)
+
+
+def _verdicts(val, gates, v_limit, target):
+    """Held-out numbers of each tuner's answer against the paper's gains; ``passed`` only
+    when a target was asked for."""
+    from tuning.validate import verdict
+    out = {}
+    for name, gate in gates.items():
+        key = name if gate["chosen"] is not None else f"{name} (infeasible)"
+        if key not in val:
+            out[name] = dict(candidate=name, feasible=False, mean_cf_reduction=None,
+                             peak_v_cmd=None, n_failed=None, passed=False if target else None)
+            continue
+        v = verdict(val, candidate=key, v_limit=v_limit,
+                    min_reduction=0.0 if target is None else target / 100.0)
+        v["feasible"] = gate["chosen"] is not None
+        v["passed"] = bool(v["passed"] and v["feasible"]) if target is not None else None
+        if target is None:
+            v["min_reduction"] = None
+        out[name] = v
+    return out
+
+
+def _bound_file(args) -> tuple[str | None, str]:
+    """The bound JSON to use and where it comes from: --bound FILE, or (auto) the
+    committed results/bound.json of the repository when it is the nominal case on this
+    horizon; else none (say how to make one: `jaxvcs bound` takes minutes)."""
+    import json
+    if args.bound not in ("auto", "none"):
+        return args.bound, "given"
+    import jaxvcs
+    committed = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
+        jaxvcs.__file__))), "results", "bound.json")
+    if os.path.isfile(committed):
+        with open(committed, encoding="utf-8") as f:
+            b = json.load(f)
+        if abs(b.get("horizon", -1) - args.horizon) < 1e-9 and b.get("index") == 0 and \
+                b.get("options", {}).get("scenarios") == "paper":
+            return committed, "committed results/bound.json"
+    return None, (f"no bound of the nominal case on a {args.horizon:g} s horizon: run "
+                  f"`jaxvcs bound --horizon {args.horizon:g}` and pass --bound FILE")
+
+
+def nominal_comparison(args, template, cfg, dtype, base_gains, gates, space, res, base_res):
+    """Cf of the paper's and the tuned gains on the nominal scenario (the paper's
+    Simulation 2 case) against its bound Cf*, and where the gap lies (first 0.5 s vs the
+    rest)."""
+    import json
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxvcs
+    path, source = _bound_file(args)
+    if path is None:
+        return dict(text=f"nominal scenario: no Cf* ({source})", bound=None)
+    with open(path, encoding="utf-8") as f:
+        b = json.load(f)
+    cf_star, cf_star_first, w = b["cf"], b["cf_first"], b["first_window"]
+    cfg_full = cfg.replace(record="full")
+    paper = jaxvcs.paper_params(cfg_full, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
+    sets = {"paper": (paper, cfg_full.replace(nominal_cap=None))}
+    for name, gate in gates.items():
+        if gate["chosen"] is not None:
+            z = np.log([gate["gains"][n] for n in space.names])
+            sets[name] = (space.apply(jnp.asarray(z), template._replace(p0=paper.p0)), cfg_full)
+    rows, lines = {}, [f"nominal scenario (paper's Simulation 2 case), horizon "
+                       f"{args.horizon:g} s: Cf* = {cf_star:.5g} m s ({source}; first {w:g} s "
+                       f"{cf_star_first:.5g}, rest {cf_star - cf_star_first:.3g})"]
+    for name, (p, c) in sets.items():
+        r = jaxvcs.rollout(p, c)
+        cf_t = np.asarray(r.trajectory.cf, float)
+        k = int(round(w / cfg.dt))
+        cf, first = float(r.cf), float(cf_t[k]) if k < len(cf_t) else float(r.cf)
+        gap = cf - cf_star
+        gap_first = first - cf_star_first
+        rows[name] = dict(cf=cf, ratio=cf / cf_star, cf_first=first, gap=gap,
+                          gap_first=gap_first, gap_rest=gap - gap_first,
+                          v_cmd_peak=float(r.stats.v_cmd_peak))
+        lines.append(f"  {name:<10} Cf {cf:.5g} = {cf / cf_star:.2f} x Cf*; gap {gap:.4g}: "
+                     f"{gap_first:.4g} in the first {w:g} s "
+                     f"({100 * gap_first / gap if gap > 0 else float('nan'):.0f} %), "
+                     f"{gap - gap_first:.3g} after; peak v_cmd {float(r.stats.v_cmd_peak):.4g} V")
+    return dict(text="\n".join(lines), bound=dict(file=path, source=source, cf=cf_star,
+                                                  cf_first=cf_star_first, first_window=w),
+                gains=rows)
 
 
 def _tuner_json(res) -> dict:

@@ -41,6 +41,21 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = dict(
     gamma=(1.0, 1e5), omega=(0.05, 50.0), r_bound=(1e-2, 1e2), l_bound=(1e-5, 1.0),
     phi_bound=(1e-2, 1e2))
 
+# [issue 14] parameters of a Kp(t) schedule pytree in Params.kp (jaxvcs.schedules.
+# MonotoneSpline): "kp.k0" (1/s), "kp.T" (s) and the knot rises "kp.inc0" ... (1/s).
+SCHEDULE_BOUNDS: dict[str, tuple[float, float]] = {
+    "kp.k0": (0.5, 1000.0), "kp.T": (0.05, 6.0), "kp.inc": (1e-3, 2000.0)}
+
+
+def is_schedule_name(name: str) -> bool:
+    return name in ("kp.k0", "kp.T") or (name.startswith("kp.inc") and name[6:].isdigit())
+
+
+def schedule_names(m: int) -> tuple[str, ...]:
+    """The tuned names of an m-interval MonotoneSpline."""
+    return ("kp.k0",) + tuple(f"kp.inc{i}" for i in range(m)) + ("kp.T",)
+
+
 
 
 def default_tuned(controller: str) -> tuple[str, ...]:
@@ -92,10 +107,12 @@ class GainSpace:
             if gains is None:
                 from jaxvcs.paper import paper_gains
                 gains = paper_gains(controller)
+        b.update(SCHEDULE_BOUNDS)
+        b.update({n: b["kp.inc"] for n in names if n.startswith("kp.inc") and n not in b})
         b.update(bounds or {})
         if gains is not None:
             known = leaf_names(gains)
-            unknown = [n for n in names if n not in known]
+            unknown = [n for n in names if n not in known and not is_schedule_name(n)]
             if unknown:
                 what = f"controller {controller!r}" if controller else "the gains"
                 raise InputError(f"GainSpace: unknown gains {unknown} of {what}; its gains "
@@ -136,21 +153,31 @@ class GainSpace:
 
     def _leaves(self, gains) -> dict:
         leaves = named_leaves(gains)
-        unknown = [n for n in self.names if n not in leaves]
+        unknown = [n for n in self.names if n not in leaves and not is_schedule_name(n)]
         if unknown:
             raise InputError(f"GainSpace: unknown gains {unknown}; the gains are "
                              f"{list(leaves)}")
         return leaves
 
-    def encode(self, gains) -> np.ndarray:
-        """z = log of the tuned leaves of gains (float64 NumPy).
+    def encode(self, gains, kp=None) -> np.ndarray:
+        """z = log of the tuned leaves of gains (and of the schedule kp, a MonotoneSpline
+        in Params.kp, for kp.* names), float64 NumPy.
 
         Raises:
           ValueError: an unknown name, a tuned gain that is not > 0 and finite, or one
             outside its box.
         """
         leaves = self._leaves(gains)
-        values = np.asarray([float(np.asarray(leaves[n])) for n in self.names])
+
+        def value(n):
+            if not is_schedule_name(n):
+                return float(np.asarray(leaves[n]))
+            if kp is None:
+                raise ValueError(f"tuned {n} needs a Kp schedule (Params.kp)")
+            if n.startswith("kp.inc"):
+                return float(np.asarray(kp.increments)[int(n[6:])])
+            return float(np.asarray(getattr(kp, n[3:])))
+        values = np.asarray([value(n) for n in self.names])
         for n, v, lo, hi in zip(self.names, values, self.lower, self.upper):
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"gain {n} = {v}: must be finite and > 0")
@@ -161,9 +188,32 @@ class GainSpace:
     def decode(self, z, base):
         """base with the tuned leaves exp(z) (traceable), the others unchanged."""
         leaves = self._leaves(base)
-        dtype = jnp.result_type(leaves[self.names[0]])
+        plain = [n for n in self.names if not is_schedule_name(n)]
+        if not plain:
+            return base
+        dtype = jnp.result_type(leaves[plain[0]])
         g = jnp.exp(jnp.asarray(z).astype(dtype))
-        return replace_named(base, {n: g[i] for i, n in enumerate(self.names)})
+        return replace_named(base, {n: g[i] for i, n in enumerate(self.names)
+                                    if not is_schedule_name(n)})
+
+    def apply(self, z, params):
+        """params with the tuned gains and the tuned schedule parameters exp(z)."""
+        params = params._replace(gains=self.decode(z, params.gains))
+        if not any(is_schedule_name(n) for n in self.names):
+            return params
+        kp = params.kp
+        if kp is None:
+            raise ValueError("the tuned kp.* parameters need a schedule in Params.kp")
+        dtype = jnp.asarray(kp.k0).dtype
+        g = jnp.exp(jnp.asarray(z).astype(dtype))
+        inc = jnp.asarray(kp.increments, dtype)
+        fields = {}
+        for i, n in enumerate(self.names):
+            if n in ("kp.k0", "kp.T"):
+                fields[n[3:]] = g[i]
+            elif n.startswith("kp.inc"):
+                inc = inc.at[int(n[6:])].set(g[i])
+        return params._replace(kp=kp._replace(increments=inc, **fields))
 
     def as_dict(self, z) -> dict[str, float]:
         """{name: gain} in physical units (host floats)."""
@@ -174,4 +224,5 @@ class GainSpace:
         return dict(names=list(self.names), lower=list(self.lower), upper=list(self.upper))
 
 
-__all__ = ["DEFAULT_BOUNDS", "GainSpace", "default_tuned"]
+__all__ = ["DEFAULT_BOUNDS", "GainSpace", "SCHEDULE_BOUNDS", "default_tuned",
+           "is_schedule_name", "schedule_names"]
