@@ -30,9 +30,16 @@ def bound():
 
 
 def _tuned_gains(name):
-    """Gains the tuner returned, as committed in results/ (k0 ... gamma)."""
+    """Gains the tuner returned, as committed in results/ (k0 ... gamma), by name."""
     with open(os.path.join(ROOT, "results", name), encoding="utf-8") as f:
-        return jaxvcs.paper_gains(**json.load(f)["tuner"]["gains_best"])
+        return json.load(f)["tuner"]["gains_best"]
+
+
+def _gains_for(controller, values):
+    """The controller's own gains with the named values it has (the conventional law
+    has no gamma: it ignored it before the gains were per controller, too)."""
+    names = jaxvcs.leaf_names(jaxvcs.paper_gains(controller))
+    return jaxvcs.paper_gains(controller, **{k: v for k, v in values.items() if k in names})
 
 
 def test_open_loop_plant_fed_the_closed_loop_voltages_reproduces_it():
@@ -81,9 +88,10 @@ def test_bound_signal_is_admissible_and_its_replay_gives_its_cf():
 def test_bound_is_below_every_controller(controller):
     b = bound()
     cfg = jaxvcs.Config(controller=controller, horizon=HORIZON)
-    gain_sets = dict(paper=jaxvcs.paper_gains(), tuned=_tuned_gains("tune.json"),
+    gain_sets = dict(paper={}, tuned=_tuned_gains("tune.json"),
                      tuned_neighbourhood=_tuned_gains("tune_paper.json"),
-                     aggressive=jaxvcs.paper_gains(k0=150.0))   # saturates at the start
+                     aggressive=dict(k0=150.0))   # saturates at the start
+    gain_sets = {k: _gains_for(controller, v) for k, v in gain_sets.items()}
     for name, gains in gain_sets.items():
         r = jaxvcs.rollout(jaxvcs.paper_params(cfg, gains=gains), cfg)
         assert float(r.cf) > b.cf, (name, float(r.cf), b.cf)
