@@ -121,7 +121,7 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="integration step, s (default: the controller's default of "
                         "jaxvcs.Config)")
     p.add_argument("--horizon", type=_positive_float, default=6.0, help="simulated time, s")
-    p.add_argument("--integrator", choices=("rk4", "heun", "euler"), default="rk4",
+    p.add_argument("--integrator", choices=("rk4", "heun", "euler", "etdrk4"), default="rk4",
                    help="integration scheme")
     p.add_argument("--det-threshold", type=float, default=1e-2, metavar="M2",
                    help="failure: min |det J| below this, m^2")
@@ -202,6 +202,12 @@ def main(argv=None) -> int:
         parser, tune = build_parser(with_tune=command == "tune")
         args = parser.parse_args(argv)
         args._argv = list(argv)
+        # compile once: programs persist in a cache folder (JAXVCS_COMPILE_CACHE moves it,
+        # =off switches it off); "compiling ..." lines on stderr unless --quiet
+        from jaxvcs import compile_cache
+        if not getattr(args, "quiet", False):
+            compile_cache.set_log(lambda text: print(text, file=sys.stderr, flush=True))
+        compile_cache.enable()
         if args.command is None:
             print("jaxvcs: error: a subcommand is required (montecarlo, tune; see --help)",
                   file=sys.stderr)

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 from jaxvcs import controllers
 from jaxvcs.controllers.common import Measurement, Model, safe_norm
 from jaxvcs.dynamics import inertials_sf, mass_matrix_sf, rnea_sf
-from jaxvcs.integrators import SCHEMES
+from jaxvcs.integrators import SCHEMES, etdrk4
 from jaxvcs.kinematics import (dh_table, forward_kinematics, jacobian_sf, joint_trig,
                                origins_sf, rotations_sf)
 from jaxvcs.motor import (Motors, current_rate_sf, joint_force_rhs_sf, motor_lists,
@@ -347,6 +347,11 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
 
     if config.integrator == "rk4":
         x_next, s = SCHEMES["rk4"](f, x, t, config.dt, carry=_stage_carry(config))
+    elif config.integrator == "etdrk4":
+        # the stiff linear part of L dIa/dt = v - R Ia - ...: -R/L per motor, exact
+        lam = jax.tree_util.tree_map(lambda _: 0.0, x)._replace(
+            ia=[-r / l for r, l in zip(prep.motors["R"], prep.motors["L"])])
+        x_next, s = etdrk4(f, x, t, config.dt, lam)
     else:
         x_next, s = SCHEMES[config.integrator](f, x, t, config.dt)
     v_max = prep.v_max

@@ -1,4 +1,5 @@
-"""Fixed-step explicit integrators over pytrees.
+"""Fixed-step integrators over pytrees: explicit RK, and an exponential RK for a stiff
+diagonal linear part.
 
 ``f(x, t) -> (x_dot, aux)``; each scheme returns ``(x_next, aux_at_t)`` where aux is what
 the first stage (at t, on x) reported, so outputs are samples at the step's start.
@@ -88,3 +89,151 @@ def _rk4_tree(f, x, t, dt):
 
 
 SCHEMES = {"euler": euler, "heun": heun, "rk4": rk4}
+
+
+# ---------------------------------------------------------------------------------------
+# Exponential integrator for a stiff diagonal linear part
+# ---------------------------------------------------------------------------------------
+
+def phi_functions(z):
+    """(e^z, phi1, phi2, phi3) of z (elementwise), phi_k(z) = sum_j z^j / (j + k)!.
+
+    The closed forms phi1 = (e^z - 1)/z, phi2 = (e^z - 1 - z)/z^2, ... cancel badly for
+    small |z| (phi3 at z = 1e-2 loses all of float32's digits), so |z| < 1 uses the
+    Taylor series (18 terms: truncation < 1e-16) and the rest the closed forms on a safe
+    argument; both branches are finite, so forward and reverse derivatives are too.
+    """
+    z = jnp.asarray(z)
+    small = jnp.abs(z) < 1.0
+    zs = jnp.where(small, -1.0, z)    # the closed form is used only where |z| >= 1
+    ez = jnp.exp(z)
+    p1c = (jnp.exp(zs) - 1.0) / zs
+    p2c = (p1c - 1.0) / zs
+    p3c = (p2c - 0.5) / zs
+    zt = jnp.where(small, z, 0.0)
+    p1t = p2t = p3t = jnp.zeros_like(zt)
+    fact = [1.0]
+    for j in range(1, 22):
+        fact.append(fact[-1] * j)
+    # Horner from the highest term: phi_k = sum_j zt^j / (j+k)!
+    for j in reversed(range(18)):
+        p1t = p1t * zt + 1.0 / fact[j + 1]
+        p2t = p2t * zt + 1.0 / fact[j + 2]
+        p3t = p3t * zt + 1.0 / fact[j + 3]
+    return (ez, jnp.where(small, p1t, p1c), jnp.where(small, p2t, p2c),
+            jnp.where(small, p3t, p3c))
+
+
+def etdrk4_coefficients(lam, dt, stages: str = "krogstad"):
+    """Per-stage coefficients of the fourth-order exponential Runge-Kutta method for
+    x' = lam x + N(x, t): Krogstad's stages (default) or Cox and Matthews'.
+
+    Stage inputs X_i = e_i x + p_i N_{i-1} + q_i N_0 and the update
+    x+ = E x + sum_i w_i N_i, with h = dt, z = lam h, E = e^z, E2 = e^{z/2},
+    P = h/2 phi1(z/2), phi_k = phi_k(z) and phi_k' = phi_k(z/2):
+
+    * both: e = (1, E2, E2, E), w = h (phi1 - 3 phi2 + 4 phi3, 2 phi2 - 4 phi3,
+      2 phi2 - 4 phi3, 4 phi3 - phi2);
+    * ``krogstad`` (Krogstad 2005): p = (0, P, h phi2', 2 h phi2),
+      q = (0, 0, P - h phi2', h phi1 - 2 h phi2);
+    * ``cox_matthews`` (Cox & Matthews 2002): p = (0, P, P, 2P), q = (0, 0, 0, (E2 - 1) P).
+
+    At lam = 0 both are classical RK4: e = 1, p = (0, h/2, h/2, h), q = 0,
+    w = h (1, 2, 2, 1) / 6. Krogstad's stages lose less accuracy when the stiff mode
+    is forced hard (measured on the closed loop, small-L scenario, 2 ms: Cf error
+    5e-5 against Cox-Matthews' 3.6e-3). Returns (E, e, p, q, w); e, p, q, w have
+    shape (4,) + lam.shape.
+    """
+    lam = jnp.asarray(lam)
+    h = jnp.asarray(dt, lam.dtype)
+    z = lam * h
+    E, f1, f2, f3 = phi_functions(z)
+    E2, h1, h2, _ = phi_functions(0.5 * z)
+    P = 0.5 * h * h1
+    one, zero = jnp.ones_like(z), jnp.zeros_like(z)
+    e = jnp.stack([one, E2, E2, E])
+    if stages not in ("krogstad", "cox_matthews"):
+        raise ValueError(f"etdrk4 stages = {stages!r}: must be 'krogstad' or 'cox_matthews'")
+    if stages == "krogstad":
+        p = jnp.stack([zero, P, h * h2, 2.0 * h * f2])
+        q = jnp.stack([zero, zero, P - h * h2, h * f1 - 2.0 * h * f2])
+    else:
+        p = jnp.stack([zero, P, P, 2.0 * P])
+        q = jnp.stack([zero, zero, zero, (E2 - 1.0) * P])
+    wa = h * (f1 - 3.0 * f2 + 4.0 * f3)
+    wb = 2.0 * h * (f2 - 2.0 * f3)
+    wc = h * (4.0 * f3 - f2)
+    w = jnp.stack([wa, wb, wb, wc])
+    return E, e, p, q, w
+
+
+def _is_zero(v) -> bool:
+    return isinstance(v, (int, float)) and v == 0
+
+
+def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
+    """Fourth-order exponential Runge-Kutta ("ETDRK4", Krogstad's stages by default; see
+    :func:`etdrk4_coefficients`) for x' = lam x + N(x, t).
+
+    ``lam`` is a pytree like ``x`` of diagonal linear coefficients (1/s, <= 0 for a
+    decaying mode); a leaf that is the Python number 0 is not stiff and is integrated by
+    classical RK4's formulas exactly. ``f(x, t)`` is the full right-hand side: the scheme
+    takes N = f - lam x, so the caller's right-hand side does not change.
+
+    Why this scheme for the closed loop: the motors' electrical equation
+    L dIa/dt = v - R Ia - Kr qdot - phi is linear in Ia with the fast, known,
+    state-independent rate -R/L (1260 1/s for Table 3); that diagonal mode is what caps
+    RK4 at 2.785 L/R = 2.21 ms. An exponential integrator solves it exactly (the factors
+    e^{-R dt/L} and the phi functions are computed once per step, a few scalars per
+    motor), is exact for a constant forcing, needs no linear solve (an IMEX or
+    Rosenbrock scheme would solve with the Jacobian of the coupled system at every
+    stage) and costs the same four right-hand sides per step as RK4, to which it reduces
+    on every non-stiff leaf. A Lawson (integrating-factor) RK4 would also be stable,
+    but its error grows with (dt R/L)^k times the forcing's variation; ETD's does not.
+
+    Returns (x_next, aux_at_t) like the other schemes; the four stages run as one loop
+    over one traced copy of f (compile time, as :func:`rk4`).
+    """
+    leaves, tree = jax.tree_util.tree_flatten(x)
+    lams = tree.flatten_up_to(lam)
+    dtype = jnp.result_type(t)
+    hh = jnp.asarray(dt, dtype)
+    nodes = jnp.asarray(RK4_NODES, dtype)
+    coef = []
+    for xl, ll in zip(leaves, lams):
+        if _is_zero(ll):
+            coef.append(None)
+        else:
+            coef.append(etdrk4_coefficients(jnp.asarray(ll, jnp.result_type(xl)), hh, stages))
+    rk_p = jnp.asarray((0.0, 0.5, 0.5, 1.0), dtype) * hh
+    rk_w = jnp.asarray(RK4_WEIGHTS, dtype) * hh
+
+    def nonlinear(k_leaves, x_leaves):
+        return [k if c is None else k - ll * xl
+                for k, xl, ll, c in zip(k_leaves, x_leaves, lams, coef)]
+
+    aux_shape = jax.eval_shape(lambda: f(x, t)[1])
+    aux0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape)
+    zeros = [jnp.zeros_like(v) for v in leaves]
+    acc0 = [v if c is None else c[0] * v for v, c in zip(leaves, coef)]
+
+    def stage(i, carry):
+        acc, n_prev, n_first, aux_first = carry
+        xi = []
+        for v, np_, n0, c in zip(leaves, n_prev, n_first, coef):
+            if c is None:
+                xi.append(v + rk_p[i] * np_)
+            else:
+                _, e, p, q, _ = c
+                xi.append(e[i] * v + p[i] * np_ + q[i] * n0)
+        k, aux = f(tree.unflatten(xi), t + nodes[i] * hh)
+        n_i = nonlinear(tree.flatten_up_to(k), xi)
+        acc = [a + (rk_w[i] if c is None else c[4][i]) * n
+               for a, n, c in zip(acc, n_i, coef)]
+        n_first = [jnp.where(i == 0, n, n0) for n, n0 in zip(n_i, n_first)]
+        aux_first = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, a, b), aux,
+                                           aux_first)
+        return acc, n_i, n_first, aux_first
+
+    acc, _, _, aux = jax.lax.fori_loop(0, 4, stage, (acc0, zeros, zeros, aux0))
+    return tree.unflatten(acc), aux

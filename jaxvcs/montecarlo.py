@@ -63,6 +63,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jaxvcs import compile_cache
 from jaxvcs.closed_loop import batched, rollout
 from jaxvcs.io import atomic_write_text, jsonable
 from jaxvcs.params import Config, Gains, Params, Scenario, tree_astype
@@ -172,7 +173,9 @@ def _chunk_program(config: Config, mesh: Mesh | None, args):
                            # scenario leaves; every device's work is independent.
                            check_vma=False)
     t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
+    chunk = jax.tree_util.tree_leaves(args[2])[0].shape[0]
+    with compile_cache.report(f"{config.controller}, chunk {chunk}"):   # lines if the CLI asks
+        compiled = jax.jit(fn).lower(*args).compile()
     _COMPILED[key] = compiled
     return compiled, time.perf_counter() - t0
 

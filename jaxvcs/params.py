@@ -20,7 +20,7 @@ from jaxvcs.robot import Robot
 
 CONTROLLERS = ("conventional", "legendre", "none", "adaptive_jacobian")
 IA_DOT_MODES = ("previous_step", "algebraic")
-IA_DOT_SOLVERS = ("newton", "fixed_point")
+IA_DOT_SOLVERS = ("newton", "fixed_point", "direct")
 # Iterations of each algebraic-loop solver when Config.ia_dot_iterations is None: from
 # the cold start at t = 0 (dIa/dt = 0) Newton is exact to 1e-12 V after 6 steps on the
 # paper's case; the plain fixed-point iteration contracts by ~0.7 there and 30 steps
@@ -28,9 +28,9 @@ IA_DOT_SOLVERS = ("newton", "fixed_point")
 # iterations within 1.3e-9 of the converged loop, and as fast as 6 Newton steps within
 # this machine's noise (experiments/ablations.py: 0.84x-1.2x over runs); the
 # fixed point stays the default, as the reproduction was computed with it.
-DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30}
+DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30, "direct": 3}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
-INTEGRATORS = ("rk4", "heun", "euler")
+INTEGRATORS = ("rk4", "heun", "euler", "etdrk4")
 RECORDS = ("full", "summary")
 STAGE_CARRIES = ("auto", "packed", "tree")
 
@@ -44,6 +44,16 @@ DEFAULT_DT = {"conventional": 5e-4, "legendre": 1e-3, "none": 1e-3,
               "adaptive_jacobian": 1e-3}
 
 
+# Default step of the exponential integrator (Config(integrator="etdrk4")), s: the
+# largest step of 2, 3, 4, 5 ms at which Cf stays within 0.1 % of a converged RK4
+# reference on the paper's Legendre / no-robust-term / adaptive-Jacobian cases and on
+# 256 robustness scenarios with L down to 0.25 of Table 3 (worst 7.9e-4; 4 ms: 1.2e-3;
+# experiments/stiff_step.py). The conventional controller's fast mode is not the
+# motors' -R/L (its bound feeds dIa/dt back into v), so it keeps its RK4 step.
+DEFAULT_DT_ETDRK4 = {"conventional": 5e-4, "legendre": 3e-3, "none": 3e-3,
+                     "adaptive_jacobian": 3e-3}
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Static structure of a simulation.
@@ -55,7 +65,10 @@ class Config:
       n_terms: number of basis functions (psi_0 .. psi_{n_terms-1}).
       dt: integration step, s (None: DEFAULT_DT of the controller). horizon:
         simulated time, s (steps = horizon / dt).
-      integrator: ``rk4`` (default), ``heun`` or ``euler``; Cf is a state of it.
+      integrator: ``rk4`` (default), ``heun``, ``euler``, or ``etdrk4``: the
+        exponential Runge-Kutta scheme that solves the motors' -R/L mode exactly, so
+        its step is not capped by L/R (default step DEFAULT_DT_ETDRK4, 3 ms for the
+        Legendre-type controllers; jaxvcs.integrators.etdrk4). Cf is a state of it.
       ia_dot: how the conventional controller gets dIa/dt (SPEC [choice]):
         ``algebraic`` (default) the algebraic loop (dIa/dt depends on v, which depends
         on dIa/dt through eta) solved at every evaluation (``ia_dot_solver``),
@@ -100,7 +113,8 @@ class Config:
 
     def __post_init__(self):
         if self.controller in DEFAULT_DT and self.dt is None:
-            object.__setattr__(self, "dt", DEFAULT_DT[self.controller])
+            steps = DEFAULT_DT_ETDRK4 if self.integrator == "etdrk4" else DEFAULT_DT
+            object.__setattr__(self, "dt", steps[self.controller])
         if self.ia_dot_iterations is None and self.ia_dot_solver in DEFAULT_IA_DOT_ITERATIONS:
             object.__setattr__(self, "ia_dot_iterations",
                                DEFAULT_IA_DOT_ITERATIONS[self.ia_dot_solver])

@@ -28,7 +28,10 @@ from jaxvcs.reference import desired
 from jaxvcs.robot import _check_link_inertia
 
 # Real-axis stability limits |lambda dt| of the explicit schemes (lambda = -R/L).
-STABILITY_LIMIT = {"euler": 2.0, "heun": 2.0, "rk4": 2.785}
+STABILITY_LIMIT = {"euler": 2.0, "heun": 2.0, "rk4": 2.785,
+                   # the exponential integrator solves the -R/L mode exactly: no limit
+                   # from it (its step is set by accuracy, experiments/stiff_step.py)
+                   "etdrk4": float("inf")}
 MIN_SINGULAR_VALUE = 1e-2   # smallest singular value of J allowed on the path, m/rad
 PATH_SAMPLES = 61
 

@@ -210,6 +210,7 @@ def _run(args, setup, t_start) -> int:
     from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
     from tuning.validate import evaluate_gain_sets, table, verdict
     from jaxvcs.validate import validate
+    from jaxvcs.compile_cache import first_call_reported
 
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
@@ -226,6 +227,8 @@ def _run(args, setup, t_start) -> int:
     z0 = space.encode(base_gains)
     train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
     vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
+    vg = first_call_reported(vg, f"the {args.grad_mode}-mode gradient, {args.train} "
+                                 "scenarios (first evaluation included)")
     _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
                f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "
                f"{cfg_train.dt:g} s, horizon {cfg_train.horizon:g} s, {args.grad_mode}-mode "
@@ -275,7 +278,8 @@ def _run(args, setup, t_start) -> int:
         method = bl.available_methods()[0]
     if method != "none":
         evals = args.baseline_evals or res.iterations
-        ev = make_evaluator(space, template, cfg_train, spec)
+        ev = first_call_reported(make_evaluator(space, template, cfg_train, spec),
+                                 f"the baseline's loss, {args.train} scenarios")
         _log(args, f"baseline: {method}, {evals} evaluations x {args.train} scenarios "
                    f"(= the tuner's {res.iterations} x {args.train} rollouts)")
 

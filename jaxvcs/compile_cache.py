@@ -1,0 +1,155 @@
+"""Compile once: JAX's persistent compilation cache for the ``jaxvcs`` commands, and
+progress lines while XLA compiles.
+
+The commands (``jaxvcs montecarlo``, ``jaxvcs tune``) call :func:`enable` before any
+JAX work: every compiled program is written to a folder on disk and read back by the
+next run with the same program, JAX/jaxlib version and XLA flags, so a second
+identical command skips XLA's compilation (it still traces and lowers the Python
+function, which the cache cannot skip). The folder:
+
+* ``$JAXVCS_COMPILE_CACHE`` if set, ``off`` (or ``0``, ``none``, empty) to switch it off;
+* otherwise ``$XDG_CACHE_HOME/jaxvcs/xla``, i.e. ``~/.cache/jaxvcs/xla`` by default.
+
+Deleting the folder is always safe (the next run compiles again). The library itself
+never switches the cache on: a script that wants it calls :func:`enable` too.
+
+:func:`report` prints "compiling legendre, chunk 1024 ..." and then the time taken,
+split into tracing, lowering and XLA (or the cache read), from JAX's own monitoring
+events; :func:`set_log` (the commands pass a function that writes to stderr unless
+``--quiet``) turns the lines on; the library default is silent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+
+ENV = "JAXVCS_COMPILE_CACHE"
+OFF = ("", "0", "off", "none", "false", "no")
+
+_EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
+           "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+           "/jax/core/compile/backend_compile_duration": "xla",
+           "/jax/compilation_cache/cache_retrieval_time_sec": "cache_read"}
+_totals = dict.fromkeys(set(_EVENTS.values()) | {"cache_hits", "cache_misses"}, 0.0)
+_lock = threading.Lock()
+_listening = False
+_log = None
+
+
+def default_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "jaxvcs", "xla")
+
+
+def cache_dir() -> str | None:
+    """The cache folder this process would use (None: switched off by the env var)."""
+    value = os.environ.get(ENV)
+    if value is None:
+        return default_dir()
+    return None if value.strip().lower() in OFF else os.path.abspath(os.path.expanduser(value))
+
+
+def enable(path: str | None = None) -> str | None:
+    """Switch JAX's persistent compilation cache on for this process (every program,
+    however fast it compiled) in ``path`` or :func:`cache_dir`; returns the folder, or
+    None when switched off or the folder cannot be created (then JAX compiles as usual,
+    with a one-line notice through the log)."""
+    import jax
+    folder = path or cache_dir()
+    if folder is None:
+        return None
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as e:
+        _say(f"compile cache off: cannot create {folder!r} ({e.strerror}); set {ENV}")
+        return None
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    _listen()
+    return folder
+
+
+def set_log(log) -> None:
+    """log(text) receives the progress lines (None: silent)."""
+    global _log
+    _log = log
+    _listen()
+
+
+def _say(text):
+    if _log is not None:
+        _log(text)
+
+
+def _listen():
+    global _listening
+    if _listening:
+        return
+    from jax import monitoring
+
+    def duration(event, seconds, **_):
+        key = _EVENTS.get(event)
+        if key is not None:
+            with _lock:
+                _totals[key] += seconds
+
+    def count(event, **_):
+        if event == "/jax/compilation_cache/cache_hits":
+            with _lock:
+                _totals["cache_hits"] += 1
+        elif event == "/jax/compilation_cache/cache_misses":
+            with _lock:
+                _totals["cache_misses"] += 1
+
+    monitoring.register_event_duration_secs_listener(duration)
+    monitoring.register_event_listener(count)
+    _listening = True
+
+
+def totals() -> dict:
+    """Seconds spent so far in this process tracing, lowering, in XLA and reading the
+    cache, and the cache hits / misses (needs :func:`enable` or :func:`set_log` first)."""
+    with _lock:
+        return dict(_totals)
+
+
+@contextlib.contextmanager
+def report(label: str):
+    """Around a compilation: "compiling LABEL ..." then "compiled LABEL in X s (...)".
+
+    Yields a dict filled on exit with wall_s and the per-phase seconds.
+    """
+    _listen()
+    before = totals()
+    _say(f"compiling {label} ...")
+    t0 = time.perf_counter()
+    info: dict = {}
+    yield info
+    info["wall_s"] = time.perf_counter() - t0
+    after = totals()
+    info.update({k: after[k] - before[k] for k in after})
+    hit = info["cache_hits"] > 0 and info["cache_misses"] == 0
+    where = (f"from the cache in {info['cache_read']:.1f} s" if hit
+             else f"XLA {info['xla']:.1f} s")
+    _say(f"compiled {label} in {info['wall_s']:.1f} s (trace {info['trace']:.1f} s, lower "
+         f"{info['lower']:.1f} s, {where})")
+
+
+def first_call_reported(fn, label: str):
+    """fn wrapped so that its first call (which compiles a jitted fn) runs inside
+    :func:`report`; later calls go straight through."""
+    state = {"first": True}
+
+    def wrapped(*args, **kwargs):
+        if not state["first"]:
+            return fn(*args, **kwargs)
+        state["first"] = False
+        import jax
+        with report(label):
+            out = jax.block_until_ready(fn(*args, **kwargs))
+        return out
+    return wrapped
