@@ -15,6 +15,7 @@ import argparse
 import datetime
 import importlib
 import json
+import math
 import os
 import sys
 import time
@@ -109,8 +110,10 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="scenario seed (default: the distribution's seed, 0 for presets)")
     p.add_argument("--p0-seed", type=_nonnegative_int, default=0,
                    help="seed of the Legendre controller's random P(0)")
-    p.add_argument("--chunk", type=_positive_int, default=256,
-                   help="scenarios per compiled call (a multiple of the device count)")
+    p.add_argument("--chunk", type=_positive_int, default=None,
+                   help="scenarios per compiled call, rounded up to a multiple of the "
+                        "device count (default: 512 per device, fewer if a device's "
+                        "memory is small; jaxvcs.montecarlo.default_chunk_size)")
     p.add_argument("--host-devices", type=_positive_int, default=None, metavar="N",
                    help="on a CPU, split each chunk over N host devices, one per core "
                         "(default: the cores this process may use; ignored when "
@@ -121,8 +124,11 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="integration step, s (default: the controller's default of "
                         "jaxvcs.Config)")
     p.add_argument("--horizon", type=_positive_float, default=6.0, help="simulated time, s")
-    p.add_argument("--integrator", choices=("rk4", "heun", "euler", "etdrk4"), default="rk4",
-                   help="integration scheme")
+    p.add_argument("--integrator", choices=("auto", "rk4", "heun", "euler", "etdrk4"),
+                   default="auto",
+                   help="integration scheme; auto: etdrk4 (exponential, 3 ms, Cf within "
+                        "0.1 %% of a converged reference, experiments/stiff_step.py) for "
+                        "legendre, none and adaptive_jacobian, rk4 for conventional")
     p.add_argument("--det-threshold", type=float, default=1e-2, metavar="M2",
                    help="failure: min |det J| below this, m^2")
     p.add_argument("--err-bound", type=_positive_float, default=0.5, metavar="M",
@@ -358,7 +364,13 @@ def _prepare(args):
         overrides = _gains_overrides(args.gains, name)
         gains = paper_gains(**overrides)
         step = {} if args.dt is None else dict(dt=args.dt)
-        config = Config(controller=name, horizon=args.horizon, integrator=args.integrator,
+        integrator = args.integrator if args.integrator != "auto" else (
+            "rk4" if name == "conventional" else "etdrk4")
+        if args.dt is None and integrator == "etdrk4":   # its step, fitted to the horizon
+            from jaxvcs.params import DEFAULT_DT_ETDRK4
+            step = dict(dt=args.horizon / math.ceil(args.horizon / DEFAULT_DT_ETDRK4[name]
+                                                    - 1e-9))
+        config = Config(controller=name, horizon=args.horizon, integrator=integrator,
                         record="summary", noise=noise, **step)
         template = paper_params(config, dtype=dtype, gains=gains, p0_seed=args.p0_seed,
                                 scenario=paper_scenario())
@@ -392,7 +404,8 @@ def run_montecarlo(args) -> int:
         run = setup["runs"][name]
         resume = f"{stem}.{name}.resume.json" if args.resume else None
         try:
-            res = mc.run_batch(run["template"], scenarios, run["config"], args.chunk,
+            res = mc.run_batch(run["template"], scenarios, run["config"],
+                               args.chunk or mc.default_chunk_size(),
                                criteria=setup["criteria"], resume_path=resume,
                                max_chunks=args.max_chunks,
                                progress=_progress_printer(name, args.quiet or not lead))
@@ -416,7 +429,7 @@ def run_montecarlo(args) -> int:
             low = res._replace(metrics={m: v[:k] for m, v in res.metrics.items()},
                                failed=res.failed[:k])
             checks[name] = mc.precision_check(run["template"], take(scenarios, slice(0, k)),
-                                              run["config"], args.chunk, low_result=low)
+                                              run["config"], args.chunk or k, low_result=low)
     if len(results) < len(setup["controllers"]):
         return EXIT_OK
 
@@ -424,8 +437,8 @@ def run_montecarlo(args) -> int:
     wall = time.perf_counter() - t_start
     src = args.scenarios if isinstance(args.scenarios, str) else "config"
     header = (f"Monte-Carlo: {args.n} scenarios ({src}, seed {setup['seed']}), {args.dtype}, "
-              f"{args.integrator} dt = "
-              + ", ".join(sorted({f"{setup['runs'][k]['config'].dt:g}"
+              + ", ".join(sorted({f"{setup['runs'][k]['config'].integrator} dt = "
+                                  f"{setup['runs'][k]['config'].dt:g}"
                                   for k in setup["controllers"]}))
               + f" s, horizon {args.horizon:g} s, "
               f"{jax.device_count()} device(s); Cf in m s; statistics over non-failed "

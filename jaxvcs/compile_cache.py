@@ -139,6 +139,78 @@ def report(label: str):
          f"{info['lower']:.1f} s, {where})")
 
 
+def _source_digest() -> str:
+    """A hash of the jaxvcs package's source: a saved program is never reused by other code."""
+    import hashlib
+    h = hashlib.sha256()
+    root = os.path.dirname(os.path.abspath(__file__))
+    for folder, dirs, files in sorted(os.walk(root)):
+        dirs.sort()
+        for name in sorted(files):
+            if name.endswith(".py"):
+                with open(os.path.join(folder, name), "rb") as f:
+                    h.update(name.encode())
+                    h.update(f.read())
+    return h.hexdigest()
+
+
+_SOURCE = None
+
+
+def compile_traced(fn, args, key: str, label: str):
+    """``jax.jit(fn).lower(*args).compile()``, with the traced program saved too.
+
+    XLA's cache skips compilation, but tracing the scalar-form closed loop costs more
+    than XLA on a warm cache (seconds). With the cache on, the traced program is saved
+    in ``cache_dir()/programs`` (``jax.export``: StableHLO, keyed by ``key``, the jaxvcs
+    source, the JAX version, XLA_FLAGS and the devices) and a later run loads it instead
+    of tracing. Both runs compile the loaded program, so the second one reads XLA's
+    cache. Anything the export cannot do (e.g. several processes) falls back to the
+    plain path. Returns the compiled program.
+    """
+    import hashlib
+
+    import jax
+    global _SOURCE
+    folder = jax.config.jax_compilation_cache_dir
+    with report(label):
+        if not folder or jax.process_count() > 1:
+            return jax.jit(fn).lower(*args).compile()
+        if _SOURCE is None:
+            _SOURCE = _source_digest()
+        devices = ",".join(f"{d.platform}{d.id}" for d in jax.devices())
+        digest = hashlib.sha256("|".join([key, _SOURCE, jax.__version__, devices,
+                                          os.environ.get("XLA_FLAGS", ""),
+                                          str(jax.config.jax_enable_x64)]).encode()).hexdigest()
+        path = os.path.join(folder, "programs", digest[:32] + ".jaxexport")
+        from jax import export
+        # the saved program takes and returns flat leaves: JAX serializes only its own
+        # pytree types, and the tree (static fields included) is part of ``key``
+        leaves, tree = jax.tree_util.tree_flatten(args)
+        flat_fn = lambda *xs: fn(*tree.unflatten(xs))
+        exported = None
+        if os.path.exists(path):
+            try:
+                with open(path, "rb") as f:
+                    exported = export.deserialize(bytearray(f.read()))
+            except Exception:   # a damaged or foreign file: trace again
+                exported = None
+        if exported is None:
+            try:
+                tmp = f"{path}.{os.getpid()}.tmp"
+                exported = export.export(jax.jit(flat_fn))(*leaves)
+                os.makedirs(os.path.dirname(path), exist_ok=True)
+                with open(tmp, "wb") as f:
+                    f.write(exported.serialize())
+                os.replace(tmp, path)
+            except Exception:   # not exportable here (or no flatbuffers): the plain path
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+                return jax.jit(fn).lower(*args).compile()
+        program = jax.jit(exported.call).lower(*leaves).compile()
+        return lambda *a: program(*jax.tree_util.tree_leaves(a))
+
+
 def first_call_reported(fn, label: str):
     """fn wrapped so that its first call (which compiles a jitted fn) runs inside
     :func:`report`; later calls go straight through."""

@@ -104,21 +104,7 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
         return eta_of(materialize(loop(eta)[2]))
 
     eta = eta_of(ia_dot_guess)
-    if config.ia_dot_solver == "direct":
-        # Newton on F(eta) = eta - G(eta) = 0 with the exact derivative of the piece of
-        # G the iterate is on (a saturated motor's v is constant, so its column drops
-        # out: jvp of the clip), unrolled: the few steps fuse into the right-hand side's
-        # kernels instead of running as a loop of small kernels (what made 30 fixed-point
-        # iterations 4x a Legendre step). F is smooth on each saturation piece with
-        # F' = 1 - G' >= 1 - l_bound ||mu / L|| / ||mu|| > 0 on the paper's gains, so
-        # Newton from the previous step's value converges quadratically; where 1 - G' is
-        # not safely positive it takes the fixed-point step instead.
-        for _ in range(config.ia_dot_iterations):
-            g_eta, dg = jax.jvp(fixed_point_map, (eta,), (jnp.ones_like(eta),))
-            denom = 1.0 - dg
-            ok = denom > 0.05
-            eta = jnp.where(ok, eta + (g_eta - eta) / jnp.where(ok, denom, 1.0), g_eta)
-    elif config.ia_dot_solver == "newton":
+    if config.ia_dot_solver == "newton":
         # Newton on G(eta) - eta = 0, G' by forward mode. Where 1 - G' is not safely
         # positive (G no contraction there) take the plain fixed-point step.
         def newton(_, eta):
