@@ -342,6 +342,8 @@ def _prepare(args):
 
     import jax
     if args.distributed:
+        # CPU processes gather results with gloo collectives (accelerators use their own)
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
         jax.distributed.initialize(**{k: v for k, v in cluster.items() if v is not None})
     if args.dtype == "float64" or args.check_f64:
         jax.config.update("jax_enable_x64", True)
