@@ -47,6 +47,7 @@ SCIPY_AGREEMENT = 1e-4
 GRAD_BATCH = 64                 # gradient target rows at B = 64 and (full run) 256
 GRAD_BATCH_LARGE = 256          # jaxvcs tune's default --train
 MEMORY_GROWTH_LIMIT = 1.10      # "independent of the horizon": < 10 % more at 2x horizon
+SECTIONS = ("stiff", "cli", "tune_compile")   # issue 13 (--sections)
 TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
                grad_ratio=4.0, compile_forward_s=10.0, compile_grad_s=20.0)
 
@@ -99,6 +100,10 @@ def main(argv=None):
                          "process may use; batches also run on one device)")
     ap.add_argument("--repeat", type=int, default=None, help="timed runs per config")
     ap.add_argument("--out", default="results/benchmark.json")
+    ap.add_argument("--sections", default=None, metavar="LIST",
+                    help="run only these of the issue-13 sections (comma-separated: "
+                         f"{','.join(SECTIONS)}) and add them to --out, keeping its other "
+                         "entries")
     ap.add_argument("--table", metavar="JSON", default=None,
                     help="only print the table of a finished run's JSON (and refresh its "
                          "table entry), running nothing")
@@ -121,7 +126,10 @@ def main(argv=None):
     import jax
     jax.config.update("jax_enable_x64", True)
     bench = _Bench(args)
-    bench.run()
+    if args.sections:
+        bench.run_sections([s.strip() for s in args.sections.split(",") if s.strip()])
+    else:
+        bench.run()
 
 
 class _Bench:
@@ -156,6 +164,176 @@ class _Bench:
                          wall_median=statistics.median(wall))
 
     # ------------------------------------------------------------------ sections
+    def run_sections(self, names):
+        """Only the named issue-13 sections, merged into the existing --out file."""
+        import json
+        from jaxvcs.io import atomic_write_json, provenance
+        unknown = set(names) - set(SECTIONS)
+        if unknown:
+            raise SystemExit(f"--sections: unknown {sorted(unknown)}; known {SECTIONS}")
+        old = {}
+        if os.path.exists(self.args.out):
+            with open(self.args.out) as f:
+                old = json.load(f)
+        for name in names:
+            getattr(self, name)()
+        merged = dict(old)
+        for name in names:
+            merged[name] = self.results[name]
+            merged[name]["provenance"] = provenance(
+                command=f"python -m experiments.benchmark --sections {','.join(names)}",
+                seconds=time.perf_counter() - self.t_start)
+        atomic_write_json(self.args.out, merged)
+        self.log(f"wrote {self.args.out} ({', '.join(names)})")
+
+    def stiff(self):
+        """The exponential integrator: the largest step holding 0.1 % (float64, paper
+        cases + 256 small-L robustness scenarios, experiments/stiff_step.py) and its
+        B = 1024 float32 throughput on every device against RK4 at 1 ms, same run."""
+        import jax
+        import jax.numpy as jnp
+        import numpy as np
+        import jaxvcs
+        from jaxvcs.params import tree_astype
+        from jaxvcs.scenarios import sample_scenarios
+        from experiments.stiff_step import accuracy
+
+        self.log("exponential integrator vs RK4 (B = 1024 robustness, f32, all devices)")
+        n_dev = len(jax.devices())
+        B = 1024
+        all_sc = sample_scenarios("robustness", B, seed=0)
+        rk = jaxvcs.Config(controller="legendre", record="summary")
+        ex = rk.replace(integrator="etdrk4", dt=None)
+        n_ref = 64
+        tpl64 = jaxvcs.paper_params(rk, dtype=jnp.float64)
+        sc_ref = jax.tree_util.tree_map(lambda x: jnp.asarray(x[:n_ref]), all_sc)
+        g_ref = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_ref,)), tpl64.gains)
+        ref = np.asarray(self._batch_fn(rk.replace(dt=rk.dt / CONVERGED_FRACTION), 1)(
+            tpl64, g_ref, sc_ref))
+        tpl = jaxvcs.paper_params(rk, dtype=jnp.float32)
+        sc = jax.tree_util.tree_map(jnp.asarray, tree_astype(all_sc, jnp.float32))
+        g = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,)), tpl.gains)
+        rows = []
+        for cfg in (rk, ex):
+            comp, ct = self.compile(self._batch_fn(cfg, n_dev), tpl, g, sc)
+            cf, rt = self.timed(comp, tpl, g, sc)
+            cf = np.asarray(cf, float)
+            err = float(np.max(np.abs(cf[:n_ref] / ref - 1)))
+            rows.append(dict(integrator=cfg.integrator, dt=cfg.dt, n_steps=cfg.n_steps,
+                             batch=B, devices=n_dev, compile=ct, run=rt,
+                             runs_per_s=B / rt["wall"], cf_max_error=err))
+            self.log(f"  {cfg.integrator:7s} dt = {cfg.dt:g} s: {rt['wall']:.3f} wall-s "
+                     f"({B / rt['wall']:.0f} runs/s), compile {ct['wall']:.1f} s, max Cf "
+                     f"error {err:.1e} (first {n_ref} vs RK4 f64 at dt/4)")
+        speedup = rows[0]["run"]["wall"] / rows[1]["run"]["wall"]
+        self.log(f"  etdrk4 / rk4 speed-up {speedup:.2f}x")
+        self.log("  accuracy sweep (float64) at 3 and 4 ms")
+        acc = accuracy([3e-3, 4e-3], 256, log=lambda m: self.log("  " + m.strip()))
+        for r in acc["rows"]:
+            for v in r["sets"].values():
+                v.pop("errors", None)
+        self.results["stiff"] = dict(throughput=rows, speedup_vs_rk4=speedup, accuracy=acc)
+
+    def _command(self, argv, env):
+        """Wall time of a jaxvcs command in a fresh process, and its stderr."""
+        import subprocess
+        import sys
+        w0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-m", "jaxvcs", *argv], capture_output=True,
+                           text=True, env=env, timeout=1800)
+        wall = time.perf_counter() - w0
+        if r.returncode != 0:
+            raise RuntimeError(f"jaxvcs {' '.join(argv)} failed: {r.stderr[-2000:]}")
+        return wall, r.stderr
+
+    def cli(self):
+        """``jaxvcs montecarlo`` as users run it: whole-process time at n = 1024 and
+        3072 (defaults; compile cache warm), marginal cost per scenario, second-run
+        compile time, a --compare conventional run, and SciPy LSODA timed here."""
+        import json
+        import tempfile
+        import jax
+        from experiments import scipy_baseline as sb
+
+        self.log("jaxvcs montecarlo in fresh processes (defaults)")
+        tmp = tempfile.mkdtemp(prefix="jaxvcs-bench-")
+        env = dict(os.environ, JAXVCS_COMPILE_CACHE=os.path.join(tmp, "cache"),
+                   PYTHONPATH=os.getcwd())
+        env.pop("XLA_FLAGS", None)       # the command sets its own, as for a user
+
+        def run(n, tag, extra=()):
+            out = os.path.join(tmp, f"{tag}.json")
+            wall, err = self._command(["montecarlo", "--n", str(n), "--no-figure",
+                                       "--no-resume", "--out", out, *extra], env)
+            with open(out) as f:
+                body = json.load(f)
+            t = {k: v["timing"] for k, v in body["controllers"].items()}
+            self.log(f"  n = {n:5d} {tag:12s} {wall:6.1f} s whole process; " + "; ".join(
+                f"{k}: compile {v['compile_s']:.2f} s, {v['scenarios_per_s']:.0f} "
+                f"scenarios/s, chunk {v['chunk_size']}" for k, v in t.items()))
+            return dict(n=n, wall_s=wall, timing=t, stderr_tail=err[-600:],
+                        integrators={k: v["config"]["integrator"]
+                                     for k, v in body["controllers"].items()},
+                        dt={k: v["config"]["dt"] for k, v in body["controllers"].items()})
+
+        cold = run(1024, "first")
+        warm = run(1024, "second")
+        big = run(3072, "n3072")
+        marginal = (big["wall_s"] - warm["wall_s"]) / 2048
+        rk_1024 = run(1024, "rk4", ("--integrator", "rk4"))
+        rk_3072 = run(3072, "rk4_3072", ("--integrator", "rk4"))
+        marginal_rk = (rk_3072["wall_s"] - rk_1024["wall_s"]) / 2048
+        compare_first = run(512, "compare", ("--compare", "conventional"))
+        compare = run(512, "compare2", ("--compare", "conventional"))
+        c0, w0 = time.process_time(), time.perf_counter()
+        sb.simulate("legendre")
+        scipy_wall = time.perf_counter() - w0
+        scipy_cpu = time.process_time() - c0
+        self.log(f"  SciPy LSODA, paper Legendre case: {scipy_wall:.2f} wall-s")
+        self.log(f"  marginal per scenario: {1e3 * marginal:.3f} ms (etdrk4 default), "
+                 f"{1e3 * marginal_rk:.3f} ms (rk4 1 ms); vs SciPy {scipy_wall / marginal:.0f}x "
+                 f"and {scipy_wall / marginal_rk:.0f}x")
+        leg, conv = (compare["timing"][k]["scenarios_per_s"] for k in ("legendre", "conventional"))
+        self.log(f"  --compare conventional: legendre {leg:.0f}, conventional {conv:.0f} "
+                 f"scenarios/s")
+        self.results["cli"] = dict(
+            devices=len(jax.devices()), runs=dict(first=cold, second=warm, n3072=big,
+                                                 rk4_1024=rk_1024, rk4_3072=rk_3072,
+                                                 compare_first=compare_first,
+                                                 compare_second=compare),
+            marginal_s_per_scenario=marginal, marginal_rk4_s_per_scenario=marginal_rk,
+            scipy_wall_s=scipy_wall, scipy_cpu_s=scipy_cpu,
+            ratio_to_scipy=scipy_wall / marginal, ratio_to_scipy_rk4=scipy_wall / marginal_rk,
+            second_run_compile_s={k: v["compile_s"] for k, v in warm["timing"].items()},
+            second_run_compile_compare_s={k: v["compile_s"]
+                                          for k, v in compare["timing"].items()},
+            first_run_compile_s={k: v["compile_s"] for k, v in cold["timing"].items()},
+            compare_scenarios_per_s=dict(legendre=leg, conventional=conv))
+
+    def tune_compile(self):
+        """``jaxvcs tune`` twice in fresh processes with one cache: the compile line of
+        its gradient (first evaluation included) in each."""
+        import re
+        import tempfile
+        self.log("jaxvcs tune compile, first and second run")
+        tmp = tempfile.mkdtemp(prefix="jaxvcs-bench-tune-")
+        env = dict(os.environ, JAXVCS_COMPILE_CACHE=os.path.join(tmp, "cache"),
+                   PYTHONPATH=os.getcwd())
+        env.pop("XLA_FLAGS", None)
+        rows = []
+        for k in range(2):
+            wall, err = self._command(["tune", "--train", "16", "--holdout", "16", "--steps",
+                                       "2", "--baseline", "none", "--no-figure", "--no-resume",
+                                       "--out", os.path.join(tmp, f"t{k}.json")], env)
+            lines = [l for l in err.splitlines() if l.startswith("compiled")]
+            grad = next((l for l in lines if "gradient" in l), "")
+            m = re.search(r" in ([0-9.]+) s \(trace ([0-9.]+) s, lower ([0-9.]+) s", grad)
+            rows.append(dict(run=k + 1, wall_s=wall, compile_lines=lines,
+                             gradient_compile_s=float(m.group(1)) if m else None,
+                             trace_s=float(m.group(2)) if m else None))
+            self.log(f"  run {k + 1}: {wall:.1f} s whole process; {grad}")
+        self.results["tune_compile"] = dict(runs=rows)
+
     def run(self):
         from jaxvcs.io import atomic_write_json, provenance
         self.single()

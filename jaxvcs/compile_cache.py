@@ -140,11 +140,14 @@ def report(label: str):
 
 
 def _source_digest() -> str:
-    """A hash of the jaxvcs package's source: a saved program is never reused by other code."""
+    """A hash of the source of jaxvcs (and of the tuning package beside it, whose
+    objective ``jaxvcs tune`` compiles): a saved program is never reused by other code."""
     import hashlib
     h = hashlib.sha256()
     root = os.path.dirname(os.path.abspath(__file__))
-    for folder, dirs, files in sorted(os.walk(root)):
+    roots = [root, os.path.join(os.path.dirname(root), "tuning")]
+    walk = [w for r in roots if os.path.isdir(r) for w in sorted(os.walk(r))]
+    for folder, dirs, files in walk:
         dirs.sort()
         for name in sorted(files):
             if name.endswith(".py"):
@@ -211,17 +214,29 @@ def compile_traced(fn, args, key: str, label: str):
         return lambda *a: program(*jax.tree_util.tree_leaves(a))
 
 
-def first_call_reported(fn, label: str):
+def first_call_reported(fn, label: str, key: str | None = None):
     """fn wrapped so that its first call (which compiles a jitted fn) runs inside
-    :func:`report`; later calls go straight through."""
-    state = {"first": True}
+    :func:`report`; later calls go straight through.
 
-    def wrapped(*args, **kwargs):
-        if not state["first"]:
-            return fn(*args, **kwargs)
-        state["first"] = False
+    key: a string that identifies everything fn closes over (e.g. a fingerprint of its
+    parameters): then the first call goes through :func:`compile_traced` (the traced
+    program saved and reused across runs) and every call runs that compiled program,
+    so the arguments must keep their shapes and dtypes.
+    """
+    state = {"first": True, "program": None}
+
+    def wrapped(*args):
         import jax
+        if state["program"] is not None:
+            return state["program"](*args)
+        if not state["first"]:
+            return fn(*args)
+        state["first"] = False
+        if key is not None:
+            avals = [(x.shape, str(x.dtype)) for x in jax.tree_util.tree_leaves(args)]
+            state["program"] = compile_traced(fn, args, f"{key}|{avals}", label)
+            return state["program"](*args)
         with report(label):
-            out = jax.block_until_ready(fn(*args, **kwargs))
+            out = jax.block_until_ready(fn(*args))
         return out
     return wrapped

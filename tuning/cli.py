@@ -227,15 +227,16 @@ def _run(args, setup, t_start) -> int:
     z0 = space.encode(base_gains)
     train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
     vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
+    ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
+    run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
+                         template, train)
+    # the traced gradient program is saved and reused by an identical later run
     vg = first_call_reported(vg, f"the {args.grad_mode}-mode gradient, {args.train} "
-                                 "scenarios (first evaluation included)")
+                                 "scenarios", key=f"tune|{run_fp}|{space.to_json()}")
     _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
                f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "
                f"{cfg_train.dt:g} s, horizon {cfg_train.horizon:g} s, {args.grad_mode}-mode "
                "gradients; compiling ...")
-    ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
-    run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
-                         template, train)
 
     options = {k: v for k, v in vars(args).items() if k not in ("command", "_argv")}
     meta = dict(format="jaxvcs-tune/1",
