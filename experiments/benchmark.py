@@ -171,12 +171,12 @@ class _Bench:
         unknown = set(names) - set(SECTIONS)
         if unknown:
             raise SystemExit(f"--sections: unknown {sorted(unknown)}; known {SECTIONS}")
-        old = {}
-        if os.path.exists(self.args.out):
-            with open(self.args.out) as f:
-                old = json.load(f)
         for name in names:
             getattr(self, name)()
+        old = {}
+        if os.path.exists(self.args.out):   # read now: another --sections run may have written
+            with open(self.args.out) as f:
+                old = json.load(f)
         merged = dict(old)
         for name in names:
             merged[name] = self.results[name]
@@ -280,6 +280,7 @@ class _Bench:
         warm = run(1024, "second")
         big = run(3072, "n3072")
         marginal = (big["wall_s"] - warm["wall_s"]) / 2048
+        run(1024, "rk4_warmup", ("--integrator", "rk4"))   # its compile, not timed
         rk_1024 = run(1024, "rk4", ("--integrator", "rk4"))
         rk_3072 = run(3072, "rk4_3072", ("--integrator", "rk4"))
         marginal_rk = (rk_3072["wall_s"] - rk_1024["wall_s"]) / 2048

@@ -183,7 +183,10 @@ def test_random_invalid_tables_are_rejected_with_the_rule(links, which, kind):
 def test_commands_refuse_an_unstable_step_with_exit_2_and_one_line(command, capsys, tmp_path):
     from jaxvcs.cli import main
     argv = [command, "--horizon", "0.3", "--dt", "0.003", "--out", str(tmp_path / "r.json")]
-    argv += ["--n", "4"] if command == "montecarlo" else ["--train", "2", "--holdout", "2"]
+    # montecarlo's default for legendre is the exponential integrator, which has no L/R
+    # limit: ask for RK4, whose limit 3 ms breaks
+    argv += (["--n", "4", "--integrator", "rk4"] if command == "montecarlo"
+             else ["--train", "2", "--holdout", "2"])
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
