@@ -84,11 +84,11 @@ def test_closed_loop_beyond_the_rk4_limit():
     cfg, p, ref = small_l_case()
     assert stable_step(p, cfg) < 1e-3          # RK4 at 1 ms is beyond its limit here
     rk = jaxvcs.rollout(p, cfg.replace(dt=1e-3))
-    assert float(rk.stats.failed) == 1 or abs(float(rk.cf) / ref - 1) > 1.0  # diverges
+    assert float(rk.stats.failed) > 0               # diverges: frozen and flagged
     cfg_e = cfg.replace(dt=4e-3, integrator="etdrk4")
     jaxvcs.validate(p, cfg_e)                   # the L/R limit does not apply
     ex = jaxvcs.rollout(p, cfg_e)
-    assert float(ex.stats.failed) == 0
+    assert float(ex.stats.failed) == 0 and np.isfinite(float(ex.cf))
     assert abs(float(ex.cf) / ref - 1) < 1e-3
 
 
