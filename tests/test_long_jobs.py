@@ -172,7 +172,8 @@ def test_each_chunk_is_appended_not_the_file_rewritten(tmp_path):
     sc = scn.sample_scenarios("robustness", 12, seed=3)   # 3 chunks of 4
     snapshots = []
     res = mc.run_batch(TEMPLATE, sc, CFG, CHUNK, resume_path=path,
-                       progress=lambda p: snapshots.append(open(path, "rb").read()))
+                       progress=lambda p: p.phase == "chunk_done"
+                       and snapshots.append(open(path, "rb").read()))
     assert res.complete and len(snapshots) == 3
     for before, after in zip(snapshots, snapshots[1:]):
         assert after.startswith(before)            # earlier bytes never rewritten
