@@ -106,6 +106,10 @@ class Config:
         controller knows, the conservative 2 ||Krhat Jhat^-1||.
       record: ``full`` returns the trajectory; ``summary`` only the scalar metrics.
       noise: static switch for measurement noise (the levels are traced, in Scenario).
+      nominal_cap: None (the paper's controller) or a voltage cap, V: the feedback rate
+        Kp X~ of the nominal term is scaled down (factor in [0, 1]) so that the nominal
+        voltage Krhat Jhat^-1 (Xd_dot + a Kp X~) stays within the cap on every motor
+        while the error is large (jaxvcs.schedules); a documented extension.
       stage_carry: memory layout of the RK4 stage loop, a speed choice only (results
         equal to rounding): ``packed`` flat vectors (fast for one rollout), ``tree`` one
         buffer per state scalar (fast under vmap), ``auto`` (default) packed for
@@ -136,6 +140,8 @@ class Config:
     stage_carry: str = "auto"
     divergence_error: float = DIVERGENCE_ERROR
     divergence_current: float = DIVERGENCE_CURRENT
+    # [issue 14] saturation-aware nominal term (jaxvcs.schedules.nominal_rate_factor_sf)
+    nominal_cap: float | None = None
 
     def __post_init__(self):
         if self.controller in DEFAULT_DT and self.dt is None:
@@ -169,6 +175,9 @@ class Config:
             if not _positive_number(getattr(self, name)):
                 raise InputError(f"Config.{name} = {getattr(self, name)!r}: must be a finite "
                                  "number > 0")
+        if self.nominal_cap is not None and not _positive_number(self.nominal_cap):
+            raise InputError(f"Config.nominal_cap = {self.nominal_cap!r}: must be None or a "
+                             "finite number > 0 (V)")
         if type(self.noise).__name__ not in ("bool", "bool_"):
             raise InputError(f"Config.noise = {self.noise!r}: must be True or False")
         object.__setattr__(self, "noise", bool(self.noise))
@@ -245,7 +254,9 @@ class Params(NamedTuple):
     robot, motors: the nominal tables (the true plant is these modified by scenario).
     task: desired path. gains, scenario: as above. q0: (n,) nominal initial joint
     position (the plant starts at rest, Ia = 0). p0: (n_terms,) initial basis
-    coefficients P(0). ctrl: controller-specific parameters (pytree or ()).
+    coefficients P(0). ctrl: controller-specific parameters (pytree or ()). kp: None
+    (Kp(t) is the smoothstep (46) of gains k0, k1, T) or a schedule with evaluate(t),
+    1/s, e.g. :class:`jaxvcs.schedules.MonotoneSpline`.
     """
 
     robot: Robot
@@ -256,6 +267,7 @@ class Params(NamedTuple):
     q0: jax.Array
     p0: jax.Array
     ctrl: Any = ()
+    kp: Any = None   # [issue 14] a Kp(t) schedule pytree (jaxvcs.schedules); None: (46)
 
 
 class Stats(NamedTuple):
