@@ -33,7 +33,7 @@ IA_DOT_SOLVERS = ("newton", "fixed_point")
 # fixed point stays the default, as the reproduction was computed with it.
 DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
-INTEGRATORS = ("rk4", "heun", "euler")
+INTEGRATORS = ("rk4", "heun", "euler", "etdrk4")
 RECORDS = ("full", "summary")
 STAGE_CARRIES = ("auto", "packed", "tree")
 
@@ -53,6 +53,24 @@ class _DefaultDt(Mapping):
 
 
 DEFAULT_DT = _DefaultDt()
+
+
+# Default step of the exponential integrator (Config(integrator="etdrk4")), s: the
+# largest step of 2, 3, 4, 5 ms at which Cf stays within 0.1 % of a converged RK4
+# reference on the paper's Legendre / no-robust-term / adaptive-Jacobian cases and on
+# 256 robustness scenarios with L down to 0.25 of Table 3 (worst 7.9e-4; 4 ms: 1.2e-3;
+# experiments/stiff_step.py). The conventional controller's fast mode is not the
+# motors' -R/L (its bound feeds dIa/dt back into v), so it keeps its RK4 step.
+class _DefaultDtEtdrk4(_DefaultDt):
+    """{controller: default step with Config(integrator="etdrk4"), s}: each controller's
+    ``default_dt_etdrk4`` (3 ms for the Legendre-type ones; 0.5 ms for the conventional
+    one, whose fast mode is not the motors' -R/L)."""
+
+    def __getitem__(self, name):
+        return controllers.get(name).default_dt_etdrk4
+
+
+DEFAULT_DT_ETDRK4 = _DefaultDtEtdrk4()
 
 
 # Divergence bounds (Config.divergence_error, m; Config.divergence_current, multiples of
@@ -82,7 +100,10 @@ class Config:
       n_terms: number of basis functions (psi_0 .. psi_{n_terms-1}).
       dt: integration step, s (None: DEFAULT_DT of the controller). horizon:
         simulated time, s (steps = horizon / dt).
-      integrator: ``rk4`` (default), ``heun`` or ``euler``; Cf is a state of it.
+      integrator: ``rk4`` (default), ``heun``, ``euler``, or ``etdrk4``: the
+        exponential Runge-Kutta scheme that solves the motors' -R/L mode exactly, so
+        its step is not capped by L/R (default step DEFAULT_DT_ETDRK4, 3 ms for the
+        Legendre-type controllers; jaxvcs.integrators.etdrk4). Cf is a state of it.
       ia_dot: how the conventional controller gets dIa/dt (a [choice], docs/model.md section 7):
         ``algebraic`` (default) the algebraic loop (dIa/dt depends on v, which depends
         on dIa/dt through eta) solved at every evaluation (``ia_dot_solver``),
@@ -148,7 +169,8 @@ class Config:
                              f"{controllers.names()} or a plug-in 'module:Class' / "
                              f"'FILE.py:Class' ({e})") from None
         if self.dt is None:
-            object.__setattr__(self, "dt", ctrl.default_dt)
+            object.__setattr__(self, "dt", ctrl.default_dt_etdrk4 if self.integrator == "etdrk4"
+                               else ctrl.default_dt)
         if self.ia_dot_iterations is None and self.ia_dot_solver in DEFAULT_IA_DOT_ITERATIONS:
             object.__setattr__(self, "ia_dot_iterations",
                                DEFAULT_IA_DOT_ITERATIONS[self.ia_dot_solver])

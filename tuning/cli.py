@@ -333,6 +333,7 @@ def _run(args, setup, t_start) -> int:
                                  first_feasible_on_holdout, table)
     from jaxvcs.run_folder import continue_hint
     from jaxvcs.validation import validate
+    from jaxvcs.compile_cache import first_call_reported
 
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
@@ -359,13 +360,16 @@ def _run(args, setup, t_start) -> int:
     z0 = space.encode(base_gains, schedule)
     train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
     vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
+    ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
+    run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
+                         template, train)
+    # the traced gradient program is saved and reused by an identical later run
+    vg = first_call_reported(vg, f"the {args.grad_mode}-mode gradient, {args.train} "
+                                 "scenarios", key=f"tune|{run_fp}|{space.to_json()}")
     _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
                f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "
                f"{cfg_train.dt:g} s, horizon {cfg_train.horizon:g} s, {args.grad_mode}-mode "
                "gradients; compiling ...")
-    ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
-    run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
-                         template, train)
 
     options = {k: v for k, v in vars(args).items()
                if k != "command" and not k.startswith("_")}
@@ -421,7 +425,8 @@ def _run(args, setup, t_start) -> int:
             print(f"jaxvcs tune: WARNING: {fallback}", file=sys.stderr, flush=True)
     if method != "none":
         evals = args.baseline_evals or res.iterations
-        ev = make_evaluator(space, template, cfg_train, spec)
+        ev = first_call_reported(make_evaluator(space, template, cfg_train, spec),
+                                 f"the baseline's loss, {args.train} scenarios")
         _log(args, f"baseline: {method}, {evals} evaluations x {args.train} scenarios "
                    f"(= the tuner's {res.iterations} x {args.train} rollouts)")
 

@@ -147,6 +147,7 @@ class Conventional(Controller):
     name = "conventional"
     needs_ia_dot = True
     default_dt = 5e-4
+    default_dt_etdrk4 = 5e-4   # its fast mode is not -R/L: the exponential step gains nothing
     tunable = ("k0", "k1", "T", "lam", "beta")
 
     def default_gains(self, robot=None, motors=None) -> ConventionalGains:
