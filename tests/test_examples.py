@@ -51,6 +51,7 @@ def test_task_pd_example_from_python_and_the_command(tmp_path, capsys):
     spec = os.path.join(EX, "task_pd.py") + ":TaskPD"
     code = main(["montecarlo", "--controller", spec, "--compare", "legendre", "--n", "3",
                  "--chunk", "3", "--horizon", "0.2", "--dtype", "float64", "--no-figure",
+                 "--integrator", "rk4",
                  "--quiet", "--out", out])
     assert code == 0, capsys.readouterr().err
     body = json.load(open(out))

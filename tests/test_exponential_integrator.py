@@ -107,7 +107,7 @@ def test_derivatives_forward_and_reverse_match_finite_differences():
     cfg = cfg.replace(dt=2.5e-3, integrator="etdrk4", horizon=0.5)
 
     def cf(v):
-        q = p._replace(gains=p.gains._replace(k1=v[0], gamma=v[1]),
+        q = p._replace(gains=jaxvcs.replace_named(p.gains, dict(k1=v[0], gamma=v[1])),
                        scenario=p.scenario._replace(l_scale=v[2]))
         return jaxvcs.cost(q, cfg)
 
@@ -122,7 +122,7 @@ def test_derivatives_forward_and_reverse_match_finite_differences():
     fwd = np.asarray(jax.jit(jax.jacfwd(cf))(v0))
     seg = jaxvcs.closed_loop.checkpoint_segment(cfg.n_steps)
     rev = np.asarray(jax.jit(jax.grad(lambda v: jaxvcs.closed_loop.cost(
-        p._replace(gains=p.gains._replace(k1=v[0], gamma=v[1]),
+        p._replace(gains=jaxvcs.replace_named(p.gains, dict(k1=v[0], gamma=v[1])),
                    scenario=p.scenario._replace(l_scale=v[2])), cfg, seg)))(v0))
     assert np.all(np.abs(fd) > 0)
     np.testing.assert_allclose(fwd, fd, rtol=1e-4)

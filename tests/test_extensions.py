@@ -98,6 +98,7 @@ def test_plugin_through_the_commands(plugin, tmp_path, capsys):
     code = main(["montecarlo", "--controller", spec, "--task", f"{plugin}:Wave", "--n", "2",
                  "--chunk", "2", "--horizon", str(HORIZON), "--scenarios", "paper",
                  "--gains", str(gains), "--dtype", "float64", "--no-figure", "--quiet",
+                 "--integrator", "rk4",
                  "--out", out])
     assert code == 0, capsys.readouterr().err
     body = json.load(open(out))
