@@ -3,6 +3,8 @@
     jaxvcs montecarlo ...   batched robustness study (this file)
     jaxvcs tune ...         gradient gain tuning (``tuning/cli.py``: add_parser(subparsers)
                             and run(args), looked up only when ``tune`` is asked for)
+    jaxvcs bound ...        optimal-control lower bound Cf* (``jaxvcs/bound_cli.py``, the
+                            same two functions)
 
 Bad options and bad config files end with exit code 2 and one line on stderr (no
 traceback), so does a second run writing the same ``--out`` while one is running; an I/O
@@ -17,6 +19,7 @@ import argparse
 import datetime
 import importlib
 import json
+import math
 import os
 import sys
 import time
@@ -236,8 +239,10 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="scenario seed (default: the distribution's seed, 0 for presets)")
     p.add_argument("--p0-seed", type=_nonnegative_int, default=0,
                    help="seed of the Legendre controller's random P(0)")
-    p.add_argument("--chunk", type=_positive_int, default=256,
-                   help="scenarios per compiled call (a multiple of the device count)")
+    p.add_argument("--chunk", type=_positive_int, default=None,
+                   help="scenarios per compiled call, rounded up to a multiple of the "
+                        "device count (default: 512 per device, fewer if a device's "
+                        "memory is small; jaxvcs.montecarlo.default_chunk_size)")
     p.add_argument("--host-devices", type=_positive_int, default=None, metavar="N",
                    help="on a CPU, split each chunk over N host devices, one per core "
                         "(default: the cores this process may use; ignored when "
@@ -248,8 +253,13 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="integration step, s (default: the controller's default of "
                         "jaxvcs.Config)")
     p.add_argument("--horizon", type=_positive_float, default=6.0, help="simulated time, s")
-    p.add_argument("--integrator", choices=("rk4", "heun", "euler"), default="rk4",
-                   help="integration scheme")
+    p.add_argument("--integrator", choices=("auto", "rk4", "heun", "euler", "etdrk4"),
+                   default="auto",
+                   help="integration scheme; auto: etdrk4 (exponential, 3 ms, Cf within "
+                        "0.1 %% of a converged reference, experiments/stiff_step.py) for "
+                        "legendre, none and adaptive_jacobian, rk4 for conventional and "
+                        "for every controller under --control-rate (a control period is "
+                        "a whole number of integration steps)")
     add_sampling_options(p)
     p.add_argument("--det-threshold", type=float, default=1e-2, metavar="M2",
                    help="failure: min |det J| below this, m^2")
@@ -290,6 +300,11 @@ def _load_tune():
         return None, str(e)
 
 
+# Subcommands in their own modules (add_parser(subparsers), run(args)), imported only
+# when asked for: a new one is one line here.
+MODULE_COMMANDS = {"bound": "jaxvcs.bound_cli"}
+
+
 def build_parser(with_tune: bool = False):
     parser = _Parser(
         prog="jaxvcs",
@@ -300,8 +315,10 @@ def build_parser(with_tune: bool = False):
                "described in docs/model.md.")
     from jaxvcs import __version__
     parser.add_argument("--version", action="version", version=f"jaxvcs {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="{montecarlo,tune}")
+    sub = parser.add_subparsers(dest="command", metavar="{montecarlo,tune,bound}")
     add_montecarlo_parser(sub)
+    for module in MODULE_COMMANDS.values():
+        importlib.import_module(module).add_parser(sub)
     tune = None
     if with_tune:
         tune, _ = _load_tune()
@@ -356,12 +373,20 @@ def _dispatch(argv, use_host_devices) -> int:
     parser, tune = build_parser(with_tune=command == "tune")
     args = parser.parse_args(argv)
     args._argv = list(argv)
+    # compile once: programs persist in a cache folder (JAXVCS_COMPILE_CACHE moves it,
+    # =off switches it off); "compiling ..." lines on stderr unless --quiet
+    from jaxvcs import compile_cache
+    if not getattr(args, "quiet", False):
+        compile_cache.set_log(lambda text: print(text, file=sys.stderr, flush=True))
+    compile_cache.enable()
     if args.command is None:
-        print("jaxvcs: error: a subcommand is required (montecarlo, tune; see --help)",
-              file=sys.stderr)
+        print("jaxvcs: error: a subcommand is required (montecarlo, tune, bound; see "
+              "--help)", file=sys.stderr)
         return EXIT_USAGE
     if args.command == "tune":
         return int(tune.run(args) or 0)
+    if args.command in MODULE_COMMANDS:
+        return int(importlib.import_module(MODULE_COMMANDS[args.command]).run(args) or 0)
     # one host device per core: the chunk is sharded, 2.5x on 2 cores (PERFORMANCE.md)
     use_host_devices(args.host_devices, warn=False)
     return run_montecarlo(args)
@@ -387,10 +412,33 @@ def _gains_overrides(path, controller, run_controllers=()):
             continue
         out[key] = value
     out.update(data.get(controller, {}))
+    # [issue 14] what `jaxvcs tune --schedule spline:M --nominal-cap V` writes beside the
+    # gains: the schedule's knots and the nominal cap (read by _schedule_options)
+    out.pop("kp_spline", None)
+    out.pop("nominal_cap", None)
     for key, value in out.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"gains file {path!r}: {key} = {value!r} must be a number")
     return out
+
+
+def _schedule_options(path, controller) -> tuple:
+    """[issue 14] (MonotoneSpline or None, nominal cap or None) of a gains file's table."""
+    if path is None:
+        return None, None
+    from jaxvcs.scenarios import load_table
+    table = load_table(path, what="gains").get(controller, {})
+    spline, cap = table.get("kp_spline"), table.get("nominal_cap")
+    if spline is not None:
+        from jaxvcs.schedules import MonotoneSpline
+        if not (isinstance(spline, dict) and "knots" in spline and "T" in spline):
+            raise ValueError(f"gains file {path!r}: kp_spline must be a table with knots "
+                             "and T")
+        spline = MonotoneSpline.from_knots(spline["knots"], spline["T"])
+    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, (int, float))
+                            or not cap > 0):
+        raise ValueError(f"gains file {path!r}: nominal_cap = {cap!r} must be a number > 0")
+    return spline, cap
 
 
 def _fmt(x, spec=".5g"):
@@ -441,6 +489,8 @@ def _prepare(args):
 
     import jax
     if args.distributed:
+        # CPU processes gather results with gloo collectives (accelerators use their own)
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
         jax.distributed.initialize(**{k: v for k, v in cluster.items() if v is not None})
     if args.dtype == "float64" or args.check_f64:
         jax.config.update("jax_enable_x64", True)
@@ -466,13 +516,24 @@ def _prepare(args):
     runs = {}
     for name in controllers:
         overrides = _gains_overrides(args.gains, name, controllers)
+        spline, cap = _schedule_options(args.gains, name)
         step = {} if args.dt is None else dict(dt=args.dt)
-        config = Config(controller=name, horizon=args.horizon, integrator=args.integrator,
-                        record="summary", noise=noise, **step)
+        sampled_data = getattr(args, "control_rate", None) is not None
+        integrator = args.integrator if args.integrator != "auto" else (
+            "rk4" if name == "conventional" or sampled_data else "etdrk4")
+        if args.dt is None and integrator == "etdrk4":   # its step, fitted to the horizon
+            from jaxvcs.params import DEFAULT_DT_ETDRK4
+            step = dict(dt=args.horizon / math.ceil(args.horizon / DEFAULT_DT_ETDRK4[name]
+                                                    - 1e-9))
+        config = Config(controller=name, horizon=args.horizon, integrator=integrator,
+                        record="summary", noise=noise, nominal_cap=cap, **step)
         config = sampling_config(args, config)
         template = paper_params(config, dtype=dtype, gains=overrides, p0_seed=args.p0_seed,
                                 scenario=base if base is not None else paper_scenario(),
                                 **plant)
+        if spline is not None:
+            from jaxvcs.params import tree_astype
+            template = template._replace(kp=tree_astype(spline, dtype))
         validate(template, config)  # tables, gains, path, step: before any compilation
         runs[name] = dict(config=config, template=template, overrides=overrides)
     return dict(controllers=controllers, figure=figure, criteria=criteria, dist=dist,
@@ -543,7 +604,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
         resume = resumes[name]
         printer = batch_printer(name, quiet=args.quiet or not lead)
         try:
-            res = mc.run_batch(run["template"], scenarios, run["config"], args.chunk,
+            res = mc.run_batch(run["template"], scenarios, run["config"],
+                               args.chunk or mc.default_chunk_size(),
                                criteria=setup["criteria"], resume_path=resume,
                                max_chunks=args.max_chunks, progress=printer)
         except mc.ResumeMismatch as e:
@@ -565,7 +627,7 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
             low = res._replace(metrics={m: v[:k] for m, v in res.metrics.items()},
                                failed=res.failed[:k])
             checks[name] = mc.precision_check(run["template"], take(scenarios, slice(0, k)),
-                                              run["config"], args.chunk, low_result=low)
+                                              run["config"], args.chunk or k, low_result=low)
     if len(results) < len(setup["controllers"]):
         return EXIT_OK
 
@@ -573,8 +635,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     wall = time.perf_counter() - t_start
     src = args.scenarios if isinstance(args.scenarios, str) else "config"
     header = (f"Monte-Carlo: {args.n} scenarios ({src}, seed {setup['seed']}), {args.dtype}, "
-              f"{args.integrator} dt = "
-              + ", ".join(sorted({f"{setup['runs'][k]['config'].dt:g}"
+              + ", ".join(sorted({f"{setup['runs'][k]['config'].integrator} dt = "
+                                  f"{setup['runs'][k]['config'].dt:g}"
                                   for k in setup["controllers"]}))
               + " s" + sampling_text(setup["runs"][setup["controllers"][0]]["config"], args)
               + f", horizon {args.horizon:g} s, "

@@ -25,15 +25,16 @@ from jaxvcs import controllers, sampled
 from jaxvcs.controllers.common import Measurement, Model, safe_norm
 from jaxvcs.dynamics import inertials_sf
 from jaxvcs.freeze import guard_step, mark_failed
-from jaxvcs.integrators import SCHEMES
+from jaxvcs.integrators import SCHEMES, etdrk4
 from jaxvcs.kinematics import dh_table, forward_kinematics
 from jaxvcs.motor import Motors, current_rate_sf, motor_lists, saturate_sf
 from jaxvcs.params import Config, Params, State, Stats
 from jaxvcs.plant import acceleration_sf, kinematics_sf
 from jaxvcs.reference import desired, disturbance, disturbance_sf
 from jaxvcs.robot import Robot, with_payload
-from jaxvcs.smallmat import (as_scalar, from_list, materialize, materialize_clock, mmul, mtrans,
-                             sdet3, smul, snorm, to_list, vadd, vsub)
+from jaxvcs.schedules import effective_params
+from jaxvcs.smallmat import (as_scalar, from_list, materialize_clock, mmul, mtrans, sdet3,
+                             smul, snorm, to_list, vadd, vsub)
 
 
 class Continuous(NamedTuple):
@@ -194,6 +195,9 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
     meas = Measurement(t=t, q=x.q, qd=x.qd, x=_plus(pos, n_x), x_dot=_plus(x_dot, n_xd),
                        ia=_plus(x.ia, n_ia), ia_dot=None)
+    # a Kp schedule override (params.kp) and the saturation-aware nominal term
+    # (Config.nominal_cap) act through the gains' schedule the controller reads
+    params = effective_params(config, params, model, meas.x, t)
     m = prep.motors
 
     def response(v_cmd):
@@ -325,6 +329,11 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
         x_next = Continuous(flow.q, flow.qd, flow.ia, ctrl, flow.cf)
     elif config.integrator == "rk4":
         x_next, s = SCHEMES["rk4"](f, x, t, config.dt, carry=_stage_carry(config))
+    elif config.integrator == "etdrk4":
+        # the stiff linear part of L dIa/dt = v - R Ia - ...: -R/L per motor, exact
+        lam = jax.tree_util.tree_map(lambda _: 0.0, x)._replace(
+            ia=[-r / l for r, l in zip(prep.motors["R"], prep.motors["L"])])
+        x_next, s = etdrk4(f, x, t, config.dt, lam)
     else:
         x_next, s = SCHEMES[config.integrator](f, x, t, config.dt)
     v_max = prep.v_max

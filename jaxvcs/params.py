@@ -34,7 +34,7 @@ IA_DOT_SOLVERS = ("newton", "fixed_point")
 # fixed point stays the default, as the reproduction was computed with it.
 DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
-INTEGRATORS = ("rk4", "heun", "euler")
+INTEGRATORS = ("rk4", "heun", "euler", "etdrk4")
 RECORDS = ("full", "summary")
 STAGE_CARRIES = ("auto", "packed", "tree")
 
@@ -54,6 +54,24 @@ class _DefaultDt(Mapping):
 
 
 DEFAULT_DT = _DefaultDt()
+
+
+# Default step of the exponential integrator (Config(integrator="etdrk4")), s: the
+# largest step of 2, 3, 4, 5 ms at which Cf stays within 0.1 % of a converged RK4
+# reference on the paper's Legendre / no-robust-term / adaptive-Jacobian cases and on
+# 256 robustness scenarios with L down to 0.25 of Table 3 (worst 7.9e-4; 4 ms: 1.2e-3;
+# experiments/stiff_step.py). The conventional controller's fast mode is not the
+# motors' -R/L (its bound feeds dIa/dt back into v), so it keeps its RK4 step.
+class _DefaultDtEtdrk4(_DefaultDt):
+    """{controller: default step with Config(integrator="etdrk4"), s}: each controller's
+    ``default_dt_etdrk4`` (3 ms for the Legendre-type ones; 0.5 ms for the conventional
+    one, whose fast mode is not the motors' -R/L)."""
+
+    def __getitem__(self, name):
+        return controllers.get(name).default_dt_etdrk4
+
+
+DEFAULT_DT_ETDRK4 = _DefaultDtEtdrk4()
 
 
 # Divergence bounds (Config.divergence_error, m; Config.divergence_current, multiples of
@@ -83,7 +101,10 @@ class Config:
       n_terms: number of basis functions (psi_0 .. psi_{n_terms-1}).
       dt: integration step, s (None: DEFAULT_DT of the controller). horizon:
         simulated time, s (steps = horizon / dt).
-      integrator: ``rk4`` (default), ``heun`` or ``euler``; Cf is a state of it.
+      integrator: ``rk4`` (default), ``heun``, ``euler``, or ``etdrk4``: the
+        exponential Runge-Kutta scheme that solves the motors' -R/L mode exactly, so
+        its step is not capped by L/R (default step DEFAULT_DT_ETDRK4, 3 ms for the
+        Legendre-type controllers; jaxvcs.integrators.etdrk4). Cf is a state of it.
       ia_dot: how the conventional controller gets dIa/dt (a [choice], docs/model.md section 7):
         ``algebraic`` (default) the algebraic loop (dIa/dt depends on v, which depends
         on dIa/dt through eta) solved at every evaluation (``ia_dot_solver``),
@@ -104,6 +125,10 @@ class Config:
         controller knows, the conservative 2 ||Krhat Jhat^-1||.
       record: ``full`` returns the trajectory; ``summary`` only the scalar metrics.
       noise: static switch for measurement noise (the levels are traced, in Scenario).
+      nominal_cap: None (the paper's controller) or a voltage cap, V: the feedback rate
+        Kp X~ of the nominal term is scaled down (factor in [0, 1]) so that the nominal
+        voltage Krhat Jhat^-1 (Xd_dot + a Kp X~) stays within the cap on every motor
+        while the error is large (jaxvcs.schedules); a documented extension.
       stage_carry: memory layout of the RK4 stage loop, a speed choice only (results
         equal to rounding): ``packed`` flat vectors (fast for one rollout), ``tree`` one
         buffer per state scalar (fast under vmap), ``auto`` (default) packed for
@@ -142,6 +167,8 @@ class Config:
     control_delay: int = 0
     divergence_error: float = DIVERGENCE_ERROR
     divergence_current: float = DIVERGENCE_CURRENT
+    # [issue 14] saturation-aware nominal term (jaxvcs.schedules.nominal_rate_factor_sf)
+    nominal_cap: float | None = None
 
     def __post_init__(self):
         try:
@@ -151,7 +178,8 @@ class Config:
                              f"{controllers.names()} or a plug-in 'module:Class' / "
                              f"'FILE.py:Class' ({e})") from None
         if self.dt is None:
-            object.__setattr__(self, "dt", ctrl.default_dt)
+            object.__setattr__(self, "dt", ctrl.default_dt_etdrk4 if self.integrator == "etdrk4"
+                               else ctrl.default_dt)
         if self.ia_dot_iterations is None and self.ia_dot_solver in DEFAULT_IA_DOT_ITERATIONS:
             object.__setattr__(self, "ia_dot_iterations",
                                DEFAULT_IA_DOT_ITERATIONS[self.ia_dot_solver])
@@ -179,6 +207,9 @@ class Config:
             if not _positive_number(getattr(self, name)):
                 raise InputError(f"Config.{name} = {getattr(self, name)!r}: must be a finite "
                                  "number > 0")
+        if self.nominal_cap is not None and not _positive_number(self.nominal_cap):
+            raise InputError(f"Config.nominal_cap = {self.nominal_cap!r}: must be None or a "
+                             "finite number > 0 (V)")
         if type(self.noise).__name__ not in ("bool", "bool_"):
             raise InputError(f"Config.noise = {self.noise!r}: must be True or False")
         object.__setattr__(self, "noise", bool(self.noise))
@@ -252,6 +283,9 @@ class Params(NamedTuple):
     :class:`~jaxvcs.controllers.LegendreGains`). scenario: as above. q0: (n,) nominal
     initial joint position (the plant starts at rest, Ia = 0). p0: (n_terms,) initial
     basis coefficients P(0) (read by the basis controllers only).
+    kp: None (Kp(t) is the controller's own ``gains.kp``) or a schedule pytree with
+    evaluate(t), 1/s (e.g. :class:`jaxvcs.schedules.MonotoneSpline`) that replaces it:
+    issue 14's override, used by ``jaxvcs tune --schedule spline:M``.
     """
 
     robot: Robot
@@ -261,6 +295,7 @@ class Params(NamedTuple):
     scenario: Scenario
     q0: jax.Array
     p0: jax.Array
+    kp: Any = None   # [issue 14] a Kp(t) schedule pytree replacing gains.kp; None: gains.kp
 
 
 class Stats(NamedTuple):

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 
 from jaxvcs.controllers.common import Measurement
 from jaxvcs.dynamics import mass_matrix_sf, rnea_sf
-from jaxvcs.integrators import SCHEMES
+from jaxvcs.integrators import SCHEMES, etdrk4
 from jaxvcs.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf
 from jaxvcs.motor import (current_rate_sf, joint_force_rhs_sf, reflected_inertia_sf,
                           saturate_sf)
@@ -125,10 +125,18 @@ def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list):
                      det_j=arr(_det_measure(kin.j_true))))
 
 
-def integrate(config: Config, f, x, t, stage_carry: str = "packed"):
-    """One step of config.integrator on f(x, t) -> (x_dot, samples)."""
+def integrate(config: Config, f, x, t, stage_carry: str = "packed", motors=None):
+    """One step of config.integrator on f(x, t) -> (x_dot, samples).
+
+    motors: the true motors' lists (``prepare(params).motors``), needed by ``etdrk4``,
+    which integrates the stiff -R/L of the current equation exactly.
+    """
     if config.integrator == "rk4":
         return SCHEMES["rk4"](f, x, t, config.dt, carry=stage_carry)
+    if config.integrator == "etdrk4":
+        lam = jax.tree_util.tree_map(lambda _: 0.0, x)._replace(
+            ia=[-r / l for r, l in zip(motors["R"], motors["L"])])
+        return etdrk4(f, x, t, config.dt, lam)
     return SCHEMES[config.integrator](f, x, t, config.dt)
 
 
@@ -137,7 +145,7 @@ def step_sf(config: Config, params: Params, prep, x: Flow, v: list, t, phi: list
     """One integration step of the open loop with v held (scalar form):
     (Flow at t + dt, samples at t)."""
     return integrate(config, lambda x, t: flow_rhs_sf(params, prep, x, t, v, phi), x, t,
-                     stage_carry)
+                     stage_carry, prep.motors)
 
 
 def quantize_sf(prep, q: list, counts) -> list:

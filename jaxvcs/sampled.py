@@ -38,6 +38,7 @@ from jaxvcs.controllers.common import Measurement, Model
 from jaxvcs.motor import current_rate_sf, saturate_sf
 from jaxvcs.params import Config, Params
 from jaxvcs.plant import Flow, sense_sf, step_sf
+from jaxvcs.schedules import effective_params
 from jaxvcs.smallmat import as_scalar, materialize_clock, smul, to_list
 
 
@@ -146,7 +147,9 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
                           kr_true=prep.kr_true, xd=xd, xd_dot=xd_dot, xd_ddot=xd_ddot)
             m = Measurement(t=t, q=seen.q, qd=seen.qd, x=seen.x, x_dot=seen.x_dot,
                             ia=seen.ia, ia_dot=seen.ia_dot)
-            v_cmd, ctrl_dot, aux = controller.control_sf(config, params, state.ctrl, m, model)
+            law_params = effective_params(config, params, model, seen.x, t)
+            v_cmd, ctrl_dot, aux = controller.control_sf(config, law_params, state.ctrl, m,
+                                                         model)
             # forward Euler of the controller's ODE over one period
             ctrl = jax.tree_util.tree_map(lambda c, d: c + period * d, state.ctrl, ctrl_dot)
             return _arrays((Held(v_cmd=v_cmd, eta=aux.get("eta", 0.0), line=line), ctrl),

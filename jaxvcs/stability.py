@@ -14,7 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 # Real-axis stability limits |lambda dt| of the explicit schemes (lambda = -R/L).
-STABILITY_LIMIT = {"euler": 2.0, "heun": 2.0, "rk4": 2.785}
+STABILITY_LIMIT = {"euler": 2.0, "heun": 2.0, "rk4": 2.785,
+                   # the exponential integrator solves the -R/L mode exactly: no limit
+                   # from it (its step is set by accuracy, experiments/stiff_step.py)
+                   "etdrk4": float("inf")}
 
 
 def step_limits(motors, scenarios) -> np.ndarray:

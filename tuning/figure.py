@@ -29,7 +29,7 @@ def tune_figure(history: list, baseline: dict | None, names, v_limit: float, bat
     blue, orange, green, pink = OKABE_ITO[:4]
     acc = [h for h in history if not h["rejected"]]
     rej = [h for h in history if h["rejected"]]
-    x = np.asarray([(h["iteration"] + 1) * batch for h in acc])
+    x = np.asarray([h["iteration"] * batch for h in acc])
     cf = np.asarray([_num(h.get("aux_risk_cf")) for h in acc])
     feas = np.asarray([bool(h["feasible"]) for h in acc], bool)
     ax_cf.plot(x, cf, "o-", ms=3, color=blue, label="gradient (Adam): iterates")
@@ -37,12 +37,12 @@ def tune_figure(history: list, baseline: dict | None, names, v_limit: float, bat
         ax_cf.plot(x[~feas], cf[~feas], "x", color=orange, ms=6,
                    label="gradient: infeasible iterate")
     for i, h in enumerate(rej):
-        ax_cf.axvline((h["iteration"] + 1) * batch, color=orange, ls=":", lw=0.8,
+        ax_cf.axvline(h["iteration"] * batch, color=orange, ls=":", lw=0.8,
                       label="rejected step" if i == 0 else None)
     if baseline is not None and baseline.get("history"):
         method = METHOD_NAMES.get(baseline["method"], baseline["method"])
         bh = baseline["history"]
-        bx = np.asarray([(h["evaluation"] + 1) * batch for h in bh])
+        bx = np.asarray([h["evaluation"] * batch for h in bh])
         bcf = np.asarray([_num(h.get("aux_risk_cf")) if h["feasible"] else np.nan
                           for h in bh])
         best = np.fmin.accumulate(np.where(np.isfinite(bcf), bcf, np.inf))

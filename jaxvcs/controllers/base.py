@@ -56,7 +56,8 @@ class Controller:
       name: the registry name (``Config.controller``).
       needs_ia_dot: True if the law reads meas.ia_dot (dIa/dt), which closes an
         algebraic loop through the motors' electrical equation (Config.ia_dot).
-      default_dt: integration step (s) when Config.dt is None.
+      default_dt: integration step (s) when Config.dt is None; default_dt_etdrk4 the
+        one with the exponential integrator (the motors' -R/L mode solved exactly).
       tunable: gain names the tuner varies by default (``jaxvcs tune``).
       gain_bounds: {name: (lower, upper)} tuning boxes for gains the tuner's defaults lack.
     """
@@ -64,6 +65,7 @@ class Controller:
     name: ClassVar[str] = ""
     needs_ia_dot: ClassVar[bool] = False
     default_dt: ClassVar[float] = 1e-3
+    default_dt_etdrk4: ClassVar[float] = 3e-3   # with Config(integrator="etdrk4")
     tunable: ClassVar[tuple] = ()
     gain_bounds: ClassVar[dict] = {}
 
