@@ -18,11 +18,12 @@ def file_mode() -> int:
     return 0o666 & ~umask
 
 
-def atomic_write_text(path: str, text: str) -> None:
-    """Write text through a temp file in the same folder, fsync and os.replace: a stopped
-    run never leaves a truncated file behind (a killed one can leave ``PATH.*.tmp``,
-    swept by the next run, :func:`jaxvcs.output_lock.sweep_temp_files`). An OSError
-    names ``path``."""
+def _write_atomically(path: str, write) -> None:
+    """Call write(tmp_path, fd) on a temp file beside path, then os.replace it onto path.
+
+    The temp file is removed on any failure (a killed run can still leave
+    ``PATH.*.tmp``, swept by the next run, :func:`jaxvcs.output_lock.sweep_temp_files`),
+    and an OSError names ``path``, the file the caller asked for, not the temp."""
     folder = os.path.dirname(os.path.abspath(path))
     try:
         os.makedirs(folder, exist_ok=True)
@@ -32,17 +33,25 @@ def atomic_write_text(path: str, text: str) -> None:
         raise OSError(e.errno, e.strerror, path) from None
     try:
         os.chmod(tmp, file_mode())
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
+        write(tmp, fd)
         os.replace(tmp, path)
     except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
-        if isinstance(e, OSError):   # name the file the caller asked for, not the temp
+        if isinstance(e, OSError):
             raise OSError(e.errno, e.strerror, path) from None
         raise
+
+
+def atomic_write_text(path: str, text: str) -> None:
+    """Write text through a temp file in the same folder, fsync and os.replace: a stopped
+    run never leaves a truncated file behind. An OSError names ``path``."""
+    def write(tmp, fd):
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+    _write_atomically(path, write)
 
 
 def jsonable(obj):
@@ -77,21 +86,8 @@ def provenance(**extra) -> dict:
 
 def atomic_save_figure(fig, path: str, **savefig_kwargs) -> None:
     """fig.savefig through a temp file and os.replace (format from the path's suffix)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=os.path.basename(path) + ".", suffix=".tmp",
-                                   dir=folder)
-    except OSError as e:
-        raise OSError(e.errno, e.strerror, path) from None
-    os.close(fd)
-    try:
-        os.chmod(tmp, file_mode())
-        fig.savefig(tmp, format=os.path.splitext(path)[1].lstrip(".") or "png", **savefig_kwargs)
-        os.replace(tmp, path)
-    except BaseException as e:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        if isinstance(e, OSError):
-            raise OSError(e.errno, e.strerror, path) from None
-        raise
+    def write(tmp, fd):
+        os.close(fd)
+        fig.savefig(tmp, format=os.path.splitext(path)[1].lstrip(".") or "png",
+                    **savefig_kwargs)
+    _write_atomically(path, write)
