@@ -25,11 +25,10 @@ from jaxvcs import controllers, sampled
 from jaxvcs.controllers.common import Measurement, Model, safe_norm
 from jaxvcs.dynamics import inertials_sf
 from jaxvcs.freeze import guard_step, mark_failed
-from jaxvcs.integrators import SCHEMES, etdrk4
 from jaxvcs.kinematics import dh_table, forward_kinematics
 from jaxvcs.motor import Motors, current_rate_sf, motor_lists, saturate_sf
 from jaxvcs.params import Config, Params, State, Stats
-from jaxvcs.plant import acceleration_sf, kinematics_sf
+from jaxvcs.plant import acceleration_sf, integrate, kinematics_sf
 from jaxvcs.reference import desired, disturbance, disturbance_sf
 from jaxvcs.robot import Robot, with_payload
 from jaxvcs.schedules import effective_params
@@ -327,15 +326,8 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
         flow, ctrl, s, held = sampled.advance_sf(config, params, prep, state, t, noise, phi,
                                                  _stage_carry(config))
         x_next = Continuous(flow.q, flow.qd, flow.ia, ctrl, flow.cf)
-    elif config.integrator == "rk4":
-        x_next, s = SCHEMES["rk4"](f, x, t, config.dt, carry=_stage_carry(config))
-    elif config.integrator == "etdrk4":
-        # the stiff linear part of L dIa/dt = v - R Ia - ...: -R/L per motor, exact
-        lam = jax.tree_util.tree_map(lambda _: 0.0, x)._replace(
-            ia=[-r / l for r, l in zip(prep.motors["R"], prep.motors["L"])])
-        x_next, s = etdrk4(f, x, t, config.dt, lam)
-    else:
-        x_next, s = SCHEMES[config.integrator](f, x, t, config.dt)
+    else:   # one scheme dispatch for the closed and the open loop (etdrk4: exact -R/L)
+        x_next, s = integrate(config, f, x, t, _stage_carry(config), prep.motors)
     v_max = prep.v_max
     saturated = functools.reduce(
         jnp.logical_or, [jnp.abs(v) > vm for v, vm in zip(s["v_cmd"], v_max)]).astype(dtype)
