@@ -257,9 +257,10 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    default="auto",
                    help="integration scheme; auto: etdrk4 (exponential, 3 ms, Cf within "
                         "0.1 %% of a converged reference, experiments/stiff_step.py) for "
-                        "legendre, none and adaptive_jacobian, rk4 for conventional and "
-                        "for every controller under --control-rate (a control period is "
-                        "a whole number of integration steps)")
+                        "legendre, none and adaptive_jacobian (any controller whose "
+                        "default_dt_etdrk4 exceeds its default_dt), rk4 for conventional "
+                        "and for every controller under --control-rate (a control period "
+                        "is a whole number of integration steps)")
     add_sampling_options(p)
     p.add_argument("--det-threshold", type=float, default=1e-2, metavar="M2",
                    help="failure: min |det J| below this, m^2")
@@ -475,6 +476,21 @@ def draw_figure(path: str, body: dict) -> None:
     save(montecarlo_figure(body), path)
 
 
+def _auto_integrator(args, name: str) -> str:
+    """--integrator, with ``auto`` resolved for controller name: etdrk4 where the
+    controller's declared exponential-integrator step is longer than its RK4 step (the
+    exact -R/L pays), else rk4 (the conventional law, whose dIa/dt feedback makes its fast
+    mode faster than -R/L); rk4 under --control-rate (a period is a whole number of
+    integration steps)."""
+    if args.integrator != "auto":
+        return args.integrator
+    from jaxvcs import controllers
+    ctrl = controllers.get(name)
+    if getattr(args, "control_rate", None) is not None:
+        return "rk4"
+    return "etdrk4" if ctrl.default_dt_etdrk4 > ctrl.default_dt else "rk4"
+
+
 def _prepare(args):
     """Everything that can be wrong with the input, checked before any compilation."""
     cluster = dict(coordinator_address=args.coordinator, num_processes=args.num_processes,
@@ -518,9 +534,7 @@ def _prepare(args):
         overrides = _gains_overrides(args.gains, name, controllers)
         spline, cap = _schedule_options(args.gains, name)
         step = {} if args.dt is None else dict(dt=args.dt)
-        sampled_data = getattr(args, "control_rate", None) is not None
-        integrator = args.integrator if args.integrator != "auto" else (
-            "rk4" if name == "conventional" or sampled_data else "etdrk4")
+        integrator = _auto_integrator(args, name)
         if args.dt is None and integrator == "etdrk4":   # its step, fitted to the horizon
             from jaxvcs.params import DEFAULT_DT_ETDRK4
             step = dict(dt=args.horizon / math.ceil(args.horizon / DEFAULT_DT_ETDRK4[name]
