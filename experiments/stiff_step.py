@@ -26,6 +26,9 @@ ACCURACY_LIMIT = 1e-3
 REFERENCE_DT = 2.5e-4
 PAPER_CASES = ("sim2_legendre", "sim2_gamma_8000", "sim2_increased_uncertainty",
                "sim2_no_robust_term", "sim3_adaptive_jacobian")
+# The conventional controller's own set (--controller conventional): Simulation 1, and
+# the small-L scenarios run with its gains.
+CONVENTIONAL_CASES = ("sim1_conventional",)
 
 
 def small_l_distribution() -> dict:
@@ -36,41 +39,55 @@ def small_l_distribution() -> dict:
     return dist
 
 
-def _paper_batches():
-    """{config key: (Config, template, gains batch, scenario batch, names)}."""
+def _paper_batches(names=PAPER_CASES, **config):
+    """{config key: (Config, template, parts, names)}, parts a list of (gains, scenario
+    batch of one) per case; config: fields set on every case's Config (e.g. the
+    conventional loop's solver)."""
     import jax
     import numpy as np
     from experiments.cases import CASES
-    import jaxvcs
     groups = {}
-    for name in PAPER_CASES:
+    for name in names:
         case = CASES[name]
-        cfg = case.config(record="summary")
+        cfg = case.config(record="summary", **config)
         key = (cfg.controller, cfg.basis, cfg.n_terms)
         p = case.params(cfg)
-        groups.setdefault(key, (cfg, p, [], [], []))
-        g = groups[key]
-        g[2].append(p.gains)
-        g[3].append(p.scenario)
-        g[4].append(name)
-    out = {}
-    for key, (cfg, p, gains, scen, names) in groups.items():
-        stack = lambda xs: jax.tree_util.tree_map(lambda *v: np.stack([np.asarray(a) for a in v]), *xs)
-        out[key] = (cfg, p, stack(gains), stack(scen), names)
-    return out
+        groups.setdefault(key, (cfg, p, [], []))
+        one = jax.tree_util.tree_map(lambda x: np.asarray(x)[None], p.scenario)
+        groups[key][2].append((p.gains, one))
+        groups[key][3].append(name)
+    return groups
 
 
-def _cf(template, gains, scenarios, config, dtype):
+def _cf(template, parts, config, dtype):
+    """Cf and failed flags of every (gains, scenario batch) part, concatenated. run_batch
+    takes one gains pytree for its whole batch (it broadcasts it), so each part is its
+    own call; parts of one config share the compiled program when their sizes match."""
     import numpy as np
     from jaxvcs.montecarlo import run_batch
     from jaxvcs.params import tree_astype
-    n = len(np.asarray(scenarios.jhat_scale))
-    res = run_batch(tree_astype(template, dtype), scenarios, config, chunk_size=n, gains=gains)
-    return np.asarray(res.metrics["cf"], float), res.failed
+    cfs, failed = [], []
+    for gains, scenarios in parts:
+        n = len(np.asarray(scenarios.jhat_scale))
+        res = run_batch(tree_astype(template, dtype), scenarios, config, chunk_size=n,
+                        gains=gains)
+        cfs.append(np.asarray(res.metrics["cf"], float))
+        failed.append(np.asarray(res.failed))
+    return np.concatenate(cfs), np.concatenate(failed)
 
 
-def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print) -> dict:
-    """Cf errors of ``integrator`` at each step in ``dts`` (float64; see module docs)."""
+def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
+             controller: str = "legendre", **config) -> dict:
+    """Cf errors of ``integrator`` at each step in ``dts`` (float64; see module docs).
+
+    integrator: one scheme, or one per step (``largest_step_holding`` is then that of
+    the last row's scheme).
+
+    controller: ``legendre`` (the Legendre-type controllers' paper cases, and the small-L
+    scenarios under the Legendre controller) or ``conventional`` (Simulation 1, and the
+    small-L scenarios under the conventional controller). config: more Config fields for
+    every run, reference included (e.g. ``ia_dot_solver="direct"``).
+    """
     import jax.numpy as jnp
     import numpy as np
     from jaxvcs.paper import paper_params
@@ -79,27 +96,28 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print) -> dict:
     import jaxvcs
 
     t0 = time.perf_counter()
-    sets = dict(_paper_batches())
-    cfg_leg = Config(controller="legendre", record="summary")
+    sets = dict(_paper_batches(CONVENTIONAL_CASES if controller == "conventional"
+                               else PAPER_CASES, **config))
+    cfg_small = Config(controller=controller, record="summary", **config)
     sc = sample_scenarios(small_l_distribution(), n, seed=0)
-    g = jaxvcs.paper_gains()
-    gains = __import__("jax").tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (n,)), g)
-    sets["small_l_robustness"] = (cfg_leg, paper_params(cfg_leg), gains, sc,
+    sets["small_l_robustness"] = (cfg_small, paper_params(cfg_small),
+                                  [(jaxvcs.paper_gains(controller), sc)],
                                   [f"robustness small-L #{i}" for i in range(n)])
     refs = {}
-    for key, (cfg, tpl, gains, scen, names) in sets.items():
+    for key, (cfg, tpl, parts, names) in sets.items():
         ref_dt = REFERENCE_DT if key != "small_l_robustness" else REFERENCE_DT / 2
-        refs[key], failed = _cf(tpl, gains, scen, cfg.replace(dt=ref_dt, integrator="rk4"),
+        refs[key], failed = _cf(tpl, parts, cfg.replace(dt=ref_dt, integrator="rk4"),
                                 jnp.float64)
         assert not failed.any(), f"reference failed on {key}"
         log(f"  reference {key}: RK4 dt = {ref_dt:g} s ({time.perf_counter() - t0:.0f} s)")
     rows = []
-    for dt in dts:
-        row = dict(dt=dt, integrator=integrator, sets={})
+    schemes = [integrator] * len(dts) if isinstance(integrator, str) else list(integrator)
+    for dt, integrator in zip(dts, schemes):
+        row = dict(dt=dt, integrator=integrator, controller=controller, sets={})
         worst = 0.0
         n_failed = 0
-        for key, (cfg, tpl, gains, scen, names) in sets.items():
-            cf, failed = _cf(tpl, gains, scen, cfg.replace(dt=dt, integrator=integrator),
+        for key, (cfg, tpl, parts, names) in sets.items():
+            cf, failed = _cf(tpl, parts, cfg.replace(dt=dt, integrator=integrator),
                              jnp.float64)
             err = np.abs(cf / refs[key] - 1)
             err = np.where(failed, np.inf, err)
@@ -117,9 +135,10 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print) -> dict:
         log(f"  {integrator} dt = {dt:g} s: worst |Cf/Cf_ref - 1| = {worst:.2e}, failed "
             f"{n_failed}, {'holds' if row['holds'] else 'does NOT hold'} "
             f"({time.perf_counter() - t0:.0f} s)")
-    holding = [r["dt"] for r in rows if r["holds"]]
+    holding = [r["dt"] for r in rows if r["holds"] and r["integrator"] == schemes[-1]]
     return dict(rows=rows, largest_step_holding=max(holding) if holding else None,
-                limit=ACCURACY_LIMIT, n_robustness=n,
+                limit=ACCURACY_LIMIT, n_robustness=n, controller=controller,
+                config={k: v for k, v in config.items()},
                 distribution=small_l_distribution(), reference_dt=REFERENCE_DT)
 
 
@@ -127,7 +146,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dts", default="2e-3,3e-3,4e-3,5e-3")
     ap.add_argument("--n", type=int, default=256)
-    ap.add_argument("--integrator", default="etdrk4")
+    ap.add_argument("--integrator", default="etdrk4",
+                    help="scheme of every step, or one per step (comma-separated)")
+    ap.add_argument("--controller", default="legendre", choices=("legendre", "conventional"),
+                    help="whose cases: the Legendre-type paper cases (default) or "
+                         "Simulation 1; the small-L scenarios run under this controller")
+    ap.add_argument("--ia-dot-solver", default=None,
+                    help="Config.ia_dot_solver of every run (conventional controller)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     from jaxvcs.xla_flags import use_host_devices, use_multi_output_fusion
@@ -135,7 +160,11 @@ def main(argv=None):
     use_host_devices()
     import jax
     jax.config.update("jax_enable_x64", True)
-    res = accuracy([float(x) for x in args.dts.split(",")], args.n, args.integrator)
+    extra = {} if args.ia_dot_solver is None else dict(ia_dot_solver=args.ia_dot_solver)
+    schemes = args.integrator.split(",")
+    res = accuracy([float(x) for x in args.dts.split(",")], args.n,
+                   schemes[0] if len(schemes) == 1 else schemes,
+                   controller=args.controller, **extra)
     print("largest step holding 0.1 %:", res["largest_step_holding"])
     if args.out:
         from jaxvcs.io import atomic_write_json

@@ -24,7 +24,7 @@ from jaxvcs.motor import Motors
 from jaxvcs.robot import Robot
 
 IA_DOT_MODES = ("previous_step", "algebraic")
-IA_DOT_SOLVERS = ("newton", "fixed_point")
+IA_DOT_SOLVERS = ("newton", "fixed_point", "direct")
 # Iterations of each algebraic-loop solver when Config.ia_dot_iterations is None: from
 # the cold start at t = 0 (dIa/dt = 0) Newton is exact to 1e-12 V after 6 steps on the
 # paper's case; the plain fixed-point iteration contracts by ~0.7 there and 30 steps
@@ -32,7 +32,7 @@ IA_DOT_SOLVERS = ("newton", "fixed_point")
 # iterations within 1.3e-9 of the converged loop, and as fast as 6 Newton steps within
 # this machine's noise (experiments/ablations.py: 0.84x-1.2x over runs); the
 # fixed point stays the default, as the reproduction was computed with it.
-DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30}
+DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30, "direct": 4}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
 INTEGRATORS = ("rk4", "heun", "euler", "etdrk4")
 RECORDS = ("full", "summary")

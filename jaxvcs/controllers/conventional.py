@@ -117,7 +117,9 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
         return eta_of(materialize(loop(eta)[2]))
 
     eta = eta_of(ia_dot_guess)
-    if config.ia_dot_solver == "newton":
+    if config.ia_dot_solver == "direct":
+        eta = direct_eta(fixed_point_map, a, eta, config.ia_dot_iterations)
+    elif config.ia_dot_solver == "newton":
         # Newton on G(eta) - eta = 0, G' by forward mode. Where 1 - G' is not safely
         # positive (G no contraction there) take the plain fixed-point step.
         def newton(_, eta):
@@ -132,6 +134,54 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
                                 lambda _, e: fixed_point_map(e), eta)
     v_cmd, v, ia_dot = loop(eta)
     return v_cmd, v, (), dict(eta=eta), ia_dot
+
+
+def direct_eta(fixed_point_map, a, eta0, steps: int):
+    """The root of h(eta) = G(eta) - eta by ``steps`` unrolled, safeguarded Newton steps.
+
+    G (``fixed_point_map``) is the cheap explicit scalar function of the loop: the robust
+    term's factor s(eta) = eta^2 / (eta ||mu|| + lam e^{-beta t}), the clipped voltage and
+    the motors' electrical equation, then a + l_bound ||dIa/dt||; G' is its forward-mode
+    derivative (the clip's derivative is 0 on a saturated motor, so each step solves the
+    linearization of the piece its iterate is on). Where the voltage does not saturate
+    and lam e^{-beta t} << eta ||mu||, s is linear in eta and h is a quadratic; in general
+    it is a quartic per saturation piece, so this is Newton, not a closed form.
+
+    Which root: the fixed-point iteration eta <- G(eta) started at eta0 converges only
+    to a root with G' < 1, moving in the direction of G(eta0) - eta0. Each Newton step
+    here is taken only where 1 - G' > 0.05 (then it moves in that same direction);
+    otherwise the step is the fixed-point step itself. Every iterate is kept inside the
+    bracket [lo, hi] of the fixed-point iteration's root: lo starts at a (G >= a, so
+    every root is >= a), and each iterate with G(eta) > eta raises lo, each with
+    G(eta) < eta lowers hi; a Newton step leaving the bracket is replaced by the
+    fixed-point step. Where the root is the only one in the bracket (G' < 1 there, e.g.
+    G' <= (l_bound / L)(1 - (c / (c + eta ||mu||))^2) < 1), both solvers reach the same
+    root; tests/test_algebraic_loop.py checks it against 200 fixed-point iterations on
+    random states, saturated ones included.
+
+    The last step's starting point is held constant (stop_gradient): the derivative of
+    one Newton step from a fixed point is G_theta / (1 - G'), the implicit function
+    theorem's derivative of the root, so forward and reverse mode differentiate the root,
+    not the iterates. Each iterate is materialized (jaxvcs.smallmat.materialize) so that
+    XLA does not duplicate the unrolled chain into its consumers.
+    """
+    def newton(eta, lo, hi):
+        g_eta, dg = jax.jvp(fixed_point_map, (eta,), (jnp.ones_like(eta),))
+        denom = 1.0 - dg
+        ok = denom > 0.05
+        cand = eta + (g_eta - eta) / jnp.where(ok, denom, 1.0)
+        ok = ok & (cand >= lo) & (cand <= hi)
+        up = g_eta > eta
+        lo = jnp.where(up, jnp.maximum(lo, eta), lo)
+        hi = jnp.where(up, hi, jnp.minimum(hi, eta))
+        return jnp.where(ok, cand, g_eta), lo, hi
+
+    lo, hi = a, jnp.full_like(eta0, jnp.inf)
+    eta = eta0
+    for _ in range(steps - 1):
+        eta, lo, hi = materialize(newton(eta, lo, hi))
+    eta, _, _ = newton(jax.lax.stop_gradient(eta), lo, hi)
+    return eta
 
 
 @register
