@@ -32,7 +32,7 @@ IA_DOT_SOLVERS = ("newton", "fixed_point", "direct")
 # iterations within 1.3e-9 of the converged loop, and as fast as 6 Newton steps within
 # this machine's noise (experiments/ablations.py: 0.84x-1.2x over runs); the
 # fixed point stays the default, as the reproduction was computed with it.
-DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30, "direct": 4}
+DEFAULT_IA_DOT_ITERATIONS = {"newton": 6, "fixed_point": 30, "direct": 6}
 KINEMATIC_BOUNDS = ("true_jacobian", "triangle")
 INTEGRATORS = ("rk4", "heun", "euler", "etdrk4")
 RECORDS = ("full", "summary")

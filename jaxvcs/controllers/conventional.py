@@ -154,7 +154,7 @@ def direct_eta(fixed_point_map, a, eta0, steps: int):
     bracket [lo, hi] of the fixed-point iteration's root: lo starts at a (G >= a, so
     every root is >= a), and each iterate with G(eta) > eta raises lo, each with
     G(eta) < eta lowers hi; a Newton step leaving the bracket is replaced by the
-    fixed-point step. Where the root is the only one in the bracket (G' < 1 there, e.g.
+    fixed-point step (all steps but the last, which starts from the converged root). Where the root is the only one in the bracket (G' < 1 there, e.g.
     G' <= (l_bound / L)(1 - (c / (c + eta ||mu||))^2) < 1), both solvers reach the same
     root; tests/test_algebraic_loop.py checks it against 200 fixed-point iterations on
     random states, saturated ones included.
@@ -162,26 +162,29 @@ def direct_eta(fixed_point_map, a, eta0, steps: int):
     The last step's starting point is held constant (stop_gradient): the derivative of
     one Newton step from a fixed point is G_theta / (1 - G'), the implicit function
     theorem's derivative of the root, so forward and reverse mode differentiate the root,
-    not the iterates. Each iterate is materialized (jaxvcs.smallmat.materialize) so that
-    XLA does not duplicate the unrolled chain into its consumers.
+    not the iterates (reverse mode stores nothing of the loop). The first steps - 1
+    steps run in a fori_loop: unrolled, the chain of jvps was 4.3x slower per
+    integration step (XLA duplicated it into its consumers).
     """
-    def newton(eta, lo, hi):
+    def newton(eta, lo, hi, bracket=True):
         g_eta, dg = jax.jvp(fixed_point_map, (eta,), (jnp.ones_like(eta),))
         denom = 1.0 - dg
         ok = denom > 0.05
         cand = eta + (g_eta - eta) / jnp.where(ok, denom, 1.0)
-        ok = ok & (cand >= lo) & (cand <= hi)
+        if bracket:
+            ok = ok & (cand >= lo) & (cand <= hi)
         up = g_eta > eta
         lo = jnp.where(up, jnp.maximum(lo, eta), lo)
         hi = jnp.where(up, hi, jnp.minimum(hi, eta))
         return jnp.where(ok, cand, g_eta), lo, hi
 
-    lo, hi = a, jnp.full_like(eta0, jnp.inf)
-    eta = eta0
-    for _ in range(steps - 1):
-        eta, lo, hi = materialize(newton(eta, lo, hi))
-    eta, _, _ = newton(jax.lax.stop_gradient(eta), lo, hi)
-    return eta
+    carry = (eta0, a + jnp.zeros_like(eta0), jnp.full_like(eta0, jnp.inf))
+    carry = jax.lax.stop_gradient(
+        jax.lax.fori_loop(0, steps - 1, lambda _, c: newton(*c), carry))
+    # the last step from the converged root: no bracket test (lo and hi have closed in on
+    # the root, and a rounding-size step outside them must not switch the derivative
+    # to the fixed-point step's)
+    return newton(*carry, bracket=False)[0]
 
 
 @register
