@@ -47,7 +47,7 @@ SCIPY_AGREEMENT = 1e-4
 GRAD_BATCH = 64                 # gradient target rows at B = 64 and (full run) 256
 GRAD_BATCH_LARGE = 256          # jaxvcs tune's default --train
 MEMORY_GROWTH_LIMIT = 1.10      # "independent of the horizon": < 10 % more at 2x horizon
-SECTIONS = ("stiff", "cli", "tune_compile")   # issue 13 (--sections)
+SECTIONS = ("stiff", "cli", "tune_compile", "conventional")   # issue 13 (--sections)
 TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
                grad_ratio=4.0, compile_forward_s=10.0, compile_grad_s=20.0)
 
@@ -315,6 +315,70 @@ class _Bench:
                                           for k, v in compare["timing"].items()},
             first_run_compile_s={k: v["compile_s"] for k, v in cold["timing"].items()},
             compare_scenarios_per_s=dict(legendre=leg, conventional=conv))
+
+    def conventional(self):
+        """The conventional controller's cost split, in-process, same run, B = 1024
+        robustness scenarios, f32, all devices: its default (RK4 at 0.5 ms, 30
+        fixed-point iterations of the dIa/dt loop), the same step with the loop solved
+        directly (Config.ia_dot_solver = "direct") and with one fixed-point iteration
+        (what the loop costs: the rest of the step is the same), etdrk4 at 3 ms with the
+        direct solve (the largest step holding 0.1 % on Simulation 1, not on the
+        robustness scenarios: experiments/stiff_step.py --controller conventional; not a
+        default), and the Legendre controller at its montecarlo default (etdrk4, 3 ms).
+        Cf of the first 64 against a quarter of the default step, f64, direct solve."""
+        import jax
+        import jax.numpy as jnp
+        import numpy as np
+        import jaxvcs
+        from jaxvcs.params import tree_astype
+        from jaxvcs.scenarios import sample_scenarios
+
+        self.log("conventional controller: cost of the dIa/dt loop, direct solve, etdrk4 "
+                 "(B = 1024)")
+        n_dev = len(jax.devices())
+        B, n_ref = 1024, 64
+        all_sc = sample_scenarios("robustness", B, seed=0)
+        default = jaxvcs.Config(controller="conventional", record="summary")
+        direct = dict(ia_dot_solver="direct", ia_dot_iterations=None)
+        configs = dict(default=default, default_step_direct=default.replace(**direct),
+                       default_step_one_iteration=default.replace(ia_dot_iterations=1),
+                       etdrk4_3ms_direct=default.replace(integrator="etdrk4", dt=3e-3,
+                                                         **direct),
+                       legendre_montecarlo_default=jaxvcs.Config(
+                           controller="legendre", record="summary", integrator="etdrk4"))
+        sc_ref = jax.tree_util.tree_map(lambda x: jnp.asarray(x[:n_ref]), all_sc)
+        sc = jax.tree_util.tree_map(jnp.asarray, tree_astype(all_sc, jnp.float32))
+        refs, rows = {}, {}
+        for name, cfg in configs.items():
+            ctrl = cfg.controller
+            if ctrl not in refs:
+                base = jaxvcs.Config(controller=ctrl, record="summary")
+                ref_cfg = base.replace(dt=base.dt / 4, **(direct if ctrl == "conventional"
+                                                          else {}))
+                tpl64 = jaxvcs.paper_params(ref_cfg, dtype=jnp.float64)
+                g_ref = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_ref,)),
+                                               tpl64.gains)
+                refs[ctrl] = np.asarray(self._batch_fn(ref_cfg, 1)(tpl64, g_ref, sc_ref))
+            tpl = jaxvcs.paper_params(cfg, dtype=jnp.float32)
+            g = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,)), tpl.gains)
+            comp, ct = self.compile(self._batch_fn(cfg, n_dev), tpl, g, sc)
+            cf, rt = self.timed(comp, tpl, g, sc)
+            cf = np.asarray(cf, float)
+            err = float(np.max(np.abs(cf[:n_ref] / refs[ctrl] - 1)))
+            rows[name] = dict(controller=ctrl, integrator=cfg.integrator, dt=cfg.dt,
+                              ia_dot_solver=cfg.ia_dot_solver,
+                              ia_dot_iterations=cfg.ia_dot_iterations, batch=B,
+                              devices=n_dev, compile=ct, run=rt, runs_per_s=B / rt["wall"],
+                              cf_max_error=err)
+            self.log(f"  {name:28s} {cfg.integrator:6s} dt = {cfg.dt:g} s: {rt['wall']:.3f} "
+                     f"wall-s ({B / rt['wall']:.0f} runs/s), max Cf error {err:.1e}")
+        w = {k: v["run"]["wall"] for k, v in rows.items()}
+        ratios = dict(direct_vs_fixed_point=w["default"] / w["default_step_direct"],
+                      loop_share_of_step=1 - w["default_step_one_iteration"] / w["default"],
+                      etdrk4_3ms_vs_default=w["default"] / w["etdrk4_3ms_direct"],
+                      legendre_vs_default=w["default"] / w["legendre_montecarlo_default"])
+        self.log("  " + ", ".join(f"{k} {v:.2f}" for k, v in ratios.items()))
+        self.results["conventional"] = dict(rows=rows, ratios=ratios)
 
     def tune_compile(self):
         """``jaxvcs tune`` twice in fresh processes with one cache: the compile line of

@@ -26,10 +26,15 @@ class Case:
     basis: str = "legendre"
     gains: tuple = ()        # (name, value) overrides of paper_gains
     scenario: tuple = ()     # (name, value) overrides of paper_scenario
+    # (name, value) Config fields the reproduction was computed with where they differ
+    # from, or may later differ from, the library's defaults (changes override them)
+    pinned: tuple = ()
 
     def config(self, **changes) -> jaxvcs.Config:
         cfg = jaxvcs.Config(controller=self.controller, basis=self.basis,
-                            n_terms=self.n_terms)
+                            n_terms=self.n_terms, **dict(self.pinned))
+        if "ia_dot_solver" in changes:   # that solver's own iteration count by default
+            changes.setdefault("ia_dot_iterations", None)
         return cfg.replace(**changes)
 
     def params(self, config: jaxvcs.Config, **kwargs) -> jaxvcs.Params:
@@ -41,8 +46,13 @@ class Case:
 UNCERTAIN = (("jhat_scale", 0.5), ("krhat_scale", 0.25))
 
 CASES = {c.name: c for c in [
+    # Simulation 1 as reproduced: RK4 at 0.5 ms with 30 fixed-point iterations of the
+    # dIa/dt loop (the controller's montecarlo default is now another step and solver,
+    # jaxvcs/controllers/conventional.py; the paper's numbers stay these)
     Case("sim1_conventional", "conventional", 0.03797,
-         "voltages smooth, under 40 V (Fig. 2)"),
+         "voltages smooth, under 40 V (Fig. 2)",
+         pinned=(("dt", 5e-4), ("integrator", "rk4"), ("ia_dot_solver", "fixed_point"),
+                 ("ia_dot_iterations", 30))),
     Case("sim2_legendre", "legendre", 0.03709, "Cf close to the conventional controller's"),
     *[Case(f"sim2_terms_{m}", "legendre", 0.03709, "more terms change nothing", n_terms=m)
       for m in (13, 15, 17, 19)],

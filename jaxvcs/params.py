@@ -116,9 +116,12 @@ class Config:
       ia_dot_solver: how ``algebraic`` solves the loop, a scalar equation eta = G(eta)
         for the conventional bound: ``fixed_point`` (default) or ``newton`` (G' by
         forward mode, a plain fixed-point step where 1 - G' is not safely positive;
-        exact to rounding, about as fast).
+        exact to rounding, about as fast), or ``direct``: Newton safeguarded by the
+        fixed-point iteration's bracket, differentiated as the root (implicit function
+        theorem), and a root also where the fixed-point iteration oscillates
+        (jaxvcs.controllers.conventional.direct_eta).
       ia_dot_iterations: iterations of that solver (None: 30 fixed-point iterations,
-        6 Newton steps; DEFAULT_IA_DOT_ITERATIONS).
+        6 Newton or direct steps; DEFAULT_IA_DOT_ITERATIONS).
       kinematic_bound: the conventional bound's term ||Kr J^-1 - Krhat Jhat^-1||
         (a [choice], docs/model.md section 7): ``true_jacobian`` evaluates it with the true J at the current
         q (default, favours the controller); ``triangle`` uses only what the

@@ -193,14 +193,20 @@ class Conventional(Controller):
 
     It reads dIa/dt, so its voltage and the motors' electrical equation form an
     algebraic loop, closed by :func:`solve_algebraic_sf` (on eta alone). Its default step
-    is 0.5 ms: feeding dIa/dt back makes the electrical mode faster than L/R (measured in
-    experiments/convergence.py: -5.4e-4 relative Cf error at 1 ms, unstable at 2 ms).
+    is 0.5 ms: feeding dIa/dt back makes the electrical mode faster than L/R (Simulation
+    1: up to 4200/s against R/L = 1260/s; -5.4e-4 relative Cf error at 1 ms, unstable at
+    2 ms, experiments/convergence.py). The exponential integrator holds 0.1 % on
+    Simulation 1 up to 3 ms, but on robustness scenarios no step of 0.5 ms or more
+    does, this one included (experiments/stiff_step.py --controller conventional;
+    experiments/PERFORMANCE.md): a longer default would not be an accurate one.
     """
 
     name = "conventional"
     needs_ia_dot = True
     default_dt = 5e-4
-    default_dt_etdrk4 = 5e-4   # its fast mode is not -R/L: the exponential step gains nothing
+    # not longer: etdrk4 at 1-3 ms is further off on the robustness scenarios than RK4 at
+    # 0.5 ms (experiments/PERFORMANCE.md, issue 13), so montecarlo's auto keeps RK4
+    default_dt_etdrk4 = 5e-4
     tunable = ("k0", "k1", "T", "lam", "beta")
 
     def default_gains(self, robot=None, motors=None) -> ConventionalGains:
