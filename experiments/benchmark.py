@@ -348,7 +348,7 @@ class _Bench:
                            controller="legendre", record="summary", integrator="etdrk4"))
         sc_ref = jax.tree_util.tree_map(lambda x: jnp.asarray(x[:n_ref]), all_sc)
         sc = jax.tree_util.tree_map(jnp.asarray, tree_astype(all_sc, jnp.float32))
-        refs, rows = {}, {}
+        refs, rows, compiled = {}, {}, {}
         for name, cfg in configs.items():
             ctrl = cfg.controller
             if ctrl not in refs:
@@ -362,16 +362,27 @@ class _Bench:
             tpl = jaxvcs.paper_params(cfg, dtype=jnp.float32)
             g = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,)), tpl.gains)
             comp, ct = self.compile(self._batch_fn(cfg, n_dev), tpl, g, sc)
-            cf, rt = self.timed(comp, tpl, g, sc)
-            cf = np.asarray(cf, float)
-            err = float(np.max(np.abs(cf[:n_ref] / refs[ctrl] - 1)))
+            cf = np.asarray(jax.block_until_ready(comp(tpl, g, sc)), float)
+            compiled[name] = (comp, tpl, g)
             rows[name] = dict(controller=ctrl, integrator=cfg.integrator, dt=cfg.dt,
                               ia_dot_solver=cfg.ia_dot_solver,
                               ia_dot_iterations=cfg.ia_dot_iterations, batch=B,
-                              devices=n_dev, compile=ct, run=rt, runs_per_s=B / rt["wall"],
-                              cf_max_error=err)
+                              devices=n_dev, compile=ct,
+                              cf_max_error=float(np.max(np.abs(cf[:n_ref] / refs[ctrl] - 1))))
+        # timed in interleaved rounds, best of each: on a shared machine a slow spell
+        # then hits every configuration, not the one that happened to run in it
+        walls = {name: [] for name in configs}
+        for _ in range(self.repeat):
+            for name, (comp, tpl, g) in compiled.items():
+                w0 = time.perf_counter()
+                jax.block_until_ready(comp(tpl, g, sc))
+                walls[name].append(time.perf_counter() - w0)
+        for name, cfg in configs.items():
+            rt = dict(wall=min(walls[name]), wall_median=statistics.median(walls[name]))
+            rows[name].update(run=rt, runs_per_s=B / rt["wall"])
             self.log(f"  {name:28s} {cfg.integrator:6s} dt = {cfg.dt:g} s: {rt['wall']:.3f} "
-                     f"wall-s ({B / rt['wall']:.0f} runs/s), max Cf error {err:.1e}")
+                     f"wall-s ({B / rt['wall']:.0f} runs/s), max Cf error "
+                     f"{rows[name]['cf_max_error']:.1e}")
         w = {k: v["run"]["wall"] for k, v in rows.items()}
         ratios = dict(direct_vs_fixed_point=w["default"] / w["default_step_direct"],
                       loop_share_of_step=1 - w["default_step_one_iteration"] / w["default"],

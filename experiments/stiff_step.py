@@ -77,7 +77,8 @@ def _cf(template, parts, config, dtype):
 
 
 def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
-             controller: str = "legendre", **config) -> dict:
+             controller: str = "legendre", reference_dt: float = REFERENCE_DT,
+             disturbance: bool = True, **config) -> dict:
     """Cf errors of ``integrator`` at each step in ``dts`` (float64; see module docs).
 
     integrator: one scheme, or one per step (``largest_step_holding`` is then that of
@@ -86,7 +87,10 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
     controller: ``legendre`` (the Legendre-type controllers' paper cases, and the small-L
     scenarios under the Legendre controller) or ``conventional`` (Simulation 1, and the
     small-L scenarios under the conventional controller). config: more Config fields for
-    every run, reference included (e.g. ``ia_dot_solver="direct"``).
+    every run, reference included (e.g. ``ia_dot_solver="direct"``). reference_dt:
+    the reference's RK4 step on the paper cases (half of it on the small-L scenarios).
+    disturbance: False sets the small-L scenarios' step disturbance to 0 (its jump at
+    dist_onset falls inside a step: a first-order error of every fixed-step scheme).
     """
     import jax.numpy as jnp
     import numpy as np
@@ -100,12 +104,14 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
                                else PAPER_CASES, **config))
     cfg_small = Config(controller=controller, record="summary", **config)
     sc = sample_scenarios(small_l_distribution(), n, seed=0)
+    if not disturbance:
+        sc = sc._replace(dist_amp=0.0 * np.asarray(sc.dist_amp))
     sets["small_l_robustness"] = (cfg_small, paper_params(cfg_small),
                                   [(jaxvcs.paper_gains(controller), sc)],
                                   [f"robustness small-L #{i}" for i in range(n)])
     refs = {}
     for key, (cfg, tpl, parts, names) in sets.items():
-        ref_dt = REFERENCE_DT if key != "small_l_robustness" else REFERENCE_DT / 2
+        ref_dt = reference_dt if key != "small_l_robustness" else reference_dt / 2
         refs[key], failed = _cf(tpl, parts, cfg.replace(dt=ref_dt, integrator="rk4"),
                                 jnp.float64)
         assert not failed.any(), f"reference failed on {key}"
@@ -125,8 +131,18 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
             label = key if isinstance(key, str) else "/".join(map(str, key))
             row["sets"][label] = dict(max_rel_error=float(err[i]), worst=names[i],
                                       failed=int(failed.sum()), n=len(names),
+                                      above_limit=int(np.sum(err > ACCURACY_LIMIT)),
                                       errors={nm: float(e) for nm, e in zip(names, err)}
                                       if len(names) <= 8 else None)
+            if key == "small_l_robustness":   # the robustness preset's range of L
+                inside = np.concatenate([np.asarray(sc.l_scale) for _, sc in parts]) >= 0.8
+                row["sets"][label]["l_scale_at_least_0.8"] = dict(
+                    max_rel_error=float(err[inside].max()), n=int(inside.sum()),
+                    above_limit=int(np.sum(err[inside] > ACCURACY_LIMIT)))
+                log(f"    small-L, L >= 0.8 L0 ({int(inside.sum())}): worst "
+                    f"{float(err[inside].max()):.2e}, above 0.1 %: "
+                    f"{int(np.sum(err[inside] > ACCURACY_LIMIT))}; all: above 0.1 %: "
+                    f"{int(np.sum(err > ACCURACY_LIMIT))}")
             worst = max(worst, float(err[i]))
             n_failed += int(failed.sum())
         row.update(max_rel_error=worst, failed=n_failed,
@@ -139,7 +155,8 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
     return dict(rows=rows, largest_step_holding=max(holding) if holding else None,
                 limit=ACCURACY_LIMIT, n_robustness=n, controller=controller,
                 config={k: v for k, v in config.items()},
-                distribution=small_l_distribution(), reference_dt=REFERENCE_DT)
+                distribution=small_l_distribution(), reference_dt=reference_dt,
+                disturbance=disturbance)
 
 
 def main(argv=None):
@@ -153,6 +170,11 @@ def main(argv=None):
                          "Simulation 1; the small-L scenarios run under this controller")
     ap.add_argument("--ia-dot-solver", default=None,
                     help="Config.ia_dot_solver of every run (conventional controller)")
+    ap.add_argument("--reference-dt", type=float, default=REFERENCE_DT,
+                    help="RK4 step of the reference on the paper cases, s (half of it on "
+                         "the small-L scenarios)")
+    ap.add_argument("--no-disturbance", action="store_true",
+                    help="the small-L scenarios without their step disturbance")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     from jaxvcs.xla_flags import use_host_devices, use_multi_output_fusion
@@ -164,7 +186,8 @@ def main(argv=None):
     schemes = args.integrator.split(",")
     res = accuracy([float(x) for x in args.dts.split(",")], args.n,
                    schemes[0] if len(schemes) == 1 else schemes,
-                   controller=args.controller, **extra)
+                   controller=args.controller, reference_dt=args.reference_dt,
+                   disturbance=not args.no_disturbance, **extra)
     print("largest step holding 0.1 %:", res["largest_step_holding"])
     if args.out:
         from jaxvcs.io import atomic_write_json

@@ -56,8 +56,8 @@ def test_direct_is_the_converged_fixed_point_and_a_root_where_it_does_not_conver
     st = states()
     eta_d, v_d, iad_d = evaluator(BASE.replace(ia_dot_solver="direct"))(params(), *st)
     eta_f, v_f, iad_f = evaluator(BASE.replace(ia_dot_iterations=200))(params(), *st)
-    eta_f2, _, _ = evaluator(BASE.replace(ia_dot_iterations=201))(params(), *st)
-    converged = np.abs(np.asarray(eta_f2 - eta_f)) < 1e-12 * np.asarray(eta_f)
+    d_eta_f, _ = residual(eta_f, iad_f, st)
+    converged = d_eta_f < 1e-12 * np.asarray(eta_f)
     saturated = np.any(np.abs(np.asarray(v_f)) >= 40.0 - 1e-9, axis=1)
     assert converged.sum() > N // 2 and (converged & saturated).sum() > 20
     assert (converged & ~saturated).sum() > 5
@@ -70,7 +70,6 @@ def test_direct_is_the_converged_fixed_point_and_a_root_where_it_does_not_conver
     assert np.max(d_eta / np.asarray(eta_d)) < 1e-10
     assert np.max(d_iad / (1 + np.max(np.abs(np.asarray(iad_d)), axis=1))) < 1e-10
     if (~converged).any():
-        d_eta_f, _ = residual(eta_f, iad_f, st)
         assert np.max(d_eta_f[~converged]) > 1e-6   # the fixed point there is no root
 
 
@@ -81,9 +80,8 @@ def test_direct_warm_started_near_the_root():
     rng = np.random.default_rng(2)
     warm = st[:4] + (np.asarray(iad) * (1 + 0.3 * rng.normal(size=(N, 3))),)
     eta_d, v_d, _ = evaluator(BASE.replace(ia_dot_solver="direct"))(params(), *warm)
-    eta_f, v_f, _ = evaluator(BASE.replace(ia_dot_iterations=200))(params(), *warm)
-    eta_f2, _, _ = evaluator(BASE.replace(ia_dot_iterations=201))(params(), *warm)
-    c = np.abs(np.asarray(eta_f2 - eta_f)) < 1e-12 * np.asarray(eta_f)
+    eta_f, v_f, iad_f = evaluator(BASE.replace(ia_dot_iterations=200))(params(), *warm)
+    c = residual(eta_f, iad_f, warm)[0] < 1e-12 * np.asarray(eta_f)
     assert c.sum() > N // 2
     np.testing.assert_allclose(np.asarray(eta_d)[c], np.asarray(eta_f)[c], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(np.asarray(v_d)[c], np.asarray(v_f)[c], rtol=0, atol=1e-9)
