@@ -7,8 +7,10 @@ restructuring); this file adds a richer one that stays the paper's controller (o
 gain curve changes):
 
 * :class:`MonotoneSpline`: a non-decreasing C1 curve through m + 1 knots at
-  t_j = j T / m, interpolated by monotone cubic Hermite (Fritsch-Carlson) slopes, held at
-  its last value after T. Its parameters are the start value and the m increments
+  t_j = j T / m, interpolated by cubic Hermite with fourth-order slopes limited to the
+  monotone region (Hyman's filter, :func:`monotone_slopes`), held at its last value
+  after T. The slopes are exact for a cubic, so with its knots on the paper's smoothstep
+  (:meth:`MonotoneSpline.paper_like`, m >= 3) it *is* the paper's schedule (46). Its parameters are the start value and the m increments
   (all >= 0: the tuner works on their logarithms), so every parameter vector is a valid,
   monotone schedule: a low gain while the error and hence the commanded voltage are
   large, rising as the arm reaches the path, which is the paper's reason for (46) with
@@ -94,8 +96,9 @@ class MonotoneSpline(NamedTuple):
     @classmethod
     def paper_like(cls, m: int = 6, k0: float = 5.0, k1: float = 200.0,
                    T: float = 2.0) -> "MonotoneSpline":
-        """Knots on the paper's smoothstep (46): the start of a tuning (close to it, not
-        equal between the knots)."""
+        """Knots on the paper's smoothstep (46): the start of a tuning. For m >= 3 the
+        spline equals the smoothstep at every t (to rounding), so iteration 0 of a tuning
+        is the paper's controller; m = 1, 2 only pass through its knots."""
         s = np.linspace(0.0, 1.0, m + 1)
         return cls.from_knots(k0 + (k1 - k0) * s * s * (3.0 - 2.0 * s), T)
 
@@ -113,22 +116,49 @@ class MonotoneSpline(NamedTuple):
         s = jnp.clip(t / h, 0.0, float(m))
         j = jnp.clip(jnp.floor(s), 0, m - 1).astype(jnp.int32)
         u = s - j
-        delta = jnp.diff(k)                       # rise per interval (h = 1 in s units)
-        # Fritsch-Carlson slopes: harmonic mean of the neighbouring secants where both
-        # rise, 0 where either is flat; one-sided at the ends. Monotone for delta >= 0.
-        inner = jnp.where((delta[:-1] > 0) & (delta[1:] > 0),
-                          2.0 * delta[:-1] * delta[1:]
-                          / jnp.where((delta[:-1] + delta[1:]) > 0,
-                                      delta[:-1] + delta[1:], 1.0), 0.0)
-        # (the harmonic mean is <= 2 min(neighbours) < 3 min: no overshoot, monotone)
-        slopes = jnp.concatenate([delta[:1], inner, delta[-1:]]) if m > 1 else \
-            jnp.concatenate([delta, delta])
+        slopes = monotone_slopes(k)
         y0, y1, d0, d1 = k[j], k[j + 1], slopes[j], slopes[j + 1]
         h00 = (1 + 2 * u) * (1 - u) ** 2
         h10 = u * (1 - u) ** 2
         h01 = u * u * (3 - 2 * u)
         h11 = u * u * (u - 1)
         return h00 * y0 + h10 * d0 + h01 * y1 + h11 * d1
+
+
+def monotone_slopes(k) -> jax.Array:
+    """Knot slopes (..., m + 1) of a monotone C1 cubic Hermite through non-decreasing
+    knot values k (..., m + 1) on a unit-spaced grid (per knot interval).
+
+    Fourth-order finite-difference slopes (five-point central, four-point one-sided
+    near the ends: exact for any cubic) limited to [0, 3 min(neighbouring rises)]
+    (Hyman 1983, "Accurate monotonicity preserving cubic interpolation"; 0 where a
+    neighbouring rise is 0). Each interval's two slopes are then within three times its
+    rise, inside the Fritsch-Carlson monotone region, so the curve never decreases and
+    never overshoots a knot; and where the limit does not bind (e.g. knots on the
+    paper's smoothstep) a cubic through the knots is reproduced exactly. With fewer than
+    four knots (m < 3) the slopes are Fritsch-Carlson's (harmonic mean of the rises).
+    """
+    k = jnp.asarray(k)
+    m = k.shape[-1] - 1
+    delta = jnp.diff(k, axis=-1)                  # rise per interval (h = 1 in s units)
+    left = jnp.concatenate([delta[..., :1], delta], axis=-1)    # rise before knot j
+    right = jnp.concatenate([delta, delta[..., -1:]], axis=-1)  # rise after knot j
+    if m < 3:
+        a, b = delta[..., :-1], delta[..., 1:]
+        inner = jnp.where((a > 0) & (b > 0),
+                          2.0 * a * b / jnp.where((a + b) > 0, a + b, 1.0), 0.0)
+        raw = jnp.concatenate([delta[..., :1], inner, delta[..., -1:]], axis=-1) \
+            if m > 1 else jnp.concatenate([delta, delta], axis=-1)
+    else:
+        f = [k[..., i] for i in range(m + 1)]
+        raw = [(-11 * f[0] + 18 * f[1] - 9 * f[2] + 2 * f[3]) / 6,
+               (-2 * f[0] - 3 * f[1] + 6 * f[2] - f[3]) / 6]
+        raw += [(f[j - 2] - 8 * f[j - 1] + 8 * f[j + 1] - f[j + 2]) / 12
+                for j in range(2, m - 1)]
+        raw += [(f[m - 3] - 6 * f[m - 2] + 3 * f[m - 1] + 2 * f[m]) / 6,
+                (-2 * f[m - 3] + 9 * f[m - 2] - 18 * f[m - 1] + 11 * f[m]) / 6]
+        raw = jnp.stack(raw, axis=-1)
+    return jnp.clip(raw, 0.0, 3.0 * jnp.minimum(left, right))
 
 
 def limit_task_rate(xd_dot, kp_err, krhat, jhat_inv, v_cap):
@@ -169,7 +199,7 @@ def nominal_rate_factor_sf(model, x: list, v_cap, kp):
 
 
 __all__ = ["Constant", "MonotoneSpline", "Smoothstep", "kp_schedule", "limit_task_rate",
-           "nominal_rate_factor_sf"]
+           "monotone_slopes", "nominal_rate_factor_sf"]
 
 
 def effective_params(config, params, model, x: list, t):

@@ -42,13 +42,20 @@ def test_spline_is_c1_at_the_knots_and_differentiable_in_its_parameters():
                                    rtol=1e-6, atol=1e-9)
 
 
-def test_paper_like_spline_follows_the_smoothstep():
-    sp = MonotoneSpline.paper_like(m=8)
-    t = np.linspace(0.0, 3.0, 301)
+def test_paper_like_spline_is_the_smoothstep_so_a_tuning_starts_on_the_paper_controller():
+    # the slopes are exact for a cubic and the monotone limit does not bind on (46)'s
+    # knots: the spline *is* (46) between the knots too, not only through them
+    t = np.linspace(0.0, 3.0, 3001)
     s = np.clip(t / 2.0, 0, 1)
     smooth = 5.0 + 195.0 * s * s * (3 - 2 * s)
-    k = np.asarray(jax.vmap(sp.evaluate)(jnp.asarray(t)))
-    assert np.max(np.abs(k - smooth)) < 0.02 * 200.0
+    for m in (3, 4, 6, 8, 13):
+        k = np.asarray(jax.vmap(MonotoneSpline.paper_like(m).evaluate)(jnp.asarray(t)))
+        np.testing.assert_allclose(k, smooth, rtol=1e-12, atol=1e-12)
+    # and an arbitrary rising cubic through 7 knots is reproduced where the limit is slack
+    c = np.polynomial.Polynomial([3.0, 40.0, 5.0, 1.0])       # c' > 0 on [0, 6]
+    sp = MonotoneSpline.from_knots(c(np.arange(7.0)), 6.0)
+    np.testing.assert_allclose(np.asarray(jax.vmap(sp.evaluate)(jnp.asarray(t * 2))),
+                               c(np.minimum(t * 2, 6.0)), rtol=1e-12)
 
 
 def test_limit_task_rate_keeps_the_nominal_voltage_under_the_cap():
