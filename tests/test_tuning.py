@@ -243,6 +243,9 @@ def test_gradient_free_baseline_keeps_budget_and_box(method):
     (["--scenarios", "nowhere.toml"], "neither a preset"),
     (["--delay", "2"], "need --control-rate"),
     (["--control-rate", "300"], "must be a whole number"),
+    (["--bound", "nowhere.json"], "not a file; give the JSON written by 'jaxvcs bound'"),
+    (["--nominal-cap", "0"], "--nominal-cap: 0 must be a finite number > 0"),
+    (["--schedule", "spline:x"], "must be paper or spline:M"),
 ])
 def test_tune_command_rejects_bad_input_with_exit_2(argv, message, capsys, tmp_path):
     from jaxvcs.cli import main
@@ -264,6 +267,55 @@ def test_tune_command_rejects_bad_config_files_with_exit_2(capsys, tmp_path):
         assert main(["tune", "--bounds", str(path), "--out", str(tmp_path / "t.json")]) == 2
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1, err
+
+
+def test_a_bound_file_that_cannot_give_the_ratios_is_refused_before_the_run(capsys, tmp_path):
+    from jaxvcs.cli import main
+    from tuning.cli import nominal_bound
+    good = dict(format="jaxvcs-bound/1", cf=0.00988, cf_first=0.00985, first_window=0.5,
+                horizon=6.0, index=0, options=dict(scenarios="paper"))
+    cases = [("{", "cannot be read as JSON"),
+             (json.dumps(dict(good, cf="x")), "missing or not numbers: ['cf']"),
+             (json.dumps(dict(good, format="jaxvcs-tune/1")), "not a 'jaxvcs bound' result"),
+             (json.dumps(dict(good, index=3)), "the ratios need the nominal case"),
+             (json.dumps(dict(good, horizon=2.0)), "on a 2 s horizon")]
+    path = tmp_path / "b.json"
+    for text, message in cases:
+        path.write_text(text)
+        assert main(["tune", "--bound", str(path), "--out", str(tmp_path / "t.json")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and "jaxvcs bound --horizon 6" in err, err
+        assert len(err.splitlines()) == 1 and "Traceback" not in err
+    path.write_text(json.dumps(good))
+    got = nominal_bound(str(path), 6.0)
+    assert (got["path"], got["cf"], got["first_window"]) == (str(path), 0.00988, 0.5)
+    # auto without a committed bound on that horizon: no Cf*, and the run says what to do
+    auto = nominal_bound("auto", 2.5)
+    assert auto["path"] is None and "`jaxvcs bound --horizon 2.5`" in auto["why"]
+
+
+def test_tuner_defaults_search_the_spline_with_the_nominal_cap_and_paper_is_the_old_space(
+        tmp_path):
+    from jaxvcs.cli import build_parser
+    from tuning.cli import AUTO_NOMINAL_CAP, _check_args
+    from tuning.params import default_tuned
+    parser = build_parser(with_tune=True)[0]
+
+    def setup(*extra):
+        args = parser.parse_args(["tune", "--no-figure", "--out", str(tmp_path / "t.json"),
+                                  *extra])
+        return args, _check_args(args)
+    args, s = setup()
+    assert args.nominal_cap == AUTO_NOMINAL_CAP == s["configs"]["train"].nominal_cap
+    assert s["space"].names[:8] == ("kp.k0",) + tuple(f"kp.inc{i}" for i in range(6)) \
+        + ("kp.T",) and "k0" not in s["space"].names
+    args, s = setup("--schedule", "paper")
+    assert args.nominal_cap is None and s["schedule"] is None
+    assert s["space"].names == default_tuned("legendre")
+    args, s = setup("--nominal-cap", "none")
+    assert args.nominal_cap is None and s["schedule"] is not None
+    args, s = setup("--schedule", "paper", "--nominal-cap", "30")
+    assert s["configs"]["val"].nominal_cap == 30.0
 
 
 def test_tune_command_help(capsys):

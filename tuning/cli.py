@@ -32,6 +32,25 @@ from jaxvcs.cli import HelpFormatter, add_output_options, output_paths
 from tuning.tuner import TunerSettings
 
 BASELINES = ("auto", "cmaes", "random", "none")
+DEFAULT_SCHEDULE = "spline:6"
+# --nominal-cap auto with a spline schedule, V: the training limit (40 - --v-margin 2 =
+# 38 V) less 3 V for the robust term u_r, which adds to the capped nominal voltage
+AUTO_NOMINAL_CAP = 35.0
+
+
+def _nominal_cap(text):
+    """--nominal-cap: 'auto', 'none' or a voltage > 0 (float)."""
+    if text in ("auto", "none"):
+        return text
+    return _type(float, 0, strict=True)(text)
+
+
+def resolved_nominal_cap(nominal_cap, schedule: str):
+    """The nominal cap in V (or None: off) of --nominal-cap and --schedule: auto is
+    AUTO_NOMINAL_CAP with a spline schedule and off with the paper's."""
+    if nominal_cap == "auto":
+        return None if schedule == "paper" else AUTO_NOMINAL_CAP
+    return None if nominal_cap == "none" else float(nominal_cap)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -100,15 +119,23 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="PERCENT",
                    help="print a verdict: held-out mean Cf at least PERCENT %% below the "
                         "paper's gains at <= 40 V with no failure (default: no verdict)")
-    p.add_argument("--schedule", default="paper", metavar="paper|spline:M",
-                   help="Kp(t): the paper's smoothstep (46) (tuning k0, k1, T) or a "
-                        "monotone spline with M intervals (jaxvcs.schedules.MonotoneSpline, "
-                        "started on the smoothstep; tuning kp.k0, kp.inc0..M-1, kp.T)")
-    p.add_argument("--nominal-cap", type=_type(float, 0, strict=True), default=None,
-                   metavar="V",
-                   help="saturation-aware nominal term: scale Kp X~ so the nominal voltage "
-                        "stays within V volts (Config.nominal_cap; default: off, the "
-                        "paper's controller)")
+    p.add_argument("--schedule", default=DEFAULT_SCHEDULE, metavar="paper|spline:M",
+                   help="Kp(t) searched by the tuner: a monotone spline with M intervals "
+                        "(jaxvcs.schedules.MonotoneSpline; tuning kp.k0, kp.inc0..M-1, kp.T), "
+                        "started on the paper's smoothstep (46), which it equals for M >= 3, "
+                        "or paper: the smoothstep itself (tuning k0, k1, T). A simulation "
+                        "keeps the paper's schedule; the tuner searches the richer curve "
+                        "unless told otherwise, as the smoothstep's three numbers leave "
+                        "most of the reachable Cf on the robustness preset unreached "
+                        "under the 40 V limit (README, Gain tuning)")
+    p.add_argument("--nominal-cap", type=_nominal_cap, default="auto",
+                   metavar="V|auto|none",
+                   help="saturation-aware nominal term, a documented extension of the "
+                        "paper's controller: scale Kp X~ so the nominal voltage stays within "
+                        f"V volts (Config.nominal_cap). auto: {AUTO_NOMINAL_CAP:g} V with a "
+                        "spline schedule (3 V left below the training limit 38 V for the "
+                        "robust term), none with --schedule paper (the paper's controller); "
+                        "none: off")
     p.add_argument("--bound", default="auto", metavar="FILE|auto|none",
                    help="Cf* of the nominal scenario for the ratios: a 'jaxvcs bound' JSON, "
                         "auto (the committed results/bound.json when its horizon matches) "
@@ -192,6 +219,7 @@ def _check_args(args):
     check_controllers([args.controller])
     from jaxvcs.cli import task_and_robot
     plant = task_and_robot(args)
+    args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule)
     schedule = None
     if args.schedule != "paper":
         kind, _, m = args.schedule.partition(":")
@@ -228,9 +256,8 @@ def _check_args(args):
                          penalty=args.penalty, sharpness=args.sharpness)
     if not args.v_margin < spec.v_limit:
         raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
-    if args.bound not in ("auto", "none") and not os.path.isfile(args.bound):
-        raise ValueError(f"--bound {args.bound!r}: not a file (a 'jaxvcs bound' JSON), auto "
-                         "or none")
+    # the bound is read now, so a bad file ends the run before it starts, not after it
+    bound = None if args.bound == "none" else nominal_bound(args.bound, args.horizon)
     settings = TunerSettings(steps=args.steps, learning_rate=args.lr, lr_final=args.lr_final,
                              clip_norm=args.clip,
                              patience=args.patience, checkpoint_every=args.checkpoint_every,
@@ -244,7 +271,7 @@ def _check_args(args):
                              "use --baseline random")
     return dict(space=space, dist=dist, configs=configs, spec=spec, settings=settings,
                 figure=figure, bounds=bounds, plant=plant, start=start,
-                schedule=schedule)
+                schedule=schedule, bound=bound)
 
 
 def run(args) -> int:
@@ -487,8 +514,8 @@ def _run(args, setup, t_start) -> int:
     ver = _verdicts(val, gates, spec.v_limit, args.target)
     nominal = None
     if args.bound != "none":
-        nominal = nominal_comparison(args, template, cfg_val, dtype, base_gains, gates,
-                                     space, res, base_res)
+        nominal = nominal_comparison(args, setup["bound"], template, cfg_val, dtype,
+                                     base_gains, gates, space)
     wall = time.perf_counter() - t_start
 
     print(f"held-out: {args.holdout} scenarios ({args.scenarios}, seed {args.holdout_seed}), "
@@ -599,42 +626,76 @@ def _verdicts(val, gates, v_limit, target):
     return out
 
 
-def _bound_file(args) -> tuple[str | None, str]:
-    """The bound JSON to use and where it comes from: --bound FILE, or (auto) the
-    committed results/bound.json of the repository when it is the nominal case on this
-    horizon; else none (say how to make one: `jaxvcs bound` takes minutes)."""
+BOUND_KEYS = ("cf", "cf_first", "first_window", "horizon")
+
+
+def nominal_bound(source: str, horizon: float) -> dict:
+    """Cf* of the nominal scenario (the paper's Simulation 2 case) on ``horizon`` s for the
+    ratios of a tune run: ``source`` is a ``jaxvcs bound`` JSON, or ``auto``: the
+    repository's committed results/bound.json when it is that case on that horizon.
+
+    Returns dict(path, source, cf, cf_first, first_window) or, where no bound is at hand
+    (auto only), dict(path=None, why=...) saying what to run. A given file that cannot be
+    used raises ValueError naming the file, what is wrong and what to do (read before the
+    run starts, so a finished run never ends on a bad bound file). The bound is never
+    computed here: ``jaxvcs bound`` takes minutes (a subprocess that did so once reported
+    a failure as "jaxvcs bound failed: " with nothing after it, when the solver process
+    ended without an error message; the exit status was not reported)."""
     import json
-    if args.bound not in ("auto", "none"):
-        return args.bound, "given"
-    import jaxvcs
-    committed = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
-        jaxvcs.__file__))), "results", "bound.json")
-    if os.path.isfile(committed):
-        with open(committed, encoding="utf-8") as f:
+    given = source != "auto"
+    if given:
+        path = source
+    else:
+        import jaxvcs
+        path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
+            jaxvcs.__file__))), "results", "bound.json")
+    make = f"run `jaxvcs bound --horizon {horizon:g}` (minutes) and pass --bound FILE"
+    if not os.path.isfile(path):
+        if given:
+            raise ValueError(f"--bound {source!r}: not a file; give the JSON written by "
+                             f"'jaxvcs bound', auto or none")
+        return dict(path=None, why=f"no committed bound file {path}: {make}, or --bound none")
+    try:
+        with open(path, encoding="utf-8") as f:
             b = json.load(f)
-        if abs(b.get("horizon", -1) - args.horizon) < 1e-9 and b.get("index") == 0 and \
-                b.get("options", {}).get("scenarios") == "paper":
-            return committed, "committed results/bound.json"
-    return None, (f"no bound of the nominal case on a {args.horizon:g} s horizon: run "
-                  f"`jaxvcs bound --horizon {args.horizon:g}` and pass --bound FILE")
+    except (OSError, ValueError) as e:
+        what = f"--bound {source!r}" if given else f"committed bound file {path}"
+        raise ValueError(f"{what}: cannot be read as JSON ({e}); {make}, or --bound none") \
+            from None
+    where = f"--bound {source!r}" if given else f"committed bound file {path}"
+    missing = [k for k in BOUND_KEYS if not isinstance(b, dict) or not isinstance(
+        b.get(k), (int, float)) or isinstance(b.get(k), bool)]
+    if missing or not str(b.get("format", "")).startswith("jaxvcs-bound/"):
+        raise ValueError(f"{where}: not a 'jaxvcs bound' result (format jaxvcs-bound/1 with "
+                         f"numbers {list(BOUND_KEYS)}; missing or not numbers: {missing}); "
+                         f"{make}, or --bound none")
+    nominal = b.get("index") == 0 and b.get("options", {}).get("scenarios") == "paper"
+    same_horizon = abs(b["horizon"] - horizon) < 1e-9
+    if not (nominal and same_horizon):
+        why = (f"it is the bound of {b.get('options', {}).get('scenarios')!r} scenario "
+               f"{b.get('index')} on a {b['horizon']:g} s horizon, the ratios need the nominal "
+               f"case (--scenarios paper --index 0) on {horizon:g} s")
+        if given:
+            raise ValueError(f"{where}: {why}; {make}, or --bound none")
+        return dict(path=None, why=f"the committed results/bound.json does not fit: {why}; "
+                                   f"{make}")
+    return dict(path=path, source="given" if given else "committed results/bound.json",
+                cf=float(b["cf"]), cf_first=float(b["cf_first"]),
+                first_window=float(b["first_window"]))
 
 
-def nominal_comparison(args, template, cfg, dtype, base_gains, gates, space, res, base_res):
+def nominal_comparison(args, bound, template, cfg, dtype, base_gains, gates, space):
     """Cf of the paper's and the tuned gains on the nominal scenario (the paper's
-    Simulation 2 case) against its bound Cf*, and where the gap lies (first 0.5 s vs the
-    rest)."""
-    import json
-
+    Simulation 2 case) against its bound Cf* (:func:`nominal_bound`), and where the gap
+    lies (first 0.5 s vs the rest)."""
     import jax.numpy as jnp
     import numpy as np
 
     import jaxvcs
-    path, source = _bound_file(args)
-    if path is None:
-        return dict(text=f"nominal scenario: no Cf* ({source})", bound=None)
-    with open(path, encoding="utf-8") as f:
-        b = json.load(f)
-    cf_star, cf_star_first, w = b["cf"], b["cf_first"], b["first_window"]
+    if bound["path"] is None:
+        return dict(text=f"nominal scenario: no Cf* ({bound['why']})", bound=None)
+    source = bound["source"]
+    cf_star, cf_star_first, w = bound["cf"], bound["cf_first"], bound["first_window"]
     cfg_full = cfg.replace(record="full")
     paper = jaxvcs.paper_params(cfg_full, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
     sets = {"paper": (paper, cfg_full.replace(nominal_cap=None))}
@@ -659,8 +720,9 @@ def nominal_comparison(args, template, cfg, dtype, base_gains, gates, space, res
                      f"{gap_first:.4g} in the first {w:g} s "
                      f"({100 * gap_first / gap if gap > 0 else float('nan'):.0f} %), "
                      f"{gap - gap_first:.3g} after; peak v_cmd {float(r.stats.v_cmd_peak):.4g} V")
-    return dict(text="\n".join(lines), bound=dict(file=path, source=source, cf=cf_star,
-                                                  cf_first=cf_star_first, first_window=w),
+    return dict(text="\n".join(lines), bound=dict(file=bound["path"], source=source,
+                                                  cf=cf_star, cf_first=cf_star_first,
+                                                  first_window=w),
                 gains=rows)
 
 
