@@ -245,7 +245,7 @@ def test_gradient_free_baseline_keeps_budget_and_box(method):
     (["--control-rate", "300"], "must be a whole number"),
     (["--bound", "nowhere.json"], "not a file; give the JSON written by 'jaxvcs bound'"),
     (["--nominal-cap", "0"], "--nominal-cap: 0 must be a finite number > 0"),
-    (["--schedule", "spline:x"], "must be paper or spline:M"),
+    (["--schedule", "spline:x"], "must be auto, paper or spline:M"),
 ])
 def test_tune_command_rejects_bad_input_with_exit_2(argv, message, capsys, tmp_path):
     from jaxvcs.cli import main
@@ -316,6 +316,12 @@ def test_tuner_defaults_search_the_spline_with_the_nominal_cap_and_paper_is_the_
     assert args.nominal_cap is None and s["schedule"] is not None
     args, s = setup("--schedule", "paper", "--nominal-cap", "30")
     assert s["configs"]["val"].nominal_cap == 30.0
+    # auto is the spline only where the controller tunes the smoothstep and no --gains
+    for extra in (["--controller", "adaptive_jacobian"], ["--gains", "lam,beta"]):
+        args, s = setup(*extra)
+        assert (args.schedule, args.nominal_cap, s["schedule"]) == ("paper", None, None)
+    args, s = setup("--controller", "conventional")
+    assert args.schedule == "spline:6" and "kp.inc5" in s["space"].names
 
 
 def test_tune_command_help(capsys):

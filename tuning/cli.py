@@ -32,7 +32,10 @@ from jaxvcs.cli import HelpFormatter, add_output_options, output_paths
 from tuning.tuner import TunerSettings
 
 BASELINES = ("auto", "cmaes", "random", "none")
-DEFAULT_SCHEDULE = "spline:6"
+# --schedule auto: this spline where the controller tunes the paper's smoothstep (46)
+# (k0, k1, T among its tunable gains) and no --gains list is given; else paper
+AUTO_SCHEDULE = "spline:6"
+SMOOTHSTEP = ("k0", "k1", "T")
 # --nominal-cap auto with a spline schedule, V: the training limit (40 - --v-margin 2 =
 # 38 V) less 3 V for the robust term u_r, which adds to the capped nominal voltage
 AUTO_NOMINAL_CAP = 35.0
@@ -43,6 +46,17 @@ def _nominal_cap(text):
     if text in ("auto", "none"):
         return text
     return _type(float, 0, strict=True)(text)
+
+
+def resolved_schedule(schedule: str, controller: str, gains) -> str:
+    """--schedule with auto resolved: AUTO_SCHEDULE for a controller whose tunable gains
+    include the smoothstep (46) when --gains is not given, else paper (the controller's
+    own gains: a plug-in's, the adaptive Jacobian's constant kp, or the user's list)."""
+    if schedule != "auto":
+        return schedule
+    from tuning.params import default_tuned
+    return AUTO_SCHEDULE if gains is None and set(SMOOTHSTEP) <= set(
+        default_tuned(controller)) else "paper"
 
 
 def resolved_nominal_cap(nominal_cap, schedule: str):
@@ -119,11 +133,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="PERCENT",
                    help="print a verdict: held-out mean Cf at least PERCENT %% below the "
                         "paper's gains at <= 40 V with no failure (default: no verdict)")
-    p.add_argument("--schedule", default=DEFAULT_SCHEDULE, metavar="paper|spline:M",
-                   help="Kp(t) searched by the tuner: a monotone spline with M intervals "
-                        "(jaxvcs.schedules.MonotoneSpline; tuning kp.k0, kp.inc0..M-1, kp.T), "
-                        "started on the paper's smoothstep (46), which it equals for M >= 3, "
-                        "or paper: the smoothstep itself (tuning k0, k1, T). A simulation "
+    p.add_argument("--schedule", default="auto", metavar="auto|paper|spline:M",
+                   help="Kp(t) searched by the tuner. spline:M: a monotone spline with M "
+                        "intervals (jaxvcs.schedules.MonotoneSpline; tuning kp.k0, "
+                        "kp.inc0..M-1, kp.T) started on the paper's smoothstep (46), which "
+                        "it equals for M >= 3. paper: the smoothstep itself (tuning k0, k1, "
+                        "T), or the controller's own gains. auto: "
+                        f"{AUTO_SCHEDULE} for a controller tuning the smoothstep (legendre, "
+                        "conventional, none) without --gains, else paper. A simulation "
                         "keeps the paper's schedule; the tuner searches the richer curve "
                         "unless told otherwise, as the smoothstep's three numbers leave "
                         "most of the reachable Cf on the robustness preset unreached "
@@ -219,12 +236,13 @@ def _check_args(args):
     check_controllers([args.controller])
     from jaxvcs.cli import task_and_robot
     plant = task_and_robot(args)
+    args.schedule = resolved_schedule(args.schedule, args.controller, args.gains)
     args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule)
     schedule = None
     if args.schedule != "paper":
         kind, _, m = args.schedule.partition(":")
         if kind != "spline" or not m.isdigit() or int(m) < 1:
-            raise ValueError(f"--schedule {args.schedule!r}: must be paper or spline:M "
+            raise ValueError(f"--schedule {args.schedule!r}: must be auto, paper or spline:M "
                              "(M >= 1 intervals)")
         from jaxvcs.schedules import MonotoneSpline
         schedule = MonotoneSpline.paper_like(int(m))
