@@ -31,7 +31,6 @@ import time  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
 
 import jaxvcs  # noqa: E402
 from jaxvcs.bases import basis_sf  # noqa: E402

@@ -31,7 +31,6 @@ compile time dominates, so a smaller n saves little).
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time

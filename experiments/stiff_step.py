@@ -41,7 +41,6 @@ def _paper_batches():
     import jax
     import numpy as np
     from experiments.cases import CASES
-    import jaxvcs
     groups = {}
     for name in PAPER_CASES:
         case = CASES[name]
@@ -64,9 +63,24 @@ def _cf(template, gains, scenarios, config, dtype):
     import numpy as np
     from jaxvcs.montecarlo import run_batch
     from jaxvcs.params import tree_astype
+    import jax
     n = len(np.asarray(scenarios.jhat_scale))
-    res = run_batch(tree_astype(template, dtype), scenarios, config, chunk_size=n, gains=gains)
-    return np.asarray(res.metrics["cf"], float), res.failed
+    template = tree_astype(template, dtype)
+    leaves = [np.asarray(v) for v in jax.tree_util.tree_leaves(gains)]
+    if all(np.all(v == v[:1]) for v in leaves):
+        # One set of gains for the whole batch (run_batch rolls every scenario with it).
+        one = jax.tree_util.tree_map(lambda v: np.asarray(v)[0], gains)
+        res = run_batch(template, scenarios, config, chunk_size=n, gains=one)
+        return np.asarray(res.metrics["cf"], float), np.asarray(res.failed)
+    # Each paper case has its own gains: one scenario per call (same shapes, one compile).
+    cf, failed = [], []
+    for i in range(n):
+        pick = lambda tree: jax.tree_util.tree_map(lambda v: np.asarray(v)[i:i + 1], tree)
+        one = jax.tree_util.tree_map(lambda v: np.asarray(v)[i], gains)
+        res = run_batch(template, pick(scenarios), config, chunk_size=1, gains=one)
+        cf.append(float(np.asarray(res.metrics["cf"])[0]))
+        failed.append(bool(np.asarray(res.failed)[0]))
+    return np.asarray(cf), np.asarray(failed)
 
 
 def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print) -> dict:

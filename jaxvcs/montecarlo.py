@@ -60,6 +60,7 @@ import dataclasses
 import hashlib
 import itertools
 import math
+import os
 import time
 import warnings
 from typing import Any, Callable, NamedTuple, Sequence

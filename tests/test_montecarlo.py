@@ -65,7 +65,6 @@ def single_metric(r, name):
 
 def test_vmapped_batch_equals_loop_of_single_rollouts(batch, singles):
     assert batch.complete and batch.timing["n_chunks"] == 2   # 6 = 4 + 2 padded
-    ok = np.arange(6) != DIVERGING
     for name in mc.METRICS:
         want = np.array([float(single_metric(r, name)) for r in singles])
         np.testing.assert_allclose(batch.metrics[name], want, rtol=1e-10, atol=1e-14,
@@ -287,3 +286,15 @@ def test_random_valid_configs_sample_within_their_ranges(jhat, payload, std, see
     assert np.all(sc.payload >= 0) and np.all(sc.dist_onset == 3.0)
     assert np.all(np.isfinite(sc.q0_offset))
     assert not math.isnan(float(np.sum(sc.q0_offset)))
+
+
+def test_default_chunk_size_without_device_memory_statistics(monkeypatch):
+    """A backend without memory statistics (as the CPU one can be) falls back on the
+    host's physical memory: the default chunk is CHUNK_PER_DEVICE per device, not an
+    error (a missing import once broke `jaxvcs montecarlo` at its default chunk)."""
+    dev_type = type(jax.devices()[0])
+    monkeypatch.setattr(dev_type, "memory_stats", lambda self: None, raising=False)
+    n = len(jax.devices())
+    got = mc.default_chunk_size()
+    assert got == mc.CHUNK_PER_DEVICE * n
+    assert mc.default_chunk_size(1) == mc.CHUNK_PER_DEVICE

@@ -326,7 +326,7 @@ def _run(args, setup, t_start) -> int:
 
     import jaxvcs
     from jaxvcs.io import atomic_write_json, provenance
-    from jaxvcs.paper import paper_gains, paper_params
+    from jaxvcs.paper import paper_params
     from jaxvcs.params import tree_astype
     from jaxvcs.scenarios import sample_scenarios
     from tuning import baseline as bl
