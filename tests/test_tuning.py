@@ -246,6 +246,7 @@ def test_gradient_free_baseline_keeps_budget_and_box(method):
     (["--bound", "nowhere.json"], "not a file; give the JSON written by 'jaxvcs bound'"),
     (["--nominal-cap", "0"], "--nominal-cap: 0 must be a finite number > 0"),
     (["--schedule", "spline:x"], "must be auto, paper or spline:M"),
+    (["--gains", "kp.k0,gamma"], "give --schedule spline:M too"),
 ])
 def test_tune_command_rejects_bad_input_with_exit_2(argv, message, capsys, tmp_path):
     from jaxvcs.cli import main

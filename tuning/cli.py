@@ -52,11 +52,15 @@ def resolved_schedule(schedule: str, controller: str, gains) -> str:
     """--schedule with auto resolved: AUTO_SCHEDULE for a controller whose tunable gains
     include the smoothstep (46) when --gains is not given, else paper (the controller's
     own gains: a plug-in's, the adaptive Jacobian's constant kp, or the user's list)."""
-    if schedule != "auto":
-        return schedule
-    from tuning.params import default_tuned
-    return AUTO_SCHEDULE if gains is None and set(SMOOTHSTEP) <= set(
-        default_tuned(controller)) else "paper"
+    from tuning.params import default_tuned, is_schedule_name
+    if schedule == "auto":
+        schedule = AUTO_SCHEDULE if gains is None and set(SMOOTHSTEP) <= set(
+            default_tuned(controller)) else "paper"
+    named = [n.strip() for n in (gains or "").split(",") if is_schedule_name(n.strip())]
+    if named and schedule == "paper":
+        raise ValueError(f"--gains names the spline's parameters {named}: give --schedule "
+                         "spline:M too")
+    return schedule
 
 
 def resolved_nominal_cap(nominal_cap, schedule: str):
@@ -95,8 +99,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="maximum gradient iterations")
     p.add_argument("--gains", default=None, metavar="NAMES",
                    help="comma-separated names of the controller's gains to tune "
-                        "(default: the controller's tunable ones, e.g. k0,k1,T,lam,beta,"
-                        "gamma for legendre)")
+                        "(default: the controller's tunable ones with the --schedule's "
+                        "parameters, e.g. kp.k0,kp.inc0,...,kp.inc5,kp.T,lam,beta,gamma for "
+                        "legendre; k0,k1,T,lam,beta,gamma with --schedule paper)")
     p.add_argument("--bounds", default=None, metavar="FILE",
                    help="JSON / TOML {gain: [lower, upper]} overriding the default boxes")
     p.add_argument("--lr", type=_type(float, 0, strict=True),
