@@ -61,8 +61,11 @@ def test_default_runs_leave_results_untouched(tmp_path):
                     "sim2_legendre"),
              _start(clone, "-m", "jaxvcs", "montecarlo", "--n", "8", "--chunk", "8",
                     "--horizon", "0.2"),
+             # --schedule paper: where a run writes does not depend on the search space,
+             # and the smoothstep's gradient compiles ~30 s faster than the default spline's
              _start(clone, "-m", "jaxvcs", "tune", "--train", "2", "--holdout", "2",
-                    "--steps", "1", "--baseline", "none", "--horizon", "0.2", "--chunk", "2")]
+                    "--steps", "1", "--baseline", "none", "--horizon", "0.2", "--chunk", "2",
+                    "--schedule", "paper")]
     outputs = [_finish(p) for p in procs]
     assert "writing to runs" in outputs[1][1] and "writing to runs" in outputs[2][1]
 
