@@ -4,8 +4,9 @@ progress lines while XLA compiles.
 The commands (``jaxvcs montecarlo``, ``jaxvcs tune``) call :func:`enable` before any
 JAX work: every compiled program is written to a folder on disk and read back by the
 next run with the same program, JAX/jaxlib version and XLA flags, so a second
-identical command skips XLA's compilation (it still traces and lowers the Python
-function, which the cache cannot skip). The folder:
+identical command skips XLA's compilation. The commands' big programs (the rollout
+chunks, the tuner's gradient) go through :func:`compile_traced`, which also saves the
+compiled executable, so a second run skips tracing and lowering as well. The folder:
 
 * ``$JAXVCS_COMPILE_CACHE`` if set, ``off`` (or ``0``, ``none``, empty) to switch it off;
 * otherwise ``$XDG_CACHE_HOME/jaxvcs/xla``, i.e. ``~/.cache/jaxvcs/xla`` by default.
@@ -33,7 +34,8 @@ _EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
            "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
            "/jax/core/compile/backend_compile_duration": "xla",
            "/jax/compilation_cache/cache_retrieval_time_sec": "cache_read"}
-_totals = dict.fromkeys(set(_EVENTS.values()) | {"cache_hits", "cache_misses"}, 0.0)
+_totals = dict.fromkeys(set(_EVENTS.values()) | {"cache_hits", "cache_misses",
+                                                  "executable_loads"}, 0.0)
 _lock = threading.Lock()
 _listening = False
 _log = None
@@ -133,8 +135,12 @@ def report(label: str):
     after = totals()
     info.update({k: after[k] - before[k] for k in after})
     hit = info["cache_hits"] > 0 and info["cache_misses"] == 0
-    where = (f"from the cache in {info['cache_read']:.1f} s" if hit
-             else f"XLA {info['xla']:.1f} s")
+    if info["executable_loads"] > 0 and info["cache_misses"] == 0:
+        where = "the saved executable loaded"
+    elif hit:
+        where = f"from the cache in {info['cache_read']:.1f} s"
+    else:
+        where = f"XLA {info['xla']:.1f} s"
     _say(f"compiled {label} in {info['wall_s']:.1f} s (trace {info['trace']:.1f} s, lower "
          f"{info['lower']:.1f} s, {where})")
 
@@ -164,12 +170,19 @@ def compile_traced(fn, args, key: str, label: str):
     """``jax.jit(fn).lower(*args).compile()``, with the traced program saved too.
 
     XLA's cache skips compilation, but tracing the scalar-form closed loop costs more
-    than XLA on a warm cache (seconds). With the cache on, the traced program is saved
-    in ``cache_dir()/programs`` (``jax.export``: StableHLO, keyed by ``key``, the jaxvcs
-    source, the JAX version, XLA_FLAGS and the devices) and a later run loads it instead
-    of tracing. Both runs compile the loaded program, so the second one reads XLA's
-    cache. Anything the export cannot do (e.g. several processes) falls back to the
-    plain path. Returns the compiled program.
+    than XLA on a warm cache (seconds), and lowering the program again costs about as
+    much as reading XLA's cache. With the cache on, two things are saved in
+    ``cache_dir()/programs``, keyed by ``key``, the jaxvcs source, the JAX and jaxlib
+    versions, XLA_FLAGS and the devices:
+
+    * the compiled executable (``jax.experimental.serialize_executable``): a later run
+      loads it and runs it, with no tracing, lowering or XLA at all;
+    * the traced program (``jax.export``: StableHLO), the fallback where an executable
+      cannot be saved or loaded (another jaxlib build, a damaged file): that run lowers
+      it and reads XLA's cache.
+
+    Anything the export cannot do (e.g. several processes) falls back to the plain
+    path. Returns the compiled program.
     """
     import hashlib
 
@@ -181,9 +194,10 @@ def compile_traced(fn, args, key: str, label: str):
             return jax.jit(fn).lower(*args).compile()
         if _SOURCE is None:
             _SOURCE = _source_digest()
+        import jaxlib
         devices = ",".join(f"{d.platform}{d.id}" for d in jax.devices())
-        digest = hashlib.sha256("|".join([key, _SOURCE, jax.__version__, devices,
-                                          os.environ.get("XLA_FLAGS", ""),
+        digest = hashlib.sha256("|".join([key, _SOURCE, jax.__version__, jaxlib.__version__,
+                                          devices, os.environ.get("XLA_FLAGS", ""),
                                           str(jax.config.jax_enable_x64)]).encode()).hexdigest()
         path = os.path.join(folder, "programs", digest[:32] + ".jaxexport")
         from jax import export
@@ -191,6 +205,11 @@ def compile_traced(fn, args, key: str, label: str):
         # pytree types, and the tree (static fields included) is part of ``key``
         leaves, tree = jax.tree_util.tree_flatten(args)
         flat_fn = lambda *xs: fn(*tree.unflatten(xs))
+        flat_call = lambda program: (lambda *a: program(*jax.tree_util.tree_leaves(a)))
+        exec_path = path[:-len(".jaxexport")] + ".xlaexec"
+        program = _load_executable(exec_path)
+        if program is not None:
+            return flat_call(program)
         exported = None
         if os.path.exists(path):
             try:
@@ -211,7 +230,43 @@ def compile_traced(fn, args, key: str, label: str):
                     os.unlink(tmp)
                 return jax.jit(fn).lower(*args).compile()
         program = jax.jit(exported.call).lower(*leaves).compile()
-        return lambda *a: program(*jax.tree_util.tree_leaves(a))
+        _save_executable(program, exec_path)
+        return flat_call(program)
+
+
+def _load_executable(path: str):
+    """The compiled program saved at ``path`` (None if absent or not loadable here)."""
+    if not os.path.exists(path):
+        return None
+    import pickle
+
+    from jax.experimental import serialize_executable
+    try:
+        with open(path, "rb") as f:
+            blob, in_tree, out_tree = pickle.load(f)
+        program = serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
+    except Exception:   # damaged, or from another build: the StableHLO path instead
+        return None
+    with _lock:
+        _totals["executable_loads"] += 1
+    return program
+
+
+def _save_executable(program, path: str) -> None:
+    """Save a compiled program for :func:`_load_executable` (quietly nothing where the
+    backend cannot serialize it)."""
+    import pickle
+
+    from jax.experimental import serialize_executable
+    tmp = f"{path}.{os.getpid()}.tmp"
+    try:
+        blob, in_tree, out_tree = serialize_executable.serialize(program)
+        with open(tmp, "wb") as f:
+            pickle.dump((blob, in_tree, out_tree), f)
+        os.replace(tmp, path)
+    except Exception:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def first_call_reported(fn, label: str, key: str | None = None):

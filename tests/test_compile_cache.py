@@ -1,0 +1,78 @@
+"""The commands' compile cache (jaxvcs/compile_cache.py): a second process with the same
+program loads the saved executable (no tracing, lowering or XLA) and computes the same
+numbers; a damaged saved executable falls back on the saved StableHLO program."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    import jax, jax.numpy as jnp
+    from jaxvcs import compile_cache
+    compile_cache.enable(sys.argv[1])
+    lines = []
+    compile_cache.set_log(lines.append)
+
+    def f(p, x):
+        def body(c, _):
+            return jnp.sin(c) * p["a"] + c * c * p["b"], None
+        return jax.lax.scan(body, x, None, length=50)[0]
+
+    args = ({"a": jnp.float32(0.9), "b": jnp.float32(1e-3)}, jnp.linspace(0, 1, 8))
+    jax.block_until_ready(args)
+    before = compile_cache.totals()
+    program = compile_cache.compile_traced(f, args, "test-program", "the test program")
+    after = compile_cache.totals()
+    out = program(*args)
+    print(json.dumps(dict(out=[float(v) for v in out], lines=lines,
+                          totals={k: after[k] - before[k] for k in after})))
+""")
+
+
+def _run(folder):
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    env.pop("JAXVCS_COMPILE_CACHE", None)
+    r = subprocess.run([sys.executable, "-c", SCRIPT, folder], capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    folder = str(tmp_path_factory.mktemp("xla-cache"))
+    first = _run(folder)
+    second = _run(folder)
+    saved = [n for n in os.listdir(os.path.join(folder, "programs")) if n.endswith(".xlaexec")]
+    for name in saved:                       # damage the executable: StableHLO + XLA cache
+        with open(os.path.join(folder, "programs", name), "wb") as f:
+            f.write(b"not an executable")
+    third = _run(folder)
+    return first, second, third, saved
+
+
+def test_second_run_loads_the_saved_executable(runs):
+    first, second, _, saved = runs
+    assert len(saved) == 1
+    assert first["totals"]["executable_loads"] == 0 and first["totals"]["xla"] > 0
+    assert second["totals"]["executable_loads"] == 1
+    # nothing traced, lowered or compiled by XLA in the second process
+    assert second["totals"]["trace"] == 0 and second["totals"]["lower"] == 0
+    assert second["totals"]["xla"] == 0 and second["totals"]["cache_misses"] == 0
+    assert "the saved executable loaded" in second["lines"][-1]
+    assert second["out"] == first["out"]
+
+
+def test_damaged_executable_falls_back_to_the_saved_program(runs):
+    first, _, third, _ = runs
+    assert third["totals"]["executable_loads"] == 0
+    # the saved StableHLO program lowered, XLA's own cache read: nothing compiled again
+    assert third["totals"]["cache_hits"] >= 1 and third["totals"]["cache_misses"] == 0
+    assert third["out"] == first["out"]
