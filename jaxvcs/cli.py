@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib
-import json
 import math
 import os
 import sys
@@ -606,6 +605,7 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
 
     import jaxvcs
     from jaxvcs import montecarlo as mc
+    from jaxvcs.io import dumps
     from jaxvcs.progress import batch_printer
     from jaxvcs.run_folder import continue_hint
     from jaxvcs.run_guard import earlier_run, write_outputs
@@ -688,7 +688,7 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     if setup["figure"]:
         writes.append((setup["figure"], lambda: draw_figure(setup["figure"], body)))
     writes.append((args.out, lambda: mc.atomic_write_text(
-        args.out, json.dumps(body, allow_nan=False, indent=1))))
+        args.out, dumps(body))))
     kept = [p for p in resumes.values() if p and os.path.exists(p)]
     error = write_outputs("jaxvcs montecarlo", writes,
                           kept_hint=(f"finished chunks are kept in {', '.join(kept)}; fix "

@@ -166,20 +166,39 @@ def _source_digest() -> str:
 _SOURCE = None
 
 
+def _host_cpu() -> str:
+    """The host CPU's model and instruction-set flags: XLA compiles CPU code for the
+    machine it runs on, and a cache folder in a home shared by different machines (a
+    cluster) must not hand one machine's executable to another."""
+    import platform
+    text = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("model name", "flags")):
+                    text += "|" + line.split(":", 1)[1].strip()
+                if line.startswith("flags"):
+                    break
+    except OSError:
+        pass
+    return text
+
+
 def compile_traced(fn, args, key: str, label: str):
     """``jax.jit(fn).lower(*args).compile()``, with the traced program saved too.
 
     XLA's cache skips compilation, but tracing the scalar-form closed loop costs more
     than XLA on a warm cache (seconds), and lowering the program again costs about as
     much as reading XLA's cache. With the cache on, two things are saved in
-    ``cache_dir()/programs``, keyed by ``key``, the jaxvcs source, the JAX and jaxlib
-    versions, XLA_FLAGS and the devices:
+    ``cache_dir()/programs``, both keyed by the JAX and jaxlib versions, the devices, the
+    host CPU, XLA_FLAGS and x64:
 
-    * the compiled executable (``jax.experimental.serialize_executable``): a later run
-      loads it and runs it, with no tracing, lowering or XLA at all;
-    * the traced program (``jax.export``: StableHLO), the fallback where an executable
-      cannot be saved or loaded (another jaxlib build, a damaged file): that run lowers
-      it and reads XLA's cache.
+    * the traced program (``jax.export``: StableHLO), keyed also by ``key`` and the
+      jaxvcs source: a later run loads it instead of tracing;
+    * the executable XLA compiled from it (``jax.experimental.serialize_executable``),
+      keyed by that program's bytes: a later run loads it and runs it, with no
+      lowering or XLA at all. Where it cannot be saved or loaded (a damaged file, a
+      program XLA's own cache served) the run lowers the program and reads XLA's cache.
 
     Anything the export cannot do (e.g. several processes) falls back to the plain
     path. Returns the compiled program.
@@ -196,9 +215,9 @@ def compile_traced(fn, args, key: str, label: str):
             _SOURCE = _source_digest()
         import jaxlib
         devices = ",".join(f"{d.platform}{d.id}" for d in jax.devices())
-        digest = hashlib.sha256("|".join([key, _SOURCE, jax.__version__, jaxlib.__version__,
-                                          devices, os.environ.get("XLA_FLAGS", ""),
-                                          str(jax.config.jax_enable_x64)]).encode()).hexdigest()
+        machine = "|".join([jax.__version__, jaxlib.__version__, devices, _host_cpu(),
+                            os.environ.get("XLA_FLAGS", ""), str(jax.config.jax_enable_x64)])
+        digest = hashlib.sha256(f"{key}|{_SOURCE}|{machine}".encode()).hexdigest()
         path = os.path.join(folder, "programs", digest[:32] + ".jaxexport")
         from jax import export
         # the saved program takes and returns flat leaves: JAX serializes only its own
@@ -206,31 +225,50 @@ def compile_traced(fn, args, key: str, label: str):
         leaves, tree = jax.tree_util.tree_flatten(args)
         flat_fn = lambda *xs: fn(*tree.unflatten(xs))
         flat_call = lambda program: (lambda *a: program(*jax.tree_util.tree_leaves(a)))
-        exec_path = path[:-len(".jaxexport")] + ".xlaexec"
-        program = _load_executable(exec_path)
-        if program is not None:
-            return flat_call(program)
-        exported = None
+        blob = None
         if os.path.exists(path):
             try:
                 with open(path, "rb") as f:
-                    exported = export.deserialize(bytearray(f.read()))
-            except Exception:   # a damaged or foreign file: trace again
-                exported = None
-        if exported is None:
+                    blob = bytearray(f.read())
+            except OSError:
+                blob = None
+        exported = None
+        if blob is None:
             try:
                 tmp = f"{path}.{os.getpid()}.tmp"
                 exported = export.export(jax.jit(flat_fn))(*leaves)
+                blob = exported.serialize()
                 os.makedirs(os.path.dirname(path), exist_ok=True)
                 with open(tmp, "wb") as f:
-                    f.write(exported.serialize())
+                    f.write(blob)
                 os.replace(tmp, path)
             except Exception:   # not exportable here (or no flatbuffers): the plain path
                 if os.path.exists(tmp):
                     os.unlink(tmp)
                 return jax.jit(fn).lower(*args).compile()
+        # The executable is keyed by the program itself (its StableHLO bytes), not by the
+        # source: a jaxvcs change that leaves the program as it was keeps its executable.
+        exec_path = os.path.join(folder, "programs", hashlib.sha256(
+            bytes(blob) + machine.encode()).hexdigest()[:32] + ".xlaexec")
+        program = _load_executable(exec_path)
+        if program is not None:
+            return flat_call(program)
+        if exported is None:
+            try:
+                exported = export.deserialize(blob)
+            except Exception:   # a damaged or foreign file: trace again
+                os.unlink(path)
+                return compile_traced(fn, args, key, label)
+        before = totals()
         program = jax.jit(exported.call).lower(*leaves).compile()
-        _save_executable(program, exec_path)
+        after = totals()
+        # Only an executable XLA compiled in this process is saved: one that XLA's cache
+        # loaded serializes without its kernels (it fails at its first call elsewhere:
+        # "Function ... not found"). A program already in XLA's cache whose executable
+        # was never saved keeps this lower-and-read path.
+        if (after["cache_misses"] > before["cache_misses"]
+                and after["cache_hits"] == before["cache_hits"]):
+            _save_executable(program, exec_path)
         return flat_call(program)
 
 
@@ -246,6 +284,8 @@ def _load_executable(path: str):
             blob, in_tree, out_tree = pickle.load(f)
         program = serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
     except Exception:   # damaged, or from another build: the StableHLO path instead
+        with contextlib.suppress(OSError):
+            os.unlink(path)
         return None
     with _lock:
         _totals["executable_loads"] += 1

@@ -61,7 +61,15 @@ def jsonable(obj):
     if isinstance(obj, (list, tuple)):
         return [jsonable(v) for v in obj]
     if isinstance(obj, (np.ndarray, jax.Array)):
-        return jsonable(np.asarray(obj).tolist())
+        # whole arrays at once (per-scenario columns have thousands of entries)
+        a = np.asarray(obj)
+        if a.dtype.kind == "f":
+            finite = np.isfinite(a)
+            return a.tolist() if finite.all() else np.where(finite, a.astype(object),
+                                                            None).tolist()
+        if a.dtype.kind in "biu":
+            return a.tolist()
+        return jsonable(a.tolist())
     if isinstance(obj, (np.bool_, bool)):
         return bool(obj)
     if isinstance(obj, (np.integer, int)):
@@ -72,8 +80,41 @@ def jsonable(obj):
     return obj
 
 
+def _numeric(x) -> bool:
+    """A number, None, or a list of them (nested): what prints on one line."""
+    if isinstance(x, list):
+        return all(_numeric(v) for v in x)
+    return x is None or isinstance(x, (bool, int, float))
+
+
+def dumps(data) -> str:
+    """JSON text of jsonable ``data``: indented, but every list of numbers longer than 8
+    on one line. Why: per-scenario columns of thousands of numbers, one per line, made
+    the files long to read, and the indenting encoder (pure Python) slow to write:
+    about 0.3 ms per scenario of a ``jaxvcs montecarlo`` run, as much as simulating it."""
+    import re
+    nonce = os.urandom(6).hex()
+    folded: dict[str, str] = {}
+
+    def fold(x):
+        if isinstance(x, dict):
+            return {k: fold(v) for k, v in x.items()}
+        if isinstance(x, list):
+            if len(x) > 8 and _numeric(x):
+                token = f"@{nonce}:{len(folded)}@"
+                folded[token] = json.dumps(x, allow_nan=False, separators=(", ", ": "))
+                return token
+            return [fold(v) for v in x]
+        return x
+
+    text = json.dumps(fold(data), indent=1, allow_nan=False)
+    if not folded:
+        return text
+    return re.sub(f'"(@{nonce}:[0-9]+@)"', lambda m: folded[m.group(1)], text)
+
+
 def atomic_write_json(path: str, data) -> None:
-    atomic_write_text(path, json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")
+    atomic_write_text(path, dumps(jsonable(data)) + "\n")
 
 
 def provenance(**extra) -> dict:

@@ -45,22 +45,30 @@ def _run(folder):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def _executables(folder):
+    programs = os.path.join(folder, "programs")
+    return [os.path.join(programs, n) for n in os.listdir(programs) if n.endswith(".xlaexec")]
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     folder = str(tmp_path_factory.mktemp("xla-cache"))
     first = _run(folder)
     second = _run(folder)
-    saved = [n for n in os.listdir(os.path.join(folder, "programs")) if n.endswith(".xlaexec")]
-    for name in saved:                       # damage the executable: StableHLO + XLA cache
-        with open(os.path.join(folder, "programs", name), "wb") as f:
+    saved = _executables(folder)
+    for path in saved:                       # damage the executable: StableHLO + XLA cache
+        with open(path, "wb") as f:
             f.write(b"not an executable")
     third = _run(folder)
-    return first, second, third, saved
+    after_damage = _executables(folder)
+    fourth = _run(folder)                    # XLA's cache again, no executable saved
+    return dict(first=first, second=second, third=third, fourth=fourth, saved=saved,
+                after_damage=after_damage)
 
 
 def test_second_run_loads_the_saved_executable(runs):
-    first, second, _, saved = runs
-    assert len(saved) == 1
+    first, second = runs["first"], runs["second"]
+    assert len(runs["saved"]) == 1
     assert first["totals"]["executable_loads"] == 0 and first["totals"]["xla"] > 0
     assert second["totals"]["executable_loads"] == 1
     # nothing traced, lowered or compiled by XLA in the second process
@@ -71,8 +79,12 @@ def test_second_run_loads_the_saved_executable(runs):
 
 
 def test_damaged_executable_falls_back_to_the_saved_program(runs):
-    first, _, third, _ = runs
+    first, third, fourth = runs["first"], runs["third"], runs["fourth"]
     assert third["totals"]["executable_loads"] == 0
     # the saved StableHLO program lowered, XLA's own cache read: nothing compiled again
     assert third["totals"]["cache_hits"] >= 1 and third["totals"]["cache_misses"] == 0
     assert third["out"] == first["out"]
+    # the damaged file is removed, and an executable XLA's cache loaded is not saved
+    # (it would serialize without its kernels and fail at its first call)
+    assert runs["after_damage"] == []
+    assert fourth["totals"]["executable_loads"] == 0 and fourth["out"] == first["out"]
