@@ -367,7 +367,10 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
         for i in todo:
             if progress is not None:
                 n_done = sum(len(c["cf"]) for c in done.values())
-                progress(Progress(chunks_done=len(done), n_chunks=n_chunks,
+                # the chunk still computing counts as done here: this one is the next
+                # (else the display names chunk 1 twice)
+                progress(Progress(chunks_done=len(done) + (pending is not None),
+                                  n_chunks=n_chunks,
                                   scenarios_done=n_done, n_scenarios=n,
                                   resumed_chunks=resumed, compile_s=compile_s,
                                   elapsed_s=run_s,
