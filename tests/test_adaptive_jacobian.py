@@ -24,6 +24,11 @@ G_AXIS3 = 9.81
 # from the one compiled inverse dynamics
 _inverse_dynamics = jax.jit(jaxvcs.inverse_dynamics)
 _control = jax.jit(aj.control, static_argnums=0)
+# the regressors too: eagerly, each of their hundreds of scalar ops is a dispatch
+_dynamic_regressor = jax.jit(aj.dynamic_regressor)
+_kinematic_regressor = jax.jit(aj.kinematic_regressor)
+_jacobian_estimate = jax.jit(aj.jacobian_estimate)
+_jacobian = jax.jit(jaxvcs.jacobian)
 
 
 def _gravity_forces(robot, q):
@@ -63,7 +68,7 @@ def test_dynamic_regressor_equals_rnea(robot):
     th_rigid = aj.dynamic_parameters(robot, rigid)
     th_motor = aj.dynamic_parameters(robot, motors)
     for q, qd, qdd in _states(8):
-        yd = np.asarray(aj.dynamic_regressor(q, qd, qd, qdd, G_AXIS3))
+        yd = np.asarray(_dynamic_regressor(q, qd, qd, qdd, G_AXIS3))
         tau = np.asarray(_inverse_dynamics(robot, q, qd, qdd))
         np.testing.assert_allclose(yd @ th_rigid, tau, rtol=1e-12, atol=1e-10)
         # with the motors: eq. (10) divided by r (joint side, per unit Km/r Ia)
@@ -88,8 +93,8 @@ def test_dynamic_regressor_at_a_reference_velocity():
         def c_of(v):
             return np.asarray(_bias_forces(robot, q, v)) - g
 
-        y_sym = (np.asarray(aj.dynamic_regressor(q, qd, qr, qdd, G_AXIS3)) @ theta
-                 + np.asarray(aj.dynamic_regressor(q, qr, qd, qdd, G_AXIS3)) @ theta)
+        y_sym = (np.asarray(_dynamic_regressor(q, qd, qr, qdd, G_AXIS3)) @ theta
+                 + np.asarray(_dynamic_regressor(q, qr, qd, qdd, G_AXIS3)) @ theta)
         np.testing.assert_allclose(y_sym, 2 * (d @ qdd + g) + c_of(qd + qr) - c_of(qd)
                                    - c_of(qr), rtol=1e-10, atol=1e-9)
 
@@ -100,17 +105,18 @@ def test_regressor_coriolis_matrix_makes_mdot_minus_2c_skew():
     eye = jnp.eye(3)
 
     def mass(q):
-        g = aj.dynamic_regressor(q, jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), G_AXIS3) @ theta
-        return jnp.stack([aj.dynamic_regressor(q, jnp.zeros(3), jnp.zeros(3), e, G_AXIS3)
+        g = _dynamic_regressor(q, jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), G_AXIS3) @ theta
+        return jnp.stack([_dynamic_regressor(q, jnp.zeros(3), jnp.zeros(3), e, G_AXIS3)
                           @ theta - g for e in eye], axis=1)
 
+    _mass_rate = jax.jit(lambda q, qd: jax.jvp(mass, (q,), (qd,))[1])
     for q, qd, _ in _states(4, seed=2):
         q, qd = jnp.asarray(q), jnp.asarray(qd)
-        g = aj.dynamic_regressor(q, qd, jnp.zeros(3), jnp.zeros(3), G_AXIS3) @ theta
+        g = _dynamic_regressor(q, qd, jnp.zeros(3), jnp.zeros(3), G_AXIS3) @ theta
         # C e_j = Yd(q, qd, e_j, 0) theta - B e_j - G  (B = Bm/r^2 = theta[7:10])
-        c = jnp.stack([aj.dynamic_regressor(q, qd, e, jnp.zeros(3), G_AXIS3) @ theta
+        c = jnp.stack([_dynamic_regressor(q, qd, e, jnp.zeros(3), G_AXIS3) @ theta
                        - theta[7:10] * e - g for e in eye], axis=1)
-        mdot = jax.jvp(mass, (q,), (qd,))[1]
+        mdot = _mass_rate(q, qd)
         n = np.asarray(mdot - 2 * c)
         np.testing.assert_allclose(n, -n.T, atol=1e-10)
         np.testing.assert_allclose(np.asarray(mass(q)),
@@ -122,11 +128,11 @@ def test_regressor_coriolis_matrix_makes_mdot_minus_2c_skew():
 def test_kinematic_regressor_equals_jacobian(robot):
     theta_k = aj.kinematic_parameters(robot)
     for q, qd, _ in _states(8, seed=1):
-        np.testing.assert_allclose(np.asarray(aj.kinematic_regressor(q, qd) @ theta_k),
-                                   np.asarray(jaxvcs.jacobian(robot, q) @ qd),
+        np.testing.assert_allclose(np.asarray(_kinematic_regressor(q, qd) @ theta_k),
+                                   np.asarray(_jacobian(robot, q) @ qd),
                                    rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(np.asarray(aj.jacobian_estimate(q, theta_k)),
-                                   np.asarray(jaxvcs.jacobian(robot, q)), atol=1e-14)
+        np.testing.assert_allclose(np.asarray(_jacobian_estimate(q, theta_k)),
+                                   np.asarray(_jacobian(robot, q)), atol=1e-14)
 
 
 def test_jacobian_estimate_inverse_closed_form():
