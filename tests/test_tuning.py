@@ -7,6 +7,7 @@ once and shared by the tests that roll out; the rest use mock objectives.
 import functools
 import json
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -290,6 +291,12 @@ def test_a_bound_file_that_cannot_give_the_ratios_is_refused_before_the_run(caps
     path.write_text(json.dumps(good))
     got = nominal_bound(str(path), 6.0)
     assert (got["path"], got["cf"], got["first_window"]) == (str(path), 0.00988, 0.5)
+    # another task or robot: not the bound's plant
+    task = os.path.join(os.path.dirname(__file__), "..", "examples", "tasks",
+                        "figure_eight.toml")
+    assert main(["tune", "--bound", str(path), "--task", task, "--out",
+                 str(tmp_path / "t.json")]) == 2
+    assert "differ from the nominal case of the bound" in capsys.readouterr().err
     # auto without a committed bound on that horizon: no Cf*, and the run says what to do
     auto = nominal_bound("auto", 2.5)
     assert auto["path"] is None and "`jaxvcs bound --horizon 2.5`" in auto["why"]

@@ -281,6 +281,13 @@ def _check_args(args):
         raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
     # the bound is read now, so a bad file ends the run before it starts, not after it
     bound = None if args.bound == "none" else nominal_bound(args.bound, args.horizon)
+    if bound is not None and (args.task or args.robot not in (None, "scara")):
+        # Cf* is the paper's circle on the paper's SCARA (jaxvcs bound solves that plant)
+        why = ("this run's --task / --robot differ from the nominal case of the bound (the "
+               "paper's circle on the paper's SCARA, the only plant 'jaxvcs bound' solves)")
+        if args.bound != "auto":
+            raise ValueError(f"--bound {args.bound!r}: {why}; use --bound none")
+        bound = dict(path=None, why=why)
     settings = TunerSettings(steps=args.steps, learning_rate=args.lr, lr_final=args.lr_final,
                              clip_norm=args.clip,
                              patience=args.patience, checkpoint_every=args.checkpoint_every,
