@@ -10,8 +10,9 @@ gain curve changes):
   t_j = j T / m, interpolated by cubic Hermite with fourth-order slopes limited to the
   monotone region (Hyman's filter, :func:`monotone_slopes`), held at its last value
   after T. The slopes are exact for a cubic, so with its knots on the paper's smoothstep
-  (:meth:`MonotoneSpline.paper_like`, m >= 3) it *is* the paper's schedule (46). Its parameters are the start value and the m increments
-  (all >= 0: the tuner works on their logarithms), so every parameter vector is a valid,
+  (:meth:`MonotoneSpline.paper_like`, m >= 3) it *is* the paper's schedule (46). Its
+  parameters are the start value and the m increments (all >= 0: the tuner works on
+  their logarithms), so every parameter vector is a valid,
   monotone schedule: a low gain while the error and hence the commanded voltage are
   large, rising as the arm reaches the path, which is the paper's reason for (46) with
   m - 1 more degrees of freedom to shape it.
