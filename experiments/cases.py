@@ -46,8 +46,8 @@ UNCERTAIN = (("jhat_scale", 0.5), ("krhat_scale", 0.25))
 
 CASES = {c.name: c for c in [
     # Simulation 1 as reproduced: RK4 at 0.5 ms with 30 fixed-point iterations of the
-    # dIa/dt loop (the controller's montecarlo default is now another step and solver,
-    # jaxvcs/controllers/conventional.py; the paper's numbers stay these)
+    # dIa/dt loop, pinned so that a change of the controller's defaults (a longer step,
+    # the direct solve: experiments/PERFORMANCE.md, issue 13) leaves the paper's numbers
     Case("sim1_conventional", "conventional", 0.03797,
          "voltages smooth, under 40 V (Fig. 2)",
          pinned=(("dt", 5e-4), ("integrator", "rk4"), ("ia_dot_solver", "fixed_point"),
