@@ -137,7 +137,7 @@ def solve_algebraic_sf(config, params, ctrl_state, meas: Measurement, model: Mod
 
 
 def direct_eta(fixed_point_map, a, eta0, steps: int):
-    """The root of h(eta) = G(eta) - eta by ``steps`` unrolled, safeguarded Newton steps.
+    """The root of h(eta) = G(eta) - eta by ``steps`` safeguarded Newton steps.
 
     G (``fixed_point_map``) is the cheap explicit scalar function of the loop: the robust
     term's factor s(eta) = eta^2 / (eta ||mu|| + lam e^{-beta t}), the clipped voltage and
@@ -147,16 +147,20 @@ def direct_eta(fixed_point_map, a, eta0, steps: int):
     and lam e^{-beta t} << eta ||mu||, s is linear in eta and h is a quadratic; in general
     it is a quartic per saturation piece, so this is Newton, not a closed form.
 
-    Which root: the fixed-point iteration eta <- G(eta) started at eta0 converges only
-    to a root with G' < 1, moving in the direction of G(eta0) - eta0. Each Newton step
-    here is taken only where 1 - G' > 0.05 (then it moves in that same direction);
-    otherwise the step is the fixed-point step itself. Every iterate is kept inside the
-    bracket [lo, hi] of the fixed-point iteration's root: lo starts at a (G >= a, so
-    every root is >= a), and each iterate with G(eta) > eta raises lo, each with
-    G(eta) < eta lowers hi; a Newton step leaving the bracket is replaced by the
-    fixed-point step (all steps but the last, which starts from the converged root). Where the root is the only one in the bracket (G' < 1 there, e.g.
-    G' <= (l_bound / L)(1 - (c / (c + eta ||mu||))^2) < 1), both solvers reach the same
-    root; tests/test_algebraic_loop.py checks it against 200 fixed-point iterations on
+    Which root. The fixed-point iteration eta <- G(eta) converges only to a root with
+    |G'| <= 1; where G is increasing it moves monotonically from eta0 towards the first
+    root in the direction of G(eta0) - eta0. A Newton step here is taken only where
+    1 - G' > 0.05 (it then moves in that same direction), else the step is the
+    fixed-point step. Every iterate is kept in a bracket [lo, hi] of that root: lo
+    starts at a (G >= a, so every root is >= a), an iterate with G(eta) > eta raises lo,
+    one with G(eta) < eta lowers hi, and a Newton step leaving the bracket is replaced
+    by the fixed-point step (in all steps but the last, which starts from the converged
+    root). Where the root is the only one above a, both solvers reach it. That is
+    guaranteed where |G'| < 1 on [a, G_max], G_max the largest G that the saturated
+    voltage allows; |G'| <= (l_bound / L)(1 - (c / (c + eta ||mu||))^2), c =
+    lam e^{-beta t}, so it holds where that is < 1 at eta = G_max. Where G' < -1 at the root the
+    fixed-point iteration oscillates and this still finds the root.
+    tests/test_algebraic_loop.py checks both against 200 fixed-point iterations on
     random states, saturated ones included.
 
     The last step's starting point is held constant (stop_gradient): the derivative of
