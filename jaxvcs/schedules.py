@@ -71,6 +71,11 @@ class MonotoneSpline(NamedTuple):
 
     k0: scalar start value, 1/s (> 0). increments: (m,) knot-to-knot rises, 1/s (>= 0).
     T: time of the last knot, s (> 0); Kp = k0 + sum(increments) after T.
+
+    Per task axis: k0 of shape (3,) and increments (3, m) give three curves on the same
+    knot times, and ``evaluate`` returns the (3,) diagonal of Kp(t), so the nominal term
+    uses diag(Kp(t)) X~ (one bandwidth per task axis: e.g. the SCARA's vertical axis,
+    light and loaded by gravity, can take a far higher gain than the heavy planar ones).
     """
 
     k0: jax.Array
@@ -79,51 +84,62 @@ class MonotoneSpline(NamedTuple):
 
     @classmethod
     def from_knots(cls, values, T) -> "MonotoneSpline":
-        """The spline through non-decreasing knot values (m + 1,) spaced evenly on [0, T]."""
+        """The spline through non-decreasing knot values spaced evenly on [0, T]:
+        (m + 1,) for one gain on every axis, (3, m + 1) for one curve per task axis."""
         v = np.asarray(values, float)
-        if v.ndim != 1 or v.size < 2:
-            raise ValueError(f"knot values have shape {v.shape}: need (m + 1,) with m >= 1")
-        d = np.diff(v)
-        if not (np.all(np.isfinite(v)) and v[0] > 0 and np.all(d >= 0)):
+        if not ((v.ndim == 1 and v.size >= 2) or (v.ndim == 2 and v.shape[0] == 3
+                                                   and v.shape[1] >= 2)):
+            raise ValueError(f"knot values have shape {v.shape}: need (m + 1,) or, one row "
+                             "per task axis, (3, m + 1), with m >= 1")
+        d = np.diff(v, axis=-1)
+        if not (np.all(np.isfinite(v)) and np.all(v[..., 0] > 0) and np.all(d >= 0)):
             raise ValueError(f"knot values {v.tolist()}: must be finite, start > 0 and "
                              "never decrease")
         if not T > 0:
             raise ValueError(f"T = {T}: must be > 0 s")
-        return cls(k0=jnp.asarray(v[0]), increments=jnp.asarray(d), T=jnp.asarray(float(T)))
+        return cls(k0=jnp.asarray(v[..., 0]), increments=jnp.asarray(d),
+                   T=jnp.asarray(float(T)))
 
     @classmethod
     def paper_like(cls, m: int = 6, k0: float = 5.0, k1: float = 200.0,
-                   T: float = 2.0) -> "MonotoneSpline":
+                   T: float = 2.0, per_axis: bool = False) -> "MonotoneSpline":
         """Knots on the paper's smoothstep (46): the start of a tuning (close to it, not
-        equal between the knots)."""
+        equal between the knots); per_axis: the same curve on each of the 3 task axes."""
         s = np.linspace(0.0, 1.0, m + 1)
-        return cls.from_knots(k0 + (k1 - k0) * s * s * (3.0 - 2.0 * s), T)
+        v = k0 + (k1 - k0) * s * s * (3.0 - 2.0 * s)
+        return cls.from_knots(np.tile(v, (3, 1)) if per_axis else v, T)
+
+    @property
+    def per_axis(self) -> bool:
+        """One curve per task axis (k0 of shape (3,))."""
+        return jnp.ndim(self.k0) == 1
 
     @property
     def knots(self) -> jax.Array:
-        """Knot values (m + 1,), 1/s."""
+        """Knot values (m + 1,) or, per axis, (3, m + 1), 1/s."""
+        k0 = jnp.asarray(self.k0)
         inc = jnp.asarray(self.increments)
-        return jnp.concatenate([jnp.reshape(self.k0, (1,)), self.k0 + jnp.cumsum(inc)])
+        return jnp.concatenate([k0[..., None], k0[..., None] + jnp.cumsum(inc, axis=-1)],
+                               axis=-1)
 
     def evaluate(self, t) -> jax.Array:
-        """Kp(t), 1/s (traceable in t and in the parameters)."""
+        """Kp(t), 1/s (traceable in t and in the parameters): a scalar, or (3,) per axis."""
         k = self.knots
-        m = k.shape[0] - 1
+        m = k.shape[-1] - 1
         h = self.T / m
         s = jnp.clip(t / h, 0.0, float(m))
         j = jnp.clip(jnp.floor(s), 0, m - 1).astype(jnp.int32)
         u = s - j
-        delta = jnp.diff(k)                       # rise per interval (h = 1 in s units)
+        delta = jnp.diff(k, axis=-1)              # rise per interval (h = 1 in s units)
+        a, b = delta[..., :-1], delta[..., 1:]
         # Fritsch-Carlson slopes: harmonic mean of the neighbouring secants where both
         # rise, 0 where either is flat; one-sided at the ends. Monotone for delta >= 0.
-        inner = jnp.where((delta[:-1] > 0) & (delta[1:] > 0),
-                          2.0 * delta[:-1] * delta[1:]
-                          / jnp.where((delta[:-1] + delta[1:]) > 0,
-                                      delta[:-1] + delta[1:], 1.0), 0.0)
+        inner = jnp.where((a > 0) & (b > 0),
+                          2.0 * a * b / jnp.where((a + b) > 0, a + b, 1.0), 0.0)
         # (the harmonic mean is <= 2 min(neighbours) < 3 min: no overshoot, monotone)
-        slopes = jnp.concatenate([delta[:1], inner, delta[-1:]]) if m > 1 else \
-            jnp.concatenate([delta, delta])
-        y0, y1, d0, d1 = k[j], k[j + 1], slopes[j], slopes[j + 1]
+        slopes = jnp.concatenate([delta[..., :1], inner, delta[..., -1:]], axis=-1) \
+            if m > 1 else jnp.concatenate([delta, delta], axis=-1)
+        y0, y1, d0, d1 = k[..., j], k[..., j + 1], slopes[..., j], slopes[..., j + 1]
         h00 = (1 + 2 * u) * (1 - u) ** 2
         h10 = u * (1 - u) ** 2
         h01 = u * u * (3 - 2 * u)
@@ -151,11 +167,13 @@ def limit_task_rate(xd_dot, kp_err, krhat, jhat_inv, v_cap):
 def nominal_rate_factor_sf(model, x: list, v_cap, kp):
     """The factor a of :func:`limit_task_rate` in the closed loop's scalar form: the
     Kp X~ share of the nominal voltage Krhat Jhat^-1 (Xd_dot + Kp X~) is scaled by a so
-    every motor's nominal voltage stays within v_cap (Config.nominal_cap); kp: Kp(t), 1/s."""
-    from jaxvcs.controllers.common import jhat_inverse_apply_sf
-    from jaxvcs.smallmat import vscale, vsub
+    every motor's nominal voltage stays within v_cap (Config.nominal_cap); kp: Kp(t), 1/s
+    (a scalar or the (3,) per-axis diagonal: one factor a scales every axis, so the
+    direction of the feedback rate is kept)."""
+    from jaxvcs.controllers.common import jhat_inverse_apply_sf, kp_apply_sf
+    from jaxvcs.smallmat import vsub
     base = jhat_inverse_apply_sf(model.jhat, model.xd_dot)
-    fb = jhat_inverse_apply_sf(model.jhat, vscale(kp, vsub(model.xd, x)))
+    fb = jhat_inverse_apply_sf(model.jhat, kp_apply_sf(kp, vsub(model.xd, x)))
     factors = []
     for k, b, f in zip(model.krhat, base, fb):
         room = jnp.maximum(v_cap - jnp.abs(k * b), 0.0)

@@ -100,10 +100,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="PERCENT",
                    help="print a verdict: held-out mean Cf at least PERCENT %% below the "
                         "paper's gains at <= 40 V with no failure (default: no verdict)")
-    p.add_argument("--schedule", default="paper", metavar="paper|spline:M",
+    p.add_argument("--schedule", default="paper", metavar="paper|spline:M[:axis]",
                    help="Kp(t): the paper's smoothstep (46) (tuning k0, k1, T) or a "
                         "monotone spline with M intervals (jaxvcs.schedules.MonotoneSpline, "
-                        "started on the smoothstep; tuning kp.k0, kp.inc0..M-1, kp.T)")
+                        "started on the smoothstep; tuning kp.k0, kp.inc0..M-1, kp.T); "
+                        "spline:M:axis: one spline per task axis, diag(Kp(t)) (tuning "
+                        "kp.k0.x, kp.inc0.x, ..., kp.inc{M-1}.z, one kp.T)")
     p.add_argument("--nominal-cap", type=_type(float, 0, strict=True), default=None,
                    metavar="V",
                    help="saturation-aware nominal term: scale Kp X~ so the nominal voltage "
@@ -193,17 +195,18 @@ def _check_args(args):
     from jaxvcs.cli import task_and_robot
     plant = task_and_robot(args)
     schedule = None
-    if args.schedule != "paper":
-        kind, _, m = args.schedule.partition(":")
-        if kind != "spline" or not m.isdigit() or int(m) < 1:
-            raise ValueError(f"--schedule {args.schedule!r}: must be paper or spline:M "
-                             "(M >= 1 intervals)")
-        from jaxvcs.schedules import MonotoneSpline
-        schedule = MonotoneSpline.paper_like(int(m))
     default = default_tuned(args.controller)
-    if schedule is not None:
+    if args.schedule != "paper":
+        parts = args.schedule.split(":")
+        m, per_axis = (parts + [""])[1], parts[2:] == ["axis"]
+        if parts[0] != "spline" or not m.isdigit() or int(m) < 1 or \
+                parts[2:] not in ([], ["axis"]):
+            raise ValueError(f"--schedule {args.schedule!r}: must be paper, spline:M or "
+                             "spline:M:axis (M >= 1 intervals)")
+        from jaxvcs.schedules import MonotoneSpline
         from tuning.params import schedule_names
-        default = schedule_names(int(args.schedule.partition(":")[2])) + tuple(
+        schedule = MonotoneSpline.paper_like(int(m), per_axis=per_axis)
+        default = schedule_names(int(m), per_axis) + tuple(
             n for n in default if n not in ("k0", "k1", "T"))
     names = (tuple(n.strip() for n in args.gains.split(",") if n.strip())
              if args.gains else default)
@@ -212,7 +215,10 @@ def _check_args(args):
     space = GainSpace.create(names, bounds, controller=args.controller, gains=start)
     space.encode(start, schedule)   # the start must lie in the box
     if bounds:
-        unknown = set(bounds) - set(space.names)
+        from tuning.params import is_schedule_name, schedule_field
+        # a schedule parameter's base name ("kp.inc") boxes every one of that kind
+        unknown = set(bounds) - set(space.names) - {
+            "kp." + schedule_field(n)[0] for n in space.names if is_schedule_name(n)}
         if unknown:
             raise ValueError(f"bounds file {args.bounds!r}: {sorted(unknown)} are not tuned "
                              f"(tuned: {list(space.names)})")

@@ -42,20 +42,51 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = dict(
     phi_bound=(1e-2, 1e2))
 
 # [issue 14] parameters of a Kp(t) schedule pytree in Params.kp (jaxvcs.schedules.
-# MonotoneSpline): "kp.k0" (1/s), "kp.T" (s) and the knot rises "kp.inc0" ... (1/s).
+# MonotoneSpline): "kp.k0" (1/s), "kp.T" (s) and the knot rises "kp.inc0" ... (1/s); a
+# per-task-axis spline names its start and rises per axis, "kp.k0.x", "kp.inc2.z", ...
+# (one T for all axes). A per-axis name takes the box of its base name unless the bounds
+# name it.
 SCHEDULE_BOUNDS: dict[str, tuple[float, float]] = {
     "kp.k0": (0.5, 1000.0), "kp.T": (0.05, 6.0), "kp.inc": (1e-3, 2000.0)}
+AXES = ("x", "y", "z")
+
+
+def schedule_field(name: str):
+    """(field, knot interval, axis) of a schedule parameter name, or None for a gain:
+    "kp.k0" -> ("k0", None, None), "kp.inc3.z" -> ("inc", 3, 2), "kp.T" -> ("T", None,
+    None)."""
+    parts = name.split(".")
+    if len(parts) not in (2, 3) or parts[0] != "kp":
+        return None
+    axis = None
+    if len(parts) == 3:
+        if parts[2] not in AXES or parts[1] == "T":
+            return None
+        axis = AXES.index(parts[2])
+    field = parts[1]
+    if field in ("k0", "T"):
+        return field, None, axis
+    if field.startswith("inc") and field[3:].isdigit():
+        return "inc", int(field[3:]), axis
+    return None
 
 
 def is_schedule_name(name: str) -> bool:
-    return name in ("kp.k0", "kp.T") or (name.startswith("kp.inc") and name[6:].isdigit())
+    return schedule_field(name) is not None
 
 
-def schedule_names(m: int) -> tuple[str, ...]:
-    """The tuned names of an m-interval MonotoneSpline."""
-    return ("kp.k0",) + tuple(f"kp.inc{i}" for i in range(m)) + ("kp.T",)
+def _base_name(name: str) -> str:
+    field, _, _ = schedule_field(name)
+    return "kp." + field
 
 
+def schedule_names(m: int, per_axis: bool = False) -> tuple[str, ...]:
+    """The tuned names of an m-interval MonotoneSpline (per_axis: one curve per task
+    axis, 3 (m + 1) + 1 names)."""
+    if not per_axis:
+        return ("kp.k0",) + tuple(f"kp.inc{i}" for i in range(m)) + ("kp.T",)
+    return tuple(f"kp.k0.{a}" for a in AXES) + tuple(
+        f"kp.inc{i}.{a}" for a in AXES for i in range(m)) + ("kp.T",)
 
 
 def default_tuned(controller: str) -> tuple[str, ...]:
@@ -108,8 +139,10 @@ class GainSpace:
                 from jaxvcs.paper import paper_gains
                 gains = paper_gains(controller)
         b.update(SCHEDULE_BOUNDS)
-        b.update({n: b["kp.inc"] for n in names if n.startswith("kp.inc") and n not in b})
         b.update(bounds or {})
+        # a schedule parameter without its own box takes its base name's ("kp.inc3.z":
+        # "kp.inc"), after the bounds file, so a box given for "kp.inc" covers them all
+        b.update({n: b[_base_name(n)] for n in names if is_schedule_name(n) and n not in b})
         if gains is not None:
             known = leaf_names(gains)
             unknown = [n for n in names if n not in known and not is_schedule_name(n)]
@@ -174,9 +207,9 @@ class GainSpace:
                 return float(np.asarray(leaves[n]))
             if kp is None:
                 raise ValueError(f"tuned {n} needs a Kp schedule (Params.kp)")
-            if n.startswith("kp.inc"):
-                return float(np.asarray(kp.increments)[int(n[6:])])
-            return float(np.asarray(getattr(kp, n[3:])))
+            field, i, axis = self._schedule_index(n, kp)
+            a = np.asarray(getattr(kp, field))
+            return float(a[(() if axis is None else (axis,)) + (() if i is None else (i,))])
         values = np.asarray([value(n) for n in self.names])
         for n, v, lo, hi in zip(self.names, values, self.lower, self.upper):
             if not (math.isfinite(v) and v > 0):
@@ -184,6 +217,24 @@ class GainSpace:
             if not (lo <= v <= hi):
                 raise InputError(f"gain {n} = {v:g}: outside its tuning box [{lo:g}, {hi:g}]")
         return np.log(values)
+
+    @staticmethod
+    def _schedule_index(name, kp):
+        """(MonotoneSpline field, knot interval, axis) of a schedule parameter of kp;
+        InputError where the name does not fit the schedule (a per-axis name of a
+        scalar spline, an interval past its last, ...)."""
+        field, i, axis = schedule_field(name)
+        per_axis = np.ndim(np.asarray(kp.k0)) == 1
+        m = np.shape(np.asarray(kp.increments))[-1]
+        if field != "T" and (axis is not None) != per_axis:
+            raise InputError(
+                f"tuned {name}: the Kp schedule is {'per task axis' if per_axis else 'one gain for all axes'}"
+                f", so its parameters are named {'kp.k0.x, kp.inc0.z, ...' if per_axis else 'kp.k0, kp.inc0, ...'}"
+                " (tuning.params.schedule_names)")
+        if i is not None and i >= m:
+            raise InputError(f"tuned {name}: the Kp spline has {m} intervals (kp.inc0 .. "
+                             f"kp.inc{m - 1})")
+        return ("increments" if field == "inc" else field), i, axis
 
     def decode(self, z, base):
         """base with the tuned leaves exp(z) (traceable), the others unchanged."""
@@ -206,14 +257,14 @@ class GainSpace:
             raise ValueError("the tuned kp.* parameters need a schedule in Params.kp")
         dtype = jnp.asarray(kp.k0).dtype
         g = jnp.exp(jnp.asarray(z).astype(dtype))
-        inc = jnp.asarray(kp.increments, dtype)
-        fields = {}
-        for i, n in enumerate(self.names):
-            if n in ("kp.k0", "kp.T"):
-                fields[n[3:]] = g[i]
-            elif n.startswith("kp.inc"):
-                inc = inc.at[int(n[6:])].set(g[i])
-        return params._replace(kp=kp._replace(increments=inc, **fields))
+        fields = {f: jnp.asarray(getattr(kp, f), dtype) for f in ("k0", "increments", "T")}
+        for k, n in enumerate(self.names):
+            if not is_schedule_name(n):
+                continue
+            field, i, axis = self._schedule_index(n, kp)
+            where = (() if axis is None else (axis,)) + (() if i is None else (i,))
+            fields[field] = fields[field].at[where].set(g[k]) if where else g[k]
+        return params._replace(kp=kp._replace(**fields))
 
     def as_dict(self, z) -> dict[str, float]:
         """{name: gain} in physical units (host floats)."""
@@ -224,5 +275,5 @@ class GainSpace:
         return dict(names=list(self.names), lower=list(self.lower), upper=list(self.upper))
 
 
-__all__ = ["DEFAULT_BOUNDS", "GainSpace", "SCHEDULE_BOUNDS", "default_tuned",
-           "is_schedule_name", "schedule_names"]
+__all__ = ["AXES", "DEFAULT_BOUNDS", "GainSpace", "SCHEDULE_BOUNDS", "default_tuned",
+           "is_schedule_name", "schedule_field", "schedule_names"]

@@ -95,14 +95,30 @@ def jhat_inverse_apply_sf(jhat: list, w: list) -> list:
     return mtvec(jhat, [v / det for v in mvec(sadjugate3(a), w)])
 
 
+def kp_apply_sf(kp, x_err: list) -> list:
+    """Kp X~ (3,) list, 1/s x m: kp a scalar (Kp = k I, the paper's (46)) or a (3,)
+    array, the diagonal of a per-task-axis Kp (jaxvcs.schedules.MonotoneSpline per
+    axis). Any other shape is an InputError (raised while tracing, before any run)."""
+    shape = jnp.shape(kp)
+    if shape == ():
+        return vscale(kp, x_err)
+    if shape != (len(x_err),):
+        from jaxvcs.errors import InputError
+        raise InputError(f"the Kp(t) schedule returned shape {shape}: it must be a scalar "
+                         f"(one gain for every task axis) or ({len(x_err)},), one gain per "
+                         "task axis")
+    return [kp[i] * e for i, e in enumerate(x_err)]
+
+
 def nominal_voltage_sf(model: Model, x: list, kp, qd: list | None = None) -> list:
-    """Krhat Jhat^{-1} (Xd_dot + kp X~): the nominal part of (17) and (43), V; kp in 1/s.
+    """Krhat Jhat^{-1} (Xd_dot + Kp X~): the nominal part of (17) and (43), V; kp (1/s)
+    a scalar, Kp = kp I, or the (3,) diagonal of a per-task-axis Kp (:func:`kp_apply_sf`).
 
     n != 3: Jhat^+ in place of Jhat^-1; for n > 3 and qd (rad/s) given, plus the
     null-space damping -k_N (I - Jhat^+ Jhat) qd (qd is not read when n = 3).
     """
     x_err = vsub(model.xd, x)
-    w = jhat_inverse_apply_sf(model.jhat, vadd(model.xd_dot, vscale(kp, x_err)))
+    w = jhat_inverse_apply_sf(model.jhat, vadd(model.xd_dot, kp_apply_sf(kp, x_err)))
     if qd is not None and len(model.jhat[0]) > len(model.jhat):
         null = vsub(qd, jhat_inverse_apply_sf(model.jhat, mvec(model.jhat, qd)))
         w = vsub(w, vscale(NULL_SPACE_DAMPING, null))
