@@ -103,3 +103,98 @@ def test_gains_file_of_a_spline_answer_is_read_by_montecarlo(tmp_path):
     path.write_text(json.dumps({"legendre": {"kp_spline": {"knots": [5.0, 3.0], "T": 1}}}))
     with pytest.raises(ValueError, match="never decrease"):
         _schedule_options(str(path), "legendre")
+
+
+# ------------------------------------------------------------- per-task-axis Kp(t)
+
+def test_per_axis_spline_evaluates_each_axis_as_its_own_scalar_spline():
+    rows = np.array([[5.0, 20.0, 90.0, 200.0], [8.0, 8.0, 50.0, 60.0],
+                     [30.0, 300.0, 900.0, 1200.0]])
+    sp = MonotoneSpline.from_knots(rows, 1.5)
+    assert sp.per_axis and sp.knots.shape == (3, 4)
+    t = jnp.linspace(0.0, 2.0, 41)
+    k = np.asarray(jax.vmap(sp.evaluate)(t))
+    assert k.shape == (41, 3)
+    for a in range(3):
+        one = MonotoneSpline.from_knots(rows[a], 1.5)
+        np.testing.assert_array_equal(k[:, a], np.asarray(jax.vmap(one.evaluate)(t)))
+
+
+def _equal_axes(sp):
+    return MonotoneSpline(k0=jnp.tile(sp.k0, 3), increments=jnp.tile(sp.increments, (3, 1)),
+                          T=sp.T)
+
+
+def test_per_axis_kp_with_equal_axes_is_the_scalar_kp_in_the_closed_loop():
+    import jaxvcs
+    cfg = jaxvcs.Config(controller="none", horizon=0.2, nominal_cap=38.0)
+    sp = MonotoneSpline.from_knots([150.0, 160.0, 200.0], 1.0)   # as in the test above
+    params = jaxvcs.paper_params(cfg)._replace(kp=sp)
+    r1 = jaxvcs.rollout(params, cfg)
+    r3 = jaxvcs.rollout(params._replace(kp=_equal_axes(sp)), cfg)
+    np.testing.assert_allclose(float(r3.cf), float(r1.cf), rtol=1e-12)
+    np.testing.assert_allclose(float(r3.stats.v_cmd_peak), float(r1.stats.v_cmd_peak),
+                               rtol=1e-12)
+    for a, b in zip(jax.tree_util.tree_leaves(r3.final_state),
+                    jax.tree_util.tree_leaves(r1.final_state)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-15)
+
+
+def test_cf_derivative_in_one_axis_knot_matches_finite_differences():
+    import jaxvcs
+    from jaxvcs.closed_loop import cost
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.3, record="summary")
+    base = jaxvcs.paper_params(cfg)
+    sp = MonotoneSpline.from_knots([[10.0, 60.0, 150.0], [10.0, 40.0, 120.0],
+                                    [20.0, 200.0, 400.0]], 0.3)
+
+    @jax.jit
+    def cf_and_slope(inc, tangent):
+        return jax.jvp(lambda i: cost(base._replace(kp=sp._replace(increments=i)), cfg),
+                       (inc,), (tangent,))
+
+    for axis, knot in ((0, 1), (2, 0)):
+        e = jnp.zeros((3, 2)).at[axis, knot].set(1.0)
+        _, slope = cf_and_slope(sp.increments, e)
+        h = 1e-4 * float(sp.increments[axis, knot])
+        up, _ = cf_and_slope(sp.increments + h * e, e)
+        dn, _ = cf_and_slope(sp.increments - h * e, e)
+        fd = (float(up) - float(dn)) / (2 * h)
+        assert abs(float(slope)) > 1e-7            # the knot does move Cf
+        np.testing.assert_allclose(float(slope), fd, rtol=1e-5)
+
+
+def test_a_kp_of_the_wrong_shape_is_a_clear_error():
+    import pytest
+    from typing import NamedTuple
+
+    import jaxvcs
+    from jaxvcs.errors import InputError
+
+    class TwoGains(NamedTuple):
+        k: jax.Array
+
+        def evaluate(self, t):
+            return self.k + jnp.zeros_like(t)
+
+    cfg = jaxvcs.Config(controller="none", horizon=0.2, nominal_cap=38.0)
+    params = jaxvcs.paper_params(cfg)._replace(kp=TwoGains(k=jnp.asarray([50.0, 60.0])))
+    with pytest.raises(InputError, match=r"returned shape \(2,\).*scalar.*\(3,\)"):
+        jaxvcs.rollout(params, cfg)
+    with pytest.raises(ValueError, match=r"shape \(2, 3\).*\(3, m \+ 1\)"):
+        MonotoneSpline.from_knots([[5.0, 6.0, 7.0], [5.0, 6.0, 7.0]], 1.0)
+    with pytest.raises(ValueError, match="never decrease"):
+        MonotoneSpline.from_knots([[5.0, 6.0], [5.0, 4.0], [5.0, 6.0]], 1.0)
+
+
+def test_gains_file_with_a_per_axis_spline_is_read_by_montecarlo(tmp_path):
+    import json
+
+    from jaxvcs.cli import _schedule_options
+    path = tmp_path / "tune.gains.json"
+    knots = [[13.0, 33.0, 139.0], [12.0, 30.0, 100.0], [40.0, 400.0, 900.0]]
+    path.write_text(json.dumps({"legendre": {"gamma": 1700.0,
+                                             "kp_spline": {"knots": knots, "T": 0.9}}}))
+    sp, cap = _schedule_options(str(path), "legendre")
+    assert cap is None and sp.per_axis
+    np.testing.assert_allclose(np.asarray(sp.knots), knots)

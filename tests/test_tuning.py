@@ -323,3 +323,37 @@ def test_schedule_parameters_round_trip_through_the_gain_space():
     assert float(p.gains.kp.k0) == 5.0       # the smoothstep's gains are left alone
     with pytest.raises(ValueError, match="needs a Kp schedule"):
         space.encode(template.gains)
+
+
+def test_per_axis_schedule_parameters_round_trip_through_the_gain_space():
+    from jaxvcs.schedules import MonotoneSpline
+    from tuning.params import schedule_names
+    sp = MonotoneSpline.paper_like(3, per_axis=True)
+    sp = sp._replace(increments=sp.increments.at[2].multiply(2.0))   # z differs
+    names = schedule_names(3, per_axis=True) + ("gamma",)
+    assert len(names) == 3 * 4 + 1 + 1 and names[:3] == ("kp.k0.x", "kp.k0.y", "kp.k0.z")
+    space = GainSpace.create(names, {"kp.inc": (1e-3, 5000.0)})
+    assert space.upper[names.index("kp.inc1.z")] == 5000.0   # the base name's box
+    template = jaxvcs.paper_params(CFG)._replace(kp=sp)
+    z = space.encode(template.gains, sp)
+    np.testing.assert_allclose(np.exp(z[names.index("kp.inc1.z")]),
+                               float(sp.increments[2, 1]), rtol=1e-12)
+    i = names.index("kp.inc2.y")
+    p = space.apply(jnp.asarray(z).at[i].add(0.1), template)
+    want = np.asarray(sp.increments).copy()
+    want[1, 2] *= math.exp(0.1)
+    np.testing.assert_allclose(np.asarray(p.kp.increments), want, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(p.kp.k0), np.asarray(sp.k0), rtol=1e-12)
+    with pytest.raises(ValueError, match="per task axis.*kp.k0.x"):
+        GainSpace.create(schedule_names(3)).encode(template.gains, sp)
+    with pytest.raises(ValueError, match="3 intervals"):
+        GainSpace.create(("kp.inc5.x",)).encode(template.gains, sp)
+
+
+@pytest.mark.parametrize("schedule", ["spline:4:ax", "spline", "spline:0:axis",
+                                      "spline:4:axis:x"])
+def test_tune_command_rejects_a_bad_schedule_with_exit_2(schedule, capsys, tmp_path):
+    from jaxvcs.cli import main
+    assert main(["tune", "--schedule", schedule, "--out", str(tmp_path / "t.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "spline:M:axis" in err and len(err.splitlines()) == 1
