@@ -15,7 +15,9 @@ gain curve changes):
   their logarithms), so every parameter vector is a valid,
   monotone schedule: a low gain while the error and hence the commanded voltage are
   large, rising as the arm reaches the path, which is the paper's reason for (46) with
-  m - 1 more degrees of freedom to shape it.
+  m - 1 more degrees of freedom to shape it. With a (3,) start and (3, m) increments it
+  is one such curve per task axis, ``evaluate`` returns the (3,) diagonal of Kp(t) and
+  the nominal term uses diag(Kp(t)) X~ (:func:`jaxvcs.controllers.common.kp_apply_sf`).
 
 :func:`limit_task_rate` is the documented saturation-aware option of the nominal term:
 it shrinks the feedback rate Kp X~ so that the nominal voltage Krhat Jhat^-1 (Xd_dot +
