@@ -138,11 +138,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="PERCENT",
                    help="print a verdict: held-out mean Cf at least PERCENT %% below the "
                         "paper's gains at <= 40 V with no failure (default: no verdict)")
-    p.add_argument("--schedule", default="auto", metavar="auto|paper|spline:M",
+    p.add_argument("--schedule", default="auto", metavar="auto|paper|spline:M[:axis]",
                    help="Kp(t) searched by the tuner. spline:M: a monotone spline with M "
                         "intervals (jaxvcs.schedules.MonotoneSpline; tuning kp.k0, "
                         "kp.inc0..M-1, kp.T) started on the paper's smoothstep (46), which "
-                        "it equals for M >= 3. paper: the smoothstep itself (tuning k0, k1, "
+                        "it equals for M >= 3; spline:M:axis: one such spline per task "
+                        "axis, diag(Kp(t)) (tuning kp.k0.x, kp.inc0.x, ..., kp.inc{M-1}.z "
+                        "and one kp.T). paper: the smoothstep itself (tuning k0, k1, "
                         "T), or the controller's own gains. auto: "
                         f"{AUTO_SCHEDULE} for a controller tuning the smoothstep (legendre, "
                         "conventional, none) without --gains, else paper. A simulation "
@@ -244,17 +246,18 @@ def _check_args(args):
     args.schedule = resolved_schedule(args.schedule, args.controller, args.gains)
     args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule)
     schedule = None
-    if args.schedule != "paper":
-        kind, _, m = args.schedule.partition(":")
-        if kind != "spline" or not m.isdigit() or int(m) < 1:
-            raise ValueError(f"--schedule {args.schedule!r}: must be auto, paper or spline:M "
-                             "(M >= 1 intervals)")
-        from jaxvcs.schedules import MonotoneSpline
-        schedule = MonotoneSpline.paper_like(int(m))
     default = default_tuned(args.controller)
-    if schedule is not None:
+    if args.schedule != "paper":
+        parts = args.schedule.split(":")
+        m, per_axis = (parts + [""])[1], parts[2:] == ["axis"]
+        if parts[0] != "spline" or not m.isdigit() or int(m) < 1 or \
+                parts[2:] not in ([], ["axis"]):
+            raise ValueError(f"--schedule {args.schedule!r}: must be auto, paper, spline:M "
+                             "or spline:M:axis (M >= 1 intervals)")
+        from jaxvcs.schedules import MonotoneSpline
         from tuning.params import schedule_names
-        default = schedule_names(int(args.schedule.partition(":")[2])) + tuple(
+        schedule = MonotoneSpline.paper_like(int(m), per_axis=per_axis)
+        default = schedule_names(int(m), per_axis) + tuple(
             n for n in default if n not in ("k0", "k1", "T"))
     names = (tuple(n.strip() for n in args.gains.split(",") if n.strip())
              if args.gains else default)
@@ -263,7 +266,10 @@ def _check_args(args):
     space = GainSpace.create(names, bounds, controller=args.controller, gains=start)
     space.encode(start, schedule)   # the start must lie in the box
     if bounds:
-        unknown = set(bounds) - set(space.names)
+        from tuning.params import is_schedule_name, schedule_field
+        # a schedule parameter's base name ("kp.inc") boxes every one of that kind
+        unknown = set(bounds) - set(space.names) - {
+            "kp." + schedule_field(n)[0] for n in space.names if is_schedule_name(n)}
         if unknown:
             raise ValueError(f"bounds file {args.bounds!r}: {sorted(unknown)} are not tuned "
                              f"(tuned: {list(space.names)})")
