@@ -51,9 +51,12 @@ class Harness:
         return a + (["--quiet"] if quiet else []) + list(extra)
 
     def start(self, args):
+        # SIGINT at its default in the child (a study started with '&' ignores SIGINT,
+        # and the child would inherit that)
         return subprocess.Popen([sys.executable, "-m", "jaxvcs", *args], env=self.env,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                cwd=self.work)
+                                cwd=self.work,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
     def run(self, args, timeout=600):
         p = self.start(args)
