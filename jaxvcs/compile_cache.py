@@ -257,7 +257,8 @@ def compile_traced(fn, args, key: str, label: str):
             try:
                 exported = export.deserialize(blob)
             except Exception:   # a damaged or foreign file: trace again
-                os.unlink(path)
+                with contextlib.suppress(OSError):
+                    os.unlink(path)
                 return compile_traced(fn, args, key, label)
         before = totals()
         program = jax.jit(exported.call).lower(*leaves).compile()
