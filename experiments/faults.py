@@ -51,12 +51,13 @@ class Harness:
         return a + (["--quiet"] if quiet else []) + list(extra)
 
     def start(self, args):
-        # SIGINT at its default in the child (a study started with '&' ignores SIGINT,
-        # and the child would inherit that)
+        # a study started with '&' ignores SIGINT and the child would inherit that:
+        # handle it as a foreground run does
+        if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
         return subprocess.Popen([sys.executable, "-m", "jaxvcs", *args], env=self.env,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                cwd=self.work,
-                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                                cwd=self.work)
 
     def run(self, args, timeout=600):
         p = self.start(args)

@@ -280,16 +280,13 @@ def test_temp_files_are_swept_and_the_figure_is_written_before_the_json(capsys, 
 def start(out, *extra):
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     argv = [a for a in SMALL if a != "--quiet"] + ["--out", out] + list(extra)
-    # SIGINT back to its default in the child: a suite started in the background ('&'
-    # in a script) ignores SIGINT, the child would inherit that, and Python installs no
-    # KeyboardInterrupt handler for an ignored SIGINT
+    # A suite started in the background ('&' in a script) ignores SIGINT, the child would
+    # inherit that, and Python installs no KeyboardInterrupt handler for an ignored
+    # SIGINT: handle it here as in a foreground run (not preexec_fn: a fork of JAX)
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     return subprocess.Popen([sys.executable, "-m", "jaxvcs", *argv], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_default_sigint)
-
-
-def _default_sigint():
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def wait_for(predicate, proc, timeout=240):
