@@ -234,17 +234,12 @@ def compile_traced(fn, args, key: str, label: str):
                 blob = None
         exported = None
         if blob is None:
+            from jaxvcs.io import atomic_write_bytes
             try:
-                tmp = f"{path}.{os.getpid()}.tmp"
                 exported = export.export(jax.jit(flat_fn))(*leaves)
                 blob = exported.serialize()
-                os.makedirs(os.path.dirname(path), exist_ok=True)
-                with open(tmp, "wb") as f:
-                    f.write(blob)
-                os.replace(tmp, path)
+                atomic_write_bytes(path, bytes(blob))
             except Exception:   # not exportable here (or no flatbuffers): the plain path
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
                 return jax.jit(fn).lower(*args).compile()
         # The executable is keyed by the program itself (its StableHLO bytes), not by the
         # source: a jaxvcs change that leaves the program as it was keeps its executable.
@@ -299,15 +294,10 @@ def _save_executable(program, path: str) -> None:
     import pickle
 
     from jax.experimental import serialize_executable
-    tmp = f"{path}.{os.getpid()}.tmp"
-    try:
-        blob, in_tree, out_tree = serialize_executable.serialize(program)
-        with open(tmp, "wb") as f:
-            pickle.dump((blob, in_tree, out_tree), f)
-        os.replace(tmp, path)
-    except Exception:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+
+    from jaxvcs.io import atomic_write_bytes
+    with contextlib.suppress(Exception):
+        atomic_write_bytes(path, pickle.dumps(serialize_executable.serialize(program)))
 
 
 def first_call_reported(fn, label: str, key: str | None = None):

@@ -54,6 +54,16 @@ def atomic_write_text(path: str, text: str) -> None:
     _write_atomically(path, write)
 
 
+def atomic_write_bytes(path: str, data: bytes) -> None:
+    """:func:`atomic_write_text` for bytes (e.g. a saved compiled program)."""
+    def write(tmp, fd):
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    _write_atomically(path, write)
+
+
 def jsonable(obj):
     """NumPy / JAX values to plain Python; non-finite floats to None (strict JSON)."""
     if isinstance(obj, dict):
