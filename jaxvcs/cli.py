@@ -276,6 +276,13 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="N",
                    help="also run the first N scenarios (default 64) in float64 and report "
                         "the f32 - f64 difference of Cf")
+    p.add_argument("--check-step", type=_positive_int, nargs="?", const=64, default=0,
+                   metavar="N",
+                   help="also run the first N scenarios (default 64) at half the step and "
+                        "report how much Cf moves (the estimate of its discretization "
+                        "error), with a warning where it is above 0.1 %%: worth it when "
+                        "the scenarios, robot or gains are not the presets the default "
+                        "steps were chosen on")
     p.add_argument("--distributed", action="store_true",
                    help="multi-host run: call jax.distributed.initialize() first (on SLURM, "
                         "Open MPI, Kubernetes, Cloud TPU the settings are detected; else "
@@ -612,7 +619,7 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     from jaxvcs.scenarios import take, to_columns
 
     scenarios = setup["scenarios"]
-    results, checks = {}, {}
+    results, checks, step_checks = {}, {}, {}
     for name in setup["controllers"]:
         run = setup["runs"][name]
         resume = resumes[name]
@@ -642,6 +649,13 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
                                failed=res.failed[:k])
             checks[name] = mc.precision_check(run["template"], take(scenarios, slice(0, k)),
                                               run["config"], args.chunk or k, low_result=low)
+        if args.check_step:
+            k = min(args.check_step, len(res.failed))
+            coarse = res._replace(metrics={m: v[:k] for m, v in res.metrics.items()},
+                                  failed=res.failed[:k])
+            step_checks[name] = mc.step_check(run["template"], take(scenarios, slice(0, k)),
+                                              run["config"], args.chunk or k,
+                                              coarse_result=coarse)
     if len(results) < len(setup["controllers"]):
         return EXIT_OK
 
@@ -679,7 +693,7 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
                        fail_reasons=[",".join(k for k in mc.REASONS if r.reasons[k][i])
                                      for i in range(len(r.failed))])
             for name, r in results.items()},
-        precision_check=checks or None)
+        precision_check=checks or None, step_check=step_checks or None)
     replaced = earlier_run(args.out)
     body = mc.to_jsonable(body)
     # figure first, results file last: the JSON is the record, and a stop between the
@@ -699,13 +713,13 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
         return EXIT_FAILURE
     for path in kept:
         os.unlink(path)
-    _print_summary(header, summaries, results, checks, wall)
+    _print_summary(header, summaries, results, checks, wall, step_checks)
     print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else "")
           + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
     return EXIT_OK
 
 
-def _print_summary(header, summaries, results, checks, wall):
+def _print_summary(header, summaries, results, checks, wall, step_checks=None):
     print(header)
     print(summary_table(summaries))
     for name, r in results.items():
@@ -720,7 +734,25 @@ def _print_summary(header, summaries, results, checks, wall):
               f"{_fmt(c['max_abs'], '.3g')} m s, mean |d| {_fmt(c['mean_abs'], '.3g')}, "
               f"max rel {_fmt(c['max_rel'], '.3g')}, failure mismatches "
               f"{c['failed_mismatch']}")
+    for name, c in (step_checks or {}).items():
+        print(step_check_line(name, c))
+        if c["n_above"]:
+            print(f"jaxvcs montecarlo: warning: [{name}] {c['n_above']} of "
+                  f"{c['n_compared']} checked scenarios change Cf by more than "
+                  f"{100 * c['limit']:g} % when the step is halved (worst scenario "
+                  f"{c['worst']}: {c['max_rel']:.3g}): their reported Cf is uncertain by at "
+                  f"least that much; run again with --dt {c['dt_half']:g} or smaller (and "
+                  "--check-step to see it settle)", file=sys.stderr)
     print(f"wall time {wall:.1f} s")
+
+
+def step_check_line(name: str, c: dict) -> str:
+    """One line on a :func:`jaxvcs.montecarlo.step_check` result."""
+    return (f"[{name}] step check: Cf at dt = {c['dt']:g} s against dt = {c['dt_half']:g} s "
+            f"on {c['n_compared']}/{c['n']} scenarios: max relative change "
+            f"{_fmt(c['max_rel'], '.3g')} (scenario {c['worst']}), median "
+            f"{_fmt(c['median_rel'], '.3g')}; {c['n_above']} above {100 * c['limit']:g} %, "
+            f"failure mismatches {c['failed_mismatch']}")
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -616,9 +616,61 @@ def precision_check(params_template: Params, scenarios: Scenario, config: Config
                 low=str(np.dtype(low)), high=str(np.dtype(high)))
 
 
+# Relative change of Cf under step halving above which step_check counts a scenario
+# (the accuracy the default steps are chosen to hold: experiments/stiff_step.py).
+STEP_CHECK_LIMIT = 1e-3
+
+
+def step_check(params_template: Params, scenarios: Scenario, config: Config,
+               chunk_size: int = 256, *, gains=None, coarse_result: BatchResult | None = None,
+               devices=None, limit: float = STEP_CHECK_LIMIT) -> dict:
+    """How much Cf moves when the integration step is halved, on the same scenarios.
+
+    The default steps are chosen on the presets (experiments/stiff_step.py): 0.1 % of a
+    converged reference there. Another distribution, robot or gains can need a smaller
+    step, and nothing in the run itself would show it (a too-long step rarely diverges;
+    it is just off: the conventional controller at its 0.5 ms on scenarios with a
+    quarter of the paper's inductance is up to 87 % off, experiments/PERFORMANCE.md).
+    Cf at dt and at dt / 2 differ by about the error of Cf at dt (exactly for a
+    first-order error, 16/15 of it for a fourth-order one), so the change is the
+    estimate of the reported Cf's discretization error.
+
+    ``coarse_result`` reuses the run at config.dt of these scenarios. The run at dt / 2
+    keeps everything else (dtype, scheme, control period: a whole number of steps stays
+    one).
+
+    Returns: n, n_compared (not failed at either step), dt, dt_half, rel_change (per
+    scenario, |Cf(dt) / Cf(dt / 2) - 1|, None where either failed), max_rel, worst (its
+    index in ``scenarios``), median_rel, limit, n_above (scenarios whose change exceeds
+    ``limit``), failed_mismatch (failed at one step only).
+    """
+    if not (isinstance(limit, (int, float)) and limit > 0):
+        raise ValueError(f"step_check limit = {limit!r}: must be a number > 0")
+    kw = dict(gains=gains, devices=devices)
+    coarse = coarse_result or run_batch(params_template, scenarios, config, chunk_size, **kw)
+    fine = run_batch(params_template, scenarios, config.replace(dt=config.dt / 2),
+                     chunk_size, **kw)
+    both = ~coarse.failed & ~fine.failed
+    cf_c = np.asarray(coarse.metrics["cf"], float)
+    cf_f = np.asarray(fine.metrics["cf"], float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.abs(cf_c / cf_f - 1.0)
+    rel = np.where(both, rel, np.nan)
+    ok = both & np.isfinite(rel)
+    worst = int(np.nanargmax(np.where(ok, rel, -1.0))) if ok.any() else None
+    return dict(n=int(both.size), n_compared=int(ok.sum()), dt=float(config.dt),
+                dt_half=float(config.dt) / 2,
+                rel_change=[_f(r) if k else None for r, k in zip(rel, ok)],
+                max_rel=_f(rel[worst]) if worst is not None else None, worst=worst,
+                median_rel=_f(np.median(rel[ok])) if ok.any() else None,
+                limit=float(limit), n_above=int(np.sum(rel[ok] > limit)),
+                failed_mismatch=int(np.sum(coarse.failed != fine.failed)))
+
+
 to_jsonable = jsonable  # kept as this module's name for it
 
 
 __all__ = ["BatchResult", "FailureCriteria", "METRICS", "Progress", "REASONS",
            "ResumeMismatch", "ResumeWriteWarning", "atomic_write_text", "cvar", "default_chunk_size",
-           "failure_reasons", "gains_grid", "precision_check", "run_batch", "run_grid", "summarize", "to_jsonable"]
+           "failure_reasons", "gains_grid", "precision_check", "run_batch", "run_grid", "step_check", "STEP_CHECK_LIMIT",
+           "summarize", "to_jsonable"]

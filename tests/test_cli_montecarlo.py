@@ -50,6 +50,7 @@ def one_line_error(capsys, argv, expect):
     (["--det-threshold", "-1"], "det_threshold"),
     (["--bogus"], "unrecognized arguments: --bogus"),
     (["--dtype", "float64", "--check-f64"], "use it with --dtype float32"),
+    (["--check-step", "0"], "argument --check-step: 0 must be >= 1"),
     (["--coordinator", "h:1"], "need --distributed"),
     (["--delay", "1"], "need --control-rate"),
     (["--encoder-counts", "512"], "need --control-rate"),
@@ -142,6 +143,33 @@ def test_resume_file_of_another_run_is_refused(capsys, tmp_path):
         json.dump(dict(format=mc.RESUME_FORMAT, fingerprint="0" * 64, chunks={}), f)
     one_line_error(capsys, SMALL + ["--dtype", "float64", "--out", out],
                    "was written by a run with other inputs")
+
+
+def test_step_check_reports_and_warns(capsys, tmp_path):
+    """--check-step N: the first N scenarios again at dt / 2; the JSON's changes are those
+    of the written Cf against an independent run at dt / 2, and the warning names the
+    scenarios above 0.1 % exactly when there are any."""
+    import jax.numpy as jnp
+    import jaxvcs
+    from jaxvcs.scenarios import sample_scenarios
+    out = str(tmp_path / "step.json")
+    code, text, err = run(capsys, *SMALL, "--out", out, "--check-step", "5", "--no-figure")
+    assert code == 0 and "[legendre] step check: Cf at dt = 0.001 s against dt = 0.0005 s " \
+        "on 5/5 scenarios" in text
+    body = load(out)
+    check = body["step_check"]["legendre"]
+    cf = np.asarray(body["controllers"]["legendre"]["metrics"]["cf"])[:5]
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.3, dt=5e-4, integrator="euler",
+                        record="summary")
+    half = mc.run_batch(jaxvcs.paper_params(cfg, dtype=jnp.float32),
+                        sample_scenarios("robustness", 6, seed=3), cfg, 4)
+    rel = np.abs(cf / np.asarray(half.metrics["cf"], float)[:5] - 1)
+    np.testing.assert_allclose(check["rel_change"], rel, rtol=1e-6, atol=1e-7)
+    assert check["n_above"] == int(np.sum(np.asarray(check["rel_change"]) > check["limit"]))
+    warned = "change Cf by more than 0.1 % when the step is halved" in err
+    assert warned == (check["n_above"] > 0), err
+    if warned:
+        assert "--dt 0.0005 or smaller" in err
 
 
 def test_float32_against_float64(capsys, tmp_path):

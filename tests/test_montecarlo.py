@@ -298,3 +298,28 @@ def test_default_chunk_size_without_device_memory_statistics(monkeypatch):
     got = mc.default_chunk_size()
     assert got == mc.CHUNK_PER_DEVICE * n
     assert mc.default_chunk_size(1) == mc.CHUNK_PER_DEVICE
+
+
+def test_step_check_estimates_the_error_at_the_schemes_order(batch):
+    """Halving the step of a first-order scheme halves the change of Cf: the check's
+    change is the step's error (Euler: ratio 2 between successive halvings), and it is
+    the change between two independent runs of run_batch; failed scenarios are left out."""
+    half = CFG.replace(dt=CFG.dt / 2)
+    coarse = mc.step_check(TEMPLATE, SCENARIOS, CFG, CHUNK, coarse_result=batch)
+    finer = mc.step_check(TEMPLATE, SCENARIOS, half, CHUNK)
+    cf_half = np.asarray(mc.run_batch(TEMPLATE, SCENARIOS, half, CHUNK).metrics["cf"])
+    cf = np.asarray(batch.metrics["cf"])
+    ok = ~np.asarray(batch.failed)
+    assert not ok[DIVERGING] and ok.sum() == 5
+    for c in (coarse, finer):
+        assert c["n"] == 6 and c["n_compared"] == 5 and c["failed_mismatch"] == 0
+        assert c["rel_change"][DIVERGING] is None
+    rel = np.array([coarse["rel_change"][i] for i in np.flatnonzero(ok)])
+    np.testing.assert_allclose(rel, np.abs(cf[ok] / cf_half[ok] - 1), rtol=1e-9)
+    assert coarse["max_rel"] == rel.max()
+    assert coarse["worst"] == np.flatnonzero(ok)[np.argmax(rel)]
+    assert coarse["n_above"] == int(np.sum(rel > mc.STEP_CHECK_LIMIT))
+    ratio = rel / np.array([finer["rel_change"][i] for i in np.flatnonzero(ok)])
+    assert np.all((1.8 < ratio) & (ratio < 2.2)), ratio
+    with pytest.raises(ValueError, match="must be a number > 0"):
+        mc.step_check(TEMPLATE, SCENARIOS, CFG, CHUNK, coarse_result=batch, limit=0)
