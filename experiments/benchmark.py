@@ -47,6 +47,16 @@ SCIPY_AGREEMENT = 1e-4
 GRAD_BATCH = 64                 # gradient target rows at B = 64 and (full run) 256
 GRAD_BATCH_LARGE = 256          # jaxvcs tune's default --train
 MEMORY_GROWTH_LIMIT = 1.10      # "independent of the horizon": < 10 % more at 2x horizon
+def _graded_steps(config) -> dict:
+    """The grid ``jaxvcs montecarlo --integrator auto`` gives config's controller at its
+    horizon (jaxvcs.cli.auto_steps: for the conventional one, RK4 0.5 ms for the first
+    0.5 s, then etdrk4 at about 3 ms)."""
+    import argparse
+    from jaxvcs.cli import auto_steps
+    return auto_steps(argparse.Namespace(integrator="auto", dt=None, control_rate=None,
+                                         horizon=config.horizon), config.controller)
+
+
 SECTIONS = ("stiff", "cli", "tune_compile", "conventional")   # issue 13 (--sections)
 TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
                grad_ratio=4.0, compile_forward_s=10.0, compile_grad_s=20.0)
@@ -324,8 +334,10 @@ class _Bench:
         (what the loop costs: the rest of the step is the same), etdrk4 at 3 ms with the
         direct solve (the largest step holding 0.1 % on Simulation 1, not on the
         robustness scenarios: experiments/stiff_step.py --controller conventional; not a
-        default), and the Legendre controller at its montecarlo default (etdrk4, 3 ms).
-        Cf of the first 64 against a quarter of the default step, f64, direct solve."""
+        default), the graded grid montecarlo uses for it (RK4 0.5 ms for the first
+        0.5 s, then etdrk4 at 3 ms: Conventional.montecarlo_steps), and the Legendre
+        controller at its montecarlo default (etdrk4, 3 ms). Cf of the first 64 against
+        a quarter of the default step, f64, direct solve."""
         import jax
         import jax.numpy as jnp
         import numpy as np
@@ -344,6 +356,7 @@ class _Bench:
                        default_step_one_iteration=default.replace(ia_dot_iterations=1),
                        etdrk4_3ms_direct=default.replace(integrator="etdrk4", dt=3e-3,
                                                          **direct),
+                       graded_montecarlo_default=default.replace(**_graded_steps(default)),
                        legendre_montecarlo_default=jaxvcs.Config(
                            controller="legendre", record="summary", integrator="etdrk4"))
         sc_ref = jax.tree_util.tree_map(lambda x: jnp.asarray(x[:n_ref]), all_sc)
@@ -387,6 +400,7 @@ class _Bench:
         ratios = dict(direct_vs_fixed_point=w["default"] / w["default_step_direct"],
                       loop_share_of_step=1 - w["default_step_one_iteration"] / w["default"],
                       etdrk4_3ms_vs_default=w["default"] / w["etdrk4_3ms_direct"],
+                      graded_vs_default=w["default"] / w["graded_montecarlo_default"],
                       legendre_vs_default=w["default"] / w["legendre_montecarlo_default"])
         self.log("  " + ", ".join(f"{k} {v:.2f}" for k, v in ratios.items()))
         self.results["conventional"] = dict(rows=rows, ratios=ratios)

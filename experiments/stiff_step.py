@@ -1,6 +1,8 @@
 """The step beyond RK4's L/R limit: how large a step the exponential integrator holds.
 
     python -m experiments.stiff_step [--dts 2e-3,3e-3,4e-3,5e-3] [--n 256]
+    python -m experiments.stiff_step --controller conventional --preset \
+        --transient 0.5,rk4,5e-4 --dts 3e-3 --reference-dt 1.25e-4   # its montecarlo grid
 
 For each step, Cf of the exponential integrator (``Config(integrator="etdrk4")``)
 against a converged reference (RK4, float64, at most a quarter of RK4's default
@@ -76,9 +78,22 @@ def _cf(template, parts, config, dtype):
     return np.concatenate(cfs), np.concatenate(failed)
 
 
+def graded(cfg, dt: float, transient):
+    """cfg on the graded grid ``transient`` = (seconds, scheme, step) then dt, fitted to
+    a whole number of steps of what follows the transient; cfg itself for None."""
+    if transient is None:
+        return cfg
+    import math
+    t, scheme, t_dt = transient
+    span = cfg.horizon - t
+    return cfg.replace(dt=span / math.ceil(span / dt - 1e-9), transient_time=t,
+                       transient_integrator=scheme, transient_dt=t_dt)
+
+
 def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
              controller: str = "legendre", reference_dt: float = REFERENCE_DT,
-             disturbance: bool = True, **config) -> dict:
+             disturbance: bool = True, transient=None, preset: bool = False,
+             **config) -> dict:
     """Cf errors of ``integrator`` at each step in ``dts`` (float64; see module docs).
 
     integrator: one scheme, or one per step (``largest_step_holding`` is then that of
@@ -91,6 +106,10 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
     the reference's RK4 step on the paper cases (half of it on the small-L scenarios).
     disturbance: False sets the small-L scenarios' step disturbance to 0 (its jump at
     dist_onset falls inside a step: a first-order error of every fixed-step scheme).
+    preset: the ``robustness`` preset's own scenarios (L >= 0.8 L0) instead of the
+    small-L ones.
+    transient: None, or (seconds, scheme, step): every row on a graded grid, that
+    scheme and step first, then the row's scheme at about its dt (:func:`graded`).
     """
     import jax.numpy as jnp
     import numpy as np
@@ -103,15 +122,17 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
     sets = dict(_paper_batches(CONVENTIONAL_CASES if controller == "conventional"
                                else PAPER_CASES, **config))
     cfg_small = Config(controller=controller, record="summary", **config)
-    sc = sample_scenarios(small_l_distribution(), n, seed=0)
+    sc = sample_scenarios("robustness" if preset else small_l_distribution(), n, seed=0)
     if not disturbance:
         sc = sc._replace(dist_amp=0.0 * np.asarray(sc.dist_amp))
-    sets["small_l_robustness"] = (cfg_small, paper_params(cfg_small),
+    scen_key = "robustness" if preset else "small_l_robustness"
+    sets[scen_key] = (cfg_small, paper_params(cfg_small),
                                   [(jaxvcs.paper_gains(controller), sc)],
-                                  [f"robustness small-L #{i}" for i in range(n)])
+                                  [f"robustness{'' if preset else ' small-L'} #{i}"
+                                   for i in range(n)])
     refs = {}
     for key, (cfg, tpl, parts, names) in sets.items():
-        ref_dt = reference_dt if key != "small_l_robustness" else reference_dt / 2
+        ref_dt = reference_dt if key != scen_key else reference_dt / 2
         refs[key], failed = _cf(tpl, parts, cfg.replace(dt=ref_dt, integrator="rk4"),
                                 jnp.float64)
         assert not failed.any(), f"reference failed on {key}"
@@ -123,8 +144,8 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
         worst = 0.0
         n_failed = 0
         for key, (cfg, tpl, parts, names) in sets.items():
-            cf, failed = _cf(tpl, parts, cfg.replace(dt=dt, integrator=integrator),
-                             jnp.float64)
+            cf, failed = _cf(tpl, parts, graded(cfg.replace(dt=dt, integrator=integrator),
+                                                dt, transient), jnp.float64)
             err = np.abs(cf / refs[key] - 1)
             err = np.where(failed, np.inf, err)
             i = int(np.argmax(err))
@@ -132,6 +153,8 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
             row["sets"][label] = dict(max_rel_error=float(err[i]), worst=names[i],
                                       failed=int(failed.sum()), n=len(names),
                                       above_limit=int(np.sum(err > ACCURACY_LIMIT)),
+                                      median=float(np.median(err)),
+                                      p90=float(np.quantile(err, 0.9)),
                                       errors={nm: float(e) for nm, e in zip(names, err)}
                                       if len(names) <= 8 else None)
             if key == "small_l_robustness":   # the robustness preset's range of L
@@ -154,8 +177,9 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
     holding = [r["dt"] for r in rows if r["holds"] and r["integrator"] == schemes[-1]]
     return dict(rows=rows, largest_step_holding=max(holding) if holding else None,
                 limit=ACCURACY_LIMIT, n_robustness=n, controller=controller,
-                config={k: v for k, v in config.items()},
-                distribution=small_l_distribution(), reference_dt=reference_dt,
+                config={k: v for k, v in config.items()}, transient=transient,
+                distribution="robustness" if preset else small_l_distribution(),
+                reference_dt=reference_dt,
                 disturbance=disturbance)
 
 
@@ -173,8 +197,15 @@ def main(argv=None):
     ap.add_argument("--reference-dt", type=float, default=REFERENCE_DT,
                     help="RK4 step of the reference on the paper cases, s (half of it on "
                          "the small-L scenarios)")
+    ap.add_argument("--preset", action="store_true",
+                    help="the robustness preset's scenarios (L >= 0.8 L0) instead of the "
+                         "small-L ones")
     ap.add_argument("--no-disturbance", action="store_true",
                     help="the small-L scenarios without their step disturbance")
+    ap.add_argument("--transient", default=None, metavar="SECONDS,SCHEME,STEP",
+                    help="every row on a graded grid: SCHEME at STEP for the first SECONDS, "
+                         "then the row's scheme and step (e.g. 0.5,rk4,5e-4: the "
+                         "conventional controller's montecarlo grid)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     from jaxvcs.xla_flags import use_host_devices, use_multi_output_fusion
@@ -184,10 +215,15 @@ def main(argv=None):
     jax.config.update("jax_enable_x64", True)
     extra = {} if args.ia_dot_solver is None else dict(ia_dot_solver=args.ia_dot_solver)
     schemes = args.integrator.split(",")
+    transient = None
+    if args.transient:
+        t, scheme, t_dt = args.transient.split(",")
+        transient = (float(t), scheme, float(t_dt))
     res = accuracy([float(x) for x in args.dts.split(",")], args.n,
                    schemes[0] if len(schemes) == 1 else schemes,
                    controller=args.controller, reference_dt=args.reference_dt,
-                   disturbance=not args.no_disturbance, **extra)
+                   disturbance=not args.no_disturbance, transient=transient,
+                   preset=args.preset, **extra)
     print("largest step holding 0.1 %:", res["largest_step_holding"])
     if args.out:
         from jaxvcs.io import atomic_write_json

@@ -10,9 +10,9 @@ Float64 is not switched on here: call ``jax.config.update("jax_enable_x64", True
 """
 
 from jaxvcs import controllers, loaders, reference, sampled, schedules
-from jaxvcs.closed_loop import (Outputs, Prepared, Rollout, array_state, cost, derivatives,
-                                initial_state, prepare, rollout, scalar_state, scan_steps,
-                                step, step_scalar, true_plant)
+from jaxvcs.closed_loop import (GradedStep, Outputs, Prepared, Rollout, array_state, cost,
+                                derivatives, grid_step, initial_state, prepare, rollout,
+                                scalar_state, scan_steps, step, step_scalar, true_plant)
 from jaxvcs.controllers import (AdaptiveJacobianParams, Controller, ConventionalGains,
                                 LegendreGains, Measurement, Model, NominalGains, register)
 from jaxvcs.named import leaf_names, named_leaves, replace_named
@@ -37,10 +37,10 @@ __version__ = "0.1.0"
 __all__ = [
     "AdaptiveJacobianParams", "Circle", "Config", "Controller", "ConventionalGains",
     "FromFunction", "InputError", "LegendreGains", "Lissajous", "Measurement", "Model",
-    "Motors", "NominalGains", "Outputs", "Params", "PlantState", "Polyline", "Prepared", "Robot", "Rollout",
+    "GradedStep", "Motors", "NominalGains", "Outputs", "Params", "PlantState", "Polyline", "Prepared", "Robot", "Rollout",
     "Scenario", "Smoothstep", "Spline", "State", "Stats", "array_state", "bias_forces",
     "controllers", "cost", "derivatives", "loaders", "figure_eight", "forward_kinematics",
-    "gravity_forces", "initial_state", "inverse_dynamics", "inverse_kinematics", "jacobian",
+    "gravity_forces", "grid_step", "initial_state", "inverse_dynamics", "inverse_kinematics", "jacobian",
     "kinetic_energy", "leaf_names", "line", "link_frames", "make_motors", "make_robot",
     "mass_matrix", "measure", "montecarlo", "named_leaves", "paper_circle", "paper_gains",
     "paper_params", "paper_scenario", "plant_derivatives", "plant_step", "potential_energy",

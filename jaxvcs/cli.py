@@ -257,9 +257,12 @@ def add_montecarlo_parser(subparsers) -> argparse.ArgumentParser:
                    help="integration scheme; auto: etdrk4 (exponential, 3 ms, Cf within "
                         "0.1 %% of a converged reference, experiments/stiff_step.py) for "
                         "legendre, none and adaptive_jacobian (any controller whose "
-                        "default_dt_etdrk4 exceeds its default_dt), rk4 for conventional "
-                        "and for every controller under --control-rate (a control period "
-                        "is a whole number of integration steps)")
+                        "default_dt_etdrk4 exceeds its default_dt); for conventional a "
+                        "graded grid, rk4 at 0.5 ms for the first 0.5 s (its fast, "
+                        "saturated approach), then etdrk4 at 3 ms (the controller's "
+                        "montecarlo_steps); rk4 on one grid with --dt, and for every "
+                        "controller under --control-rate (a control period is a whole "
+                        "number of integration steps)")
     add_sampling_options(p)
     p.add_argument("--det-threshold", type=float, default=1e-2, metavar="M2",
                    help="failure: min |det J| below this, m^2")
@@ -482,19 +485,45 @@ def draw_figure(path: str, body: dict) -> None:
     save(montecarlo_figure(body), path)
 
 
-def _auto_integrator(args, name: str) -> str:
-    """--integrator, with ``auto`` resolved for controller name: etdrk4 where the
-    controller's declared exponential-integrator step is longer than its RK4 step (the
-    exact -R/L pays), else rk4 (the conventional law, whose dIa/dt feedback makes its fast
-    mode faster than -R/L); rk4 under --control-rate (a period is a whole number of
-    integration steps)."""
+def auto_steps(args, name: str) -> dict:
+    """The Config fields of the grid for controller name: --integrator and --dt as
+    given, with ``auto`` resolved. Under --control-rate: rk4 (a period is a whole number
+    of steps of one grid). Without --dt: the controller's ``montecarlo_steps`` where it
+    declares them (the conventional law: RK4 0.5 ms for the first 0.5 s, then
+    etdrk4 at 3 ms), else etdrk4 at its own step where that is longer than its RK4 step (the
+    exact -R/L pays), else rk4; an etdrk4 step is fitted to the time it covers (a whole
+    number of steps). With --dt: etdrk4 or rk4 by the same rule, on one grid."""
+    step = {} if args.dt is None else dict(dt=args.dt)
     if args.integrator != "auto":
-        return args.integrator
+        return dict(integrator=args.integrator, **step)
     from jaxvcs import controllers
     ctrl = controllers.get(name)
     if getattr(args, "control_rate", None) is not None:
-        return "rk4"
-    return "etdrk4" if ctrl.default_dt_etdrk4 > ctrl.default_dt else "rk4"
+        return dict(integrator="rk4", **step)
+    fit = lambda span, dt: span / math.ceil(span / dt - 1e-9)
+    graded = ctrl.montecarlo_steps
+    if args.dt is None and graded:
+        t = graded.get("transient_time", 0.0)
+        if t and args.horizon <= t:    # all of it is the transient
+            return dict(integrator=graded["transient_integrator"], dt=graded["transient_dt"])
+        out = dict(graded)
+        if out.get("integrator") == "etdrk4":
+            out["dt"] = fit(args.horizon - t, out["dt"])
+        return out
+    if ctrl.default_dt_etdrk4 > ctrl.default_dt:
+        return dict(integrator="etdrk4",
+                    **(step or dict(dt=fit(args.horizon, ctrl.default_dt_etdrk4))))
+    return dict(integrator="rk4", **step)
+
+
+def steps_text(config) -> str:
+    """The grid in words: 'rk4 dt = 0.0005 s', or 'rk4 dt = 0.0005 s to 1 s, then etdrk4
+    dt = 0.003 s' (a graded grid)."""
+    rest = f"{config.integrator} dt = {config.dt:g} s"
+    if not config.transient_time:
+        return rest
+    return (f"{config.transient_integrator} dt = {config.transient_dt:g} s to "
+            f"{config.transient_time:g} s, then {rest}")
 
 
 def _prepare(args):
@@ -539,14 +568,8 @@ def _prepare(args):
     for name in controllers:
         overrides = _gains_overrides(args.gains, name, controllers)
         spline, cap = _schedule_options(args.gains, name)
-        step = {} if args.dt is None else dict(dt=args.dt)
-        integrator = _auto_integrator(args, name)
-        if args.dt is None and integrator == "etdrk4":   # its step, fitted to the horizon
-            from jaxvcs.params import DEFAULT_DT_ETDRK4
-            step = dict(dt=args.horizon / math.ceil(args.horizon / DEFAULT_DT_ETDRK4[name]
-                                                    - 1e-9))
-        config = Config(controller=name, horizon=args.horizon, integrator=integrator,
-                        record="summary", noise=noise, nominal_cap=cap, **step)
+        config = Config(controller=name, horizon=args.horizon, record="summary",
+                        noise=noise, nominal_cap=cap, **auto_steps(args, name))
         config = sampling_config(args, config)
         template = paper_params(config, dtype=dtype, gains=overrides, p0_seed=args.p0_seed,
                                 scenario=base if base is not None else paper_scenario(),
@@ -663,10 +686,11 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     wall = time.perf_counter() - t_start
     src = args.scenarios if isinstance(args.scenarios, str) else "config"
     header = (f"Monte-Carlo: {args.n} scenarios ({src}, seed {setup['seed']}), {args.dtype}, "
-              + ", ".join(sorted({f"{setup['runs'][k]['config'].integrator} dt = "
-                                  f"{setup['runs'][k]['config'].dt:g}"
-                                  for k in setup["controllers"]}))
-              + " s" + sampling_text(setup["runs"][setup["controllers"][0]]["config"], args)
+              + ", ".join(f"{k}: {steps_text(setup['runs'][k]['config'])}"
+                          if len(setup["controllers"]) > 1 else
+                          steps_text(setup['runs'][k]['config'])
+                          for k in setup["controllers"])
+              + sampling_text(setup["runs"][setup["controllers"][0]]["config"], args)
               + f", horizon {args.horizon:g} s, "
               f"{jax.device_count()} device(s); Cf in m s; statistics over non-failed "
               "scenarios")
@@ -741,18 +765,24 @@ def _print_summary(header, summaries, results, checks, wall, step_checks=None):
                   f"{c['n_compared']} checked scenarios change Cf by more than "
                   f"{100 * c['limit']:g} % when the step is halved (worst scenario "
                   f"{c['worst']}: {c['max_rel']:.3g}): their reported Cf is uncertain by at "
-                  f"least that much; run again with --dt {c['dt_half']:g} or smaller (and "
+                  f"least that much; run again with --dt {c['shortest_half']:g} or smaller (and "
                   "--check-step to see it settle)", file=sys.stderr)
     print(f"wall time {wall:.1f} s")
 
 
 def step_check_line(name: str, c: dict) -> str:
     """One line on a :func:`jaxvcs.montecarlo.step_check` result."""
-    return (f"[{name}] step check: Cf at dt = {c['dt']:g} s against dt = {c['dt_half']:g} s "
+    if c["transient_dt"] is None:
+        steps = f"dt = {c['dt']:g} s against dt = {c['dt_half']:g} s"
+    else:   # a graded grid: the transient's step / the rest's
+        steps = (f"dt = {c['transient_dt']:g} / {c['dt']:g} s against "
+                 f"{c['transient_dt'] / 2:g} / {c['dt_half']:g} s")
+    return (f"[{name}] step check: Cf at {steps} "
             f"on {c['n_compared']}/{c['n']} scenarios: max relative change "
             f"{_fmt(c['max_rel'], '.3g')} (scenario {c['worst']}), median "
             f"{_fmt(c['median_rel'], '.3g')}; {c['n_above']} above {100 * c['limit']:g} %, "
             f"failure mismatches {c['failed_mismatch']}")
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -305,8 +305,10 @@ def batched(config: Config) -> Config:
     return config.replace(stage_carry="tree") if config.stage_carry == "auto" else config
 
 
-def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
-    """One step on a scalar-form State; returns (state, samples at t as lists)."""
+def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t,
+             graded: GradedStep | None = None):
+    """One step on a scalar-form State; returns (state, samples at t as lists).
+    graded: the step of a graded grid (:func:`grid_step`), None on one grid."""
     n = len(state.q)
     dtype = jnp.result_type(state.cf)
     noise = _noise(config, params, state.k, n, dtype)
@@ -316,7 +318,8 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
     # instead of a first-order error from stages straddling it (measured: Cf error
     # halved with dt instead of falling as dt^4).
     sc = params.scenario
-    phi = disturbance_sf(sc.dist_amp, sc.dist_onset, t + 0.5 * config.dt, n)
+    dt = config.dt if graded is None else graded.dt
+    phi = disturbance_sf(sc.dist_amp, sc.dist_onset, t + 0.5 * dt, n)
 
     def f(x, t):
         return _rhs_sf(config, params, prep, x, t, state.ia_dot_meas, noise, phi)
@@ -327,7 +330,7 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
                                                  _stage_carry(config))
         x_next = Continuous(flow.q, flow.qd, flow.ia, ctrl, flow.cf)
     else:   # one scheme dispatch for the closed and the open loop (etdrk4: exact -R/L)
-        x_next, s = integrate(config, f, x, t, _stage_carry(config), prep.motors)
+        x_next, s = integrate(config, f, x, t, _stage_carry(config), prep.motors, graded)
     v_max = prep.v_max
     saturated = functools.reduce(
         jnp.logical_or, [jnp.abs(v) > vm for v, vm in zip(s["v_cmd"], v_max)]).astype(dtype)
@@ -340,7 +343,8 @@ def _step_sf(config: Config, params: Params, prep: _Prepared, state: State, t):
     held = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), held, state.sampled)
     stats = Stats(v_cmd_peak=jnp.maximum(st.v_cmd_peak, _max_abs(s["v_cmd"])),
                   v_peak=jnp.maximum(st.v_peak, _max_abs(s["v"])),
-                  saturated_steps=st.saturated_steps + saturated * ok,
+                  saturated_steps=st.saturated_steps + saturated * ok * (
+                      1.0 if graded is None else graded.weight),
                   err_peak=jnp.maximum(st.err_peak, s["err"]),
                   det_min=jnp.where(ok, jnp.minimum(st.det_min, jnp.abs(s["det_j"])),
                                     st.det_min),
@@ -411,6 +415,36 @@ def _scan_steps(body, state0, n_steps: int, segment: int | None):
     return state, ys
 
 
+class GradedStep(NamedTuple):
+    """One step of a graded grid (Config.transient_time), all traced: dt (s); exact (1:
+    etdrk4's exact motor rate, 0: rate off, RK4's formulas); weight (dt / Config.dt, what
+    the step counts in Stats.saturated_steps)."""
+
+    dt: jax.Array
+    exact: jax.Array
+    weight: jax.Array
+
+
+def grid_step(config: Config, k, dtype):
+    """(t, step) of step index k (traced): on one grid (k dt, None); on a graded grid
+    the time and the :class:`GradedStep` of k's part. One scan covers both parts, so the
+    step is traced and compiled once: an rk4 step is etdrk4's with the motors' rate
+    switched off (its formulas are then RK4's, to rounding)."""
+    kf = k.astype(dtype)
+    if not config.transient_time:
+        return kf * config.dt, None
+    n1 = int(round(config.transient_time / config.transient_dt))
+    first = k < n1
+    t = jnp.where(first, kf * config.transient_dt,
+                  config.transient_time + (kf - n1) * config.dt)
+    exact = {"rk4": 0.0, "etdrk4": 1.0}
+    dt = jnp.where(first, config.transient_dt, config.dt).astype(dtype)
+    step = GradedStep(dt=dt, exact=jnp.where(first, exact[config.transient_integrator],
+                                             exact[config.integrator]).astype(dtype),
+                      weight=dt / config.dt)
+    return t, step
+
+
 def _rollout(params: Params, config: Config, checkpoint_segment: int | None = None
              ) -> Rollout:
     state0 = initial_state(params, config)
@@ -418,8 +452,8 @@ def _rollout(params: Params, config: Config, checkpoint_segment: int | None = No
     prep = _prepare(params)
 
     def body(state, k):
-        t = k.astype(dtype) * config.dt
-        new, s = _step_sf(config, params, prep, state, t)
+        t, step = grid_step(config, k, dtype)
+        new, s = _step_sf(config, params, prep, state, t, step)
         return new, (_outputs(state, s, t, state0.ctrl) if config.record == "full" else None)
 
     final, traj = _scan_steps(body, _state_sf(state0), config.n_steps, checkpoint_segment)
@@ -448,7 +482,8 @@ step_scalar = _step_sf
 rhs_scalar = _rhs_sf
 step_scalar.__doc__ = """One step on a scalar-form State (``scalar_state``) from time t (s):
 (next state, samples at t as lists: x, xd, v_cmd, v, ia_dot, err, eta, det_j). Arguments
-(config, params, prep, state, t) with prep = ``prepare(params)``."""
+(config, params, prep, state, t[, graded]) with prep = ``prepare(params)`` and, on a
+graded grid (Config.transient_time), ``graded`` and t from ``grid_step(config, k, dtype)``."""
 scan_steps = _scan_steps
 noise_samples = _noise
 

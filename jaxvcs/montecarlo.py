@@ -168,7 +168,7 @@ def pair_metrics(template: Params, gains, scenario: Scenario, config: Config) ->
     r = rollout(template._replace(gains=gains, scenario=scenario), batched(config))
     st = r.stats
     return dict(cf=r.cf, v_cmd_peak=st.v_cmd_peak, v_peak=st.v_peak,
-                saturated_fraction=st.saturated_steps / config.n_steps,
+                saturated_fraction=st.saturated_steps / config.steps_of_dt,
                 final_error=r.final_error, err_peak=st.err_peak, det_min=st.det_min,
                 fail_time=st.fail_time, frozen=st.failed)
 
@@ -637,9 +637,10 @@ def step_check(params_template: Params, scenarios: Scenario, config: Config,
 
     ``coarse_result`` reuses the run at config.dt of these scenarios. The run at dt / 2
     keeps everything else (dtype, scheme, control period: a whole number of steps stays
-    one).
+    one); on a graded grid (Config.transient_time) both steps are halved.
 
-    Returns: n, n_compared (not failed at either step), dt, dt_half, rel_change (per
+    Returns: n, n_compared (not failed at either step), dt, dt_half, transient_dt (None
+    on one grid), shortest_half (the shortest halved step), rel_change (per
     scenario, |Cf(dt) / Cf(dt / 2) - 1|, None where either failed), max_rel, worst (its
     index in ``scenarios``), median_rel, limit, n_above (scenarios whose change exceeds
     ``limit``), failed_mismatch (failed at one step only).
@@ -648,8 +649,10 @@ def step_check(params_template: Params, scenarios: Scenario, config: Config,
         raise ValueError(f"step_check limit = {limit!r}: must be a number > 0")
     kw = dict(gains=gains, devices=devices)
     coarse = coarse_result or run_batch(params_template, scenarios, config, chunk_size, **kw)
-    fine = run_batch(params_template, scenarios, config.replace(dt=config.dt / 2),
-                     chunk_size, **kw)
+    halved = dict(dt=config.dt / 2)
+    if config.transient_time:   # a graded grid: both of its steps
+        halved["transient_dt"] = config.transient_dt / 2
+    fine = run_batch(params_template, scenarios, config.replace(**halved), chunk_size, **kw)
     both = ~coarse.failed & ~fine.failed
     cf_c = np.asarray(coarse.metrics["cf"], float)
     cf_f = np.asarray(fine.metrics["cf"], float)
@@ -660,6 +663,8 @@ def step_check(params_template: Params, scenarios: Scenario, config: Config,
     worst = int(np.nanargmax(np.where(ok, rel, -1.0))) if ok.any() else None
     return dict(n=int(both.size), n_compared=int(ok.sum()), dt=float(config.dt),
                 dt_half=float(config.dt) / 2,
+                transient_dt=float(config.transient_dt) if config.transient_time else None,
+                shortest_half=min(halved.values()),
                 rel_change=[_f(r) if k else None for r, k in zip(rel, ok)],
                 max_rel=_f(rel[worst]) if worst is not None else None, worst=worst,
                 median_rel=_f(np.median(rel[ok])) if ok.any() else None,

@@ -132,6 +132,17 @@ class Config:
         Kp X~ of the nominal term is scaled down (factor in [0, 1]) so that the nominal
         voltage Krhat Jhat^-1 (Xd_dot + a Kp X~) stays within the cap on every motor
         while the error is large (jaxvcs.schedules); a documented extension.
+      transient_time, transient_integrator, transient_dt: a graded grid. With
+        transient_time > 0 (s) the first transient_time seconds are integrated with
+        transient_integrator at step transient_dt (s), the rest with integrator at dt;
+        0 (default): one grid. For a controller whose fast dynamics are confined to the
+        start (the conventional one: its dIa/dt loop's transients come with the
+        saturated approach, and after about 0.5 s its error hardly grows; experiments/
+        stiff_step.py --controller conventional --transient 0.5,rk4,5e-4), a short step
+        there and etdrk4's long one after hold the accuracy of the short step
+        throughout (``jaxvcs montecarlo --integrator auto`` does that for it). Both
+        schemes are rk4 or etdrk4 (GRADED), both parts whole numbers of their steps;
+        not with sampled-data control (one grid). Noise is drawn once per step.
       stage_carry: memory layout of the RK4 stage loop, a speed choice only (results
         equal to rounding): ``packed`` flat vectors (fast for one rollout), ``tree`` one
         buffer per state scalar (fast under vmap), ``auto`` (default) packed for
@@ -172,6 +183,10 @@ class Config:
     divergence_current: float = DIVERGENCE_CURRENT
     # [issue 14] saturation-aware nominal term (jaxvcs.schedules.nominal_rate_factor_sf)
     nominal_cap: float | None = None
+    # graded grid: the first transient_time s with transient_integrator at transient_dt
+    transient_time: float = 0.0
+    transient_integrator: str = "rk4"
+    transient_dt: float | None = None
 
     def __post_init__(self):
         try:
@@ -223,17 +238,65 @@ class Config:
         if self.control_delay and not self.control_period:
             raise InputError(f"Config.control_delay = {self.control_delay}: a measurement "
                              "delay needs sampled-data control (Config.control_period >= 1)")
-        steps = self.horizon / self.dt
-        if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
-            raise InputError(f"Config.horizon / dt = {steps}: must be a whole number of "
-                             "steps, at least 1")
+        if self.transient_time == 0 and self.transient_dt is None:
+            _whole_steps("horizon / dt", self.horizon, self.dt)
+        else:
+            self._check_transient()
+
+    def _check_transient(self):
+        t = self.transient_time
+        if isinstance(t, bool) or not _positive_number(t) or not t < self.horizon:
+            raise InputError(f"Config.transient_time = {t!r}: must be a number of seconds "
+                             f"> 0 and below the horizon ({self.horizon} s), or 0 for one "
+                             "grid (then leave transient_dt None)")
+        if not _positive_number(self.transient_dt):
+            raise InputError(f"Config.transient_dt = {self.transient_dt!r}: must be a finite "
+                             "number > 0 (s), the step of the first transient_time seconds")
+        if self.transient_integrator not in INTEGRATORS:
+            raise InputError(f"Config.transient_integrator = {self.transient_integrator!r}: "
+                             f"must be one of {INTEGRATORS}")
+        if self.transient_integrator not in GRADED or self.integrator not in GRADED:
+            raise InputError(f"Config.transient_time with integrator {self.integrator!r} "
+                             f"after transient_integrator {self.transient_integrator!r}: a "
+                             f"graded grid runs {' and '.join(GRADED)} steps (one scan of "
+                             "etdrk4's formulas, the motors' exact rate switched off for an "
+                             "rk4 step); choose from those")
+        if self.control_period:
+            raise InputError("Config.transient_time with sampled-data control "
+                             "(control_period): a control period is a whole number of steps "
+                             "of one grid; leave transient_time at 0")
+        _whole_steps("transient_time / transient_dt", t, self.transient_dt)
+        _whole_steps("(horizon - transient_time) / dt", self.horizon - t, self.dt)
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.horizon / self.dt))
+        """Integration steps of a rollout (both parts of a graded grid)."""
+        if not self.transient_time:
+            return int(round(self.horizon / self.dt))
+        return (int(round(self.transient_time / self.transient_dt))
+                + int(round((self.horizon - self.transient_time) / self.dt)))
+
+    @property
+    def steps_of_dt(self) -> float:
+        """The horizon in steps of dt (n_steps on one grid): what a count of steps
+        weighted by their length (Stats.saturated_steps) is a fraction of."""
+        if not self.transient_time:
+            return self.n_steps
+        return self.horizon / self.dt
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
+
+
+# the schemes a graded grid (Config.transient_time) can use: jaxvcs.closed_loop.grid_step
+GRADED = ("rk4", "etdrk4")
+
+
+def _whole_steps(what: str, span, dt):
+    steps = span / dt
+    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+        raise InputError(f"Config.{what} = {steps}: must be a whole number of steps, at "
+                         "least 1")
 
 
 class Scenario(NamedTuple):
@@ -308,7 +371,7 @@ class Stats(NamedTuple):
 
     v_cmd_peak: jax.Array     # max |commanded voltage| over time and motors, V
     v_peak: jax.Array         # max |applied voltage|, V
-    saturated_steps: jax.Array  # number of steps with any motor saturated
+    saturated_steps: jax.Array  # steps with any motor saturated (in steps of Config.dt)
     err_peak: jax.Array       # max ||X~||, m
     det_min: jax.Array        # min |det J(q)| seen (n != 3: sqrt det(J J^T)), m^2
     failed: jax.Array         # 1.0 once the state went non-finite (then frozen), else 0.0

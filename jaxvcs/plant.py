@@ -125,12 +125,19 @@ def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list):
                      det_j=arr(_det_measure(kin.j_true))))
 
 
-def integrate(config: Config, f, x, t, stage_carry: str = "packed", motors=None):
+def integrate(config: Config, f, x, t, stage_carry: str = "packed", motors=None,
+              graded=None):
     """One step of config.integrator on f(x, t) -> (x_dot, samples).
 
     motors: the true motors' lists (``prepare(params).motors``), needed by ``etdrk4``,
-    which integrates the stiff -R/L of the current equation exactly.
+    which integrates the stiff -R/L of the current equation exactly. graded: a step of a
+    graded grid (jaxvcs.closed_loop.GradedStep: traced dt and exact), integrated by
+    etdrk4's formulas with the rate -R/L times exact (0: RK4's formulas).
     """
+    if graded is not None:
+        lam = jax.tree_util.tree_map(lambda _: 0.0, x)._replace(
+            ia=[graded.exact * (-r / l) for r, l in zip(motors["R"], motors["L"])])
+        return etdrk4(f, x, t, graded.dt, lam)
     if config.integrator == "rk4":
         return SCHEMES["rk4"](f, x, t, config.dt, carry=stage_carry)
     if config.integrator == "etdrk4":

@@ -39,7 +39,8 @@ import jax.numpy as jnp
 from jaxvcs.errors import InputError
 from jaxvcs.autodiff import value_and_jacfwd
 from jaxvcs.closed_loop import (array_state, batched, checkpoint_segment, final_error,
-                                initial_state, prepare, scalar_state, scan_steps, step_scalar)
+                                grid_step, initial_state, prepare, scalar_state, scan_steps,
+                                step_scalar)
 from jaxvcs.params import Config, Params, Scenario
 from tuning.params import GainSpace
 
@@ -130,8 +131,8 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
 
     def body(carry, k):
         state, m, s = carry
-        t = k.astype(dtype) * config.dt
-        state, out = step_scalar(config, params, prep, state, t)
+        t, step = grid_step(config, k, dtype)
+        state, out = step_scalar(config, params, prep, state, t, step)
         a = [kappa * jnp.abs(v) for v in out["v_cmd"]]
         m_new = functools.reduce(jnp.maximum, a, m)
         s = s * jnp.exp(m - m_new) + functools.reduce(jnp.add, [jnp.exp(x - m_new) for x in a])
@@ -139,12 +140,12 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
 
     zero = jnp.zeros((), dtype)
     segment = checkpoint_segment(config.n_steps) if remat else None
-    (final, m, s), _ = scan_steps(body, (scalar_state(state0), zero, zero), config.n_steps,
-                                  segment)
+    carry, _ = scan_steps(body, (scalar_state(state0), zero, zero), config.n_steps, segment)
+    final, m, s = carry
     final = array_state(final, state0)
     st = final.stats
     return Metrics(cf=final.cf, v_soft=(m + jnp.log(s)) / kappa, v_cmd_peak=st.v_cmd_peak,
-                   v_peak=st.v_peak, saturated_fraction=st.saturated_steps / config.n_steps,
+                   v_peak=st.v_peak, saturated_fraction=st.saturated_steps / config.steps_of_dt,
                    final_error=final_error(params, config, final), err_peak=st.err_peak,
                    det_min=st.det_min, non_finite=st.failed)
 

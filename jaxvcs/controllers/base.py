@@ -58,6 +58,11 @@ class Controller:
         algebraic loop through the motors' electrical equation (Config.ia_dot).
       default_dt: integration step (s) when Config.dt is None; default_dt_etdrk4 the
         one with the exponential integrator (the motors' -R/L mode solved exactly).
+      montecarlo_steps: None, or the Config fields of the grid ``jaxvcs montecarlo
+        --integrator auto`` uses for this controller instead of its rule (etdrk4 where
+        default_dt_etdrk4 > default_dt, else rk4), e.g. a graded grid (Config's
+        transient_time, transient_integrator, transient_dt); the etdrk4 dt is fitted
+        to what follows the transient.
       tunable: gain names the tuner varies by default (``jaxvcs tune``).
       gain_bounds: {name: (lower, upper)} tuning boxes for gains the tuner's defaults lack.
     """
@@ -66,6 +71,7 @@ class Controller:
     needs_ia_dot: ClassVar[bool] = False
     default_dt: ClassVar[float] = 1e-3
     default_dt_etdrk4: ClassVar[float] = 3e-3   # with Config(integrator="etdrk4")
+    montecarlo_steps: ClassVar[dict | None] = None
     tunable: ClassVar[tuple] = ()
     gain_bounds: ClassVar[dict] = {}
 

@@ -200,17 +200,29 @@ class Conventional(Controller):
     is 0.5 ms: feeding dIa/dt back makes the electrical mode faster than L/R (Simulation
     1: up to 4200/s against R/L = 1260/s; -5.4e-4 relative Cf error at 1 ms, unstable at
     2 ms, experiments/convergence.py). The exponential integrator holds 0.1 % on
-    Simulation 1 up to 3 ms, but on robustness scenarios no step of 0.5 ms or more
-    does, this one included (experiments/stiff_step.py --controller conventional;
-    experiments/PERFORMANCE.md): a longer default would not be an accurate one.
+    Simulation 1 up to 3 ms, but not on robustness scenarios on one grid; a graded
+    grid is as accurate as this step (``montecarlo_steps``: RK4 0.5 ms for the first
+    0.5 s, then etdrk4 at 3 ms; experiments/stiff_step.py --controller conventional;
+    experiments/PERFORMANCE.md). On scenarios with a quarter of the paper's inductance no step
+    tried holds 0.1 %, 0.5 ms RK4 included (``jaxvcs montecarlo --check-step`` shows it).
     """
 
     name = "conventional"
     needs_ia_dot = True
     default_dt = 5e-4
-    # not longer: etdrk4 at 1-3 ms is further off on the robustness scenarios than RK4 at
-    # 0.5 ms (experiments/PERFORMANCE.md, issue 13), so montecarlo's auto keeps RK4
+    # not longer on one grid: etdrk4 at 1-3 ms is further off on the robustness
+    # scenarios than RK4 at 0.5 ms (experiments/PERFORMANCE.md, issue 13)
     default_dt_etdrk4 = 5e-4
+    # ... but a longer step's error is made in the saturated approach (the first 0.5 s,
+    # where the loop's fast mode is excited) and hardly grows after it. So montecarlo's
+    # --integrator auto runs RK4 at 0.5 ms to 0.5 s, then etdrk4 at 3 ms: 4.2x fewer
+    # steps, as close to the converged Cf as RK4 0.5 ms throughout where it counts (256
+    # robustness scenarios: worst 1.32e-3 against 1.30e-3, 3 above 0.1 % in both, the
+    # same scenario worst; median 2.7e-5 against 1.5e-6; Simulation 1: 3.3e-5 against
+    # 1.5e-5), python -m experiments.stiff_step --controller conventional --preset
+    # --transient 0.5,rk4,5e-4 --dts 3e-3 --reference-dt 1.25e-4
+    montecarlo_steps = dict(integrator="etdrk4", dt=3e-3, transient_time=0.5,
+                            transient_integrator="rk4", transient_dt=5e-4)
     tunable = ("k0", "k1", "T", "lam", "beta")
 
     def default_gains(self, robot=None, motors=None) -> ConventionalGains:
