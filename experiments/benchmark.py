@@ -264,7 +264,9 @@ class _Bench:
     def cli(self):
         """``jaxvcs montecarlo`` as users run it: whole-process time at n = 1024 and
         3072 (defaults; compile cache warm), marginal cost per scenario, second-run
-        compile time, a --compare conventional run, and SciPy LSODA timed here."""
+        compile time, a --compare conventional run, the conventional controller alone
+        on its montecarlo grid and on RK4 0.5 ms (its previous default), and SciPy LSODA
+        timed here."""
         import json
         import tempfile
         import jax
@@ -301,6 +303,26 @@ class _Bench:
         marginal_rk = (rk_3072["wall_s"] - rk_1024["wall_s"]) / 2048
         compare_first = run(512, "compare", ("--compare", "conventional"))
         compare = run(512, "compare2", ("--compare", "conventional"))
+        # the conventional controller alone: its montecarlo grid (auto: RK4 0.5 ms to
+        # 0.5 s, then etdrk4 3 ms) against its previous default, RK4 0.5 ms throughout
+        # (marginal cost per scenario, whole process: n = 3072 minus n = 1024, each the
+        # best of three rounds that interleave the two grids, so that a slow spell of
+        # this shared machine hits both)
+        grids = dict(auto=("--controller", "conventional"),
+                     rk4=("--controller", "conventional", "--integrator", "rk4"))
+        for tag, extra in grids.items():
+            run(1024, f"conventional_{tag}_warmup", extra)
+        walls = {(tag, n): [] for tag in grids for n in (1024, 3072)}
+        conv_runs = {}
+        for r in range(3):
+            for tag, extra in grids.items():
+                for n in (1024, 3072):
+                    res = run(n, f"conventional_{tag}_{n}_{r}", extra)
+                    walls[(tag, n)].append(res["wall_s"])
+                    conv_runs[f"{tag}_{n}_{r}"] = res
+        conv_marginal = {tag: (min(walls[(tag, 3072)]) - min(walls[(tag, 1024)])) / 2048
+                         for tag in grids}
+        conv_speed = {k: 1.0 / v for k, v in conv_marginal.items()}
         c0, w0 = time.process_time(), time.perf_counter()
         sb.simulate("legendre")
         scipy_wall = time.perf_counter() - w0
@@ -312,11 +334,22 @@ class _Bench:
         leg, conv = (compare["timing"][k]["scenarios_per_s"] for k in ("legendre", "conventional"))
         self.log(f"  --compare conventional: legendre {leg:.0f}, conventional {conv:.0f} "
                  f"scenarios/s")
+        self.log(f"  conventional alone, marginal per scenario: auto grid "
+                 f"{1e3 * conv_marginal['auto']:.3f} ms, RK4 0.5 ms "
+                 f"{1e3 * conv_marginal['rk4']:.3f} ms "
+                 f"({conv_speed['auto'] / conv_speed['rk4']:.2f}x); whole process at "
+                 f"n = 3072 (best of 3) {min(walls[('auto', 3072)]):.1f} s against "
+                 f"{min(walls[('rk4', 3072)]):.1f} s")
         self.results["cli"] = dict(
             devices=len(jax.devices()), runs=dict(first=cold, second=warm, n3072=big,
                                                  rk4_1024=rk_1024, rk4_3072=rk_3072,
                                                  compare_first=compare_first,
-                                                 compare_second=compare),
+                                                 compare_second=compare,
+                                                 **{f"conventional_{k}": v
+                                                    for k, v in conv_runs.items()}),
+            conventional_walls_s={f"{tag}_{n}": v for (tag, n), v in walls.items()},
+            conventional_marginal_s_per_scenario=conv_marginal,
+            conventional_auto_vs_rk4=conv_speed["auto"] / conv_speed["rk4"],
             marginal_s_per_scenario=marginal, marginal_rk4_s_per_scenario=marginal_rk,
             scipy_wall_s=scipy_wall, scipy_cpu_s=scipy_cpu,
             ratio_to_scipy=scipy_wall / marginal, ratio_to_scipy_rk4=scipy_wall / marginal_rk,

@@ -93,7 +93,7 @@ def graded(cfg, dt: float, transient):
 def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
              controller: str = "legendre", reference_dt: float = REFERENCE_DT,
              disturbance: bool = True, transient=None, preset: bool = False,
-             **config) -> dict:
+             reference_solver: str | None = None, **config) -> dict:
     """Cf errors of ``integrator`` at each step in ``dts`` (float64; see module docs).
 
     integrator: one scheme, or one per step (``largest_step_holding`` is then that of
@@ -107,7 +107,9 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
     disturbance: False sets the small-L scenarios' step disturbance to 0 (its jump at
     dist_onset falls inside a step: a first-order error of every fixed-step scheme).
     preset: the ``robustness`` preset's own scenarios (L >= 0.8 L0) instead of the
-    small-L ones.
+    small-L ones. reference_solver: the reference's Config.ia_dot_solver (default: that
+    of config); ``direct`` finds the loop's root also where 30 fixed-point iterations
+    oscillate (G' < -1), so it is the better reference for the conventional controller.
     transient: None, or (seconds, scheme, step): every row on a graded grid, that
     scheme and step first, then the row's scheme at about its dt (:func:`graded`).
     """
@@ -133,7 +135,9 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
     refs = {}
     for key, (cfg, tpl, parts, names) in sets.items():
         ref_dt = reference_dt if key != scen_key else reference_dt / 2
-        refs[key], failed = _cf(tpl, parts, cfg.replace(dt=ref_dt, integrator="rk4"),
+        solver = {} if reference_solver is None else dict(ia_dot_solver=reference_solver,
+                                                          ia_dot_iterations=None)
+        refs[key], failed = _cf(tpl, parts, cfg.replace(dt=ref_dt, integrator="rk4", **solver),
                                 jnp.float64)
         assert not failed.any(), f"reference failed on {key}"
         log(f"  reference {key}: RK4 dt = {ref_dt:g} s ({time.perf_counter() - t0:.0f} s)")
@@ -178,6 +182,7 @@ def accuracy(dts, n: int = 256, integrator: str = "etdrk4", log=print,
     return dict(rows=rows, largest_step_holding=max(holding) if holding else None,
                 limit=ACCURACY_LIMIT, n_robustness=n, controller=controller,
                 config={k: v for k, v in config.items()}, transient=transient,
+                reference_solver=reference_solver,
                 distribution="robustness" if preset else small_l_distribution(),
                 reference_dt=reference_dt,
                 disturbance=disturbance)
@@ -200,6 +205,8 @@ def main(argv=None):
     ap.add_argument("--preset", action="store_true",
                     help="the robustness preset's scenarios (L >= 0.8 L0) instead of the "
                          "small-L ones")
+    ap.add_argument("--reference-solver", default=None,
+                    help="Config.ia_dot_solver of the reference only (e.g. direct)")
     ap.add_argument("--no-disturbance", action="store_true",
                     help="the small-L scenarios without their step disturbance")
     ap.add_argument("--transient", default=None, metavar="SECONDS,SCHEME,STEP",
@@ -223,7 +230,7 @@ def main(argv=None):
                    schemes[0] if len(schemes) == 1 else schemes,
                    controller=args.controller, reference_dt=args.reference_dt,
                    disturbance=not args.no_disturbance, transient=transient,
-                   preset=args.preset, **extra)
+                   preset=args.preset, reference_solver=args.reference_solver, **extra)
     print("largest step holding 0.1 %:", res["largest_step_holding"])
     if args.out:
         from jaxvcs.io import atomic_write_json

@@ -504,8 +504,11 @@ def auto_steps(args, name: str) -> dict:
     graded = ctrl.montecarlo_steps
     if args.dt is None and graded:
         t = graded.get("transient_time", 0.0)
-        if t and args.horizon <= t:    # all of it is the transient
-            return dict(integrator=graded["transient_integrator"], dt=graded["transient_dt"])
+        if t and args.horizon <= t:    # all of it is the transient: its grid alone
+            rest = {k: v for k, v in graded.items()
+                    if not k.startswith("transient") and k not in ("integrator", "dt")}
+            return dict(rest, integrator=graded["transient_integrator"],
+                        dt=graded["transient_dt"])
         out = dict(graded)
         if out.get("integrator") == "etdrk4":
             out["dt"] = fit(args.horizon - t, out["dt"])
@@ -520,6 +523,8 @@ def steps_text(config) -> str:
     """The grid in words: 'rk4 dt = 0.0005 s', or 'rk4 dt = 0.0005 s to 1 s, then etdrk4
     dt = 0.003 s' (a graded grid)."""
     rest = f"{config.integrator} dt = {config.dt:g} s"
+    if config.ia_dot_solver != "fixed_point":
+        rest += f" (dIa/dt loop: {config.ia_dot_solver} solve)"
     if not config.transient_time:
         return rest
     return (f"{config.transient_integrator} dt = {config.transient_dt:g} s to "

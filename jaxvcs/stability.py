@@ -28,10 +28,25 @@ def step_limits(motors, scenarios) -> np.ndarray:
     return L * np.asarray(scenarios.l_scale, float) / (R * np.asarray(scenarios.r_scale, float))
 
 
+def _parts(config) -> list:
+    """(scheme, step) of each part of config's grid (a graded grid has two)."""
+    parts = [(config.integrator, config.dt)]
+    if getattr(config, "transient_time", 0):
+        parts.insert(0, (config.transient_integrator, config.transient_dt))
+    return parts
+
+
+def _worst_part(config):
+    """The part of the grid closest to its stability limit: (scheme, step)."""
+    return max(_parts(config), key=lambda p: p[1] / STABILITY_LIMIT[p[0]])
+
+
 def unstable_scenarios(motors, scenarios, config) -> np.ndarray:
-    """Bool mask (n,): scenarios whose electrical mode makes config.dt unstable."""
-    limit = STABILITY_LIMIT[config.integrator] * step_limits(motors, scenarios)
-    return np.asarray(config.dt, float) >= limit
+    """Bool mask (n,): scenarios whose electrical mode makes config's step unstable (on
+    a graded grid, either part's)."""
+    scheme, dt = _worst_part(config)
+    limit = STABILITY_LIMIT[scheme] * step_limits(motors, scenarios)
+    return np.asarray(dt, float) >= limit
 
 
 def describe_unstable(motors, scenarios, config) -> str | None:
@@ -39,14 +54,15 @@ def describe_unstable(motors, scenarios, config) -> str | None:
     bad = unstable_scenarios(motors, scenarios, config)
     if not bad.any():
         return None
+    scheme, dt = _worst_part(config)
     L = np.min(np.asarray(motors.L, float))
     R = np.max(np.asarray(motors.R, float))
-    ratio = config.dt * R / (STABILITY_LIMIT[config.integrator] * L)
+    ratio = dt * R / (STABILITY_LIMIT[scheme] * L)
     l_bad = np.asarray(scenarios.l_scale, float)[bad]
     r_bad = np.asarray(scenarios.r_scale, float)[bad]
-    dt_all = STABILITY_LIMIT[config.integrator] * float(step_limits(motors, scenarios).min())
-    return (f"{int(bad.sum())} of {bad.size} scenarios put dt = {config.dt:g} s past the "
-            f"{config.integrator} stability limit {STABILITY_LIMIT[config.integrator]} L/R "
+    dt_all = STABILITY_LIMIT[scheme] * float(step_limits(motors, scenarios).min())
+    return (f"{int(bad.sum())} of {bad.size} scenarios put dt = {dt:g} s past the "
+            f"{scheme} stability limit {STABILITY_LIMIT[scheme]} L/R "
             f"of their motors (fields l_scale / r_scale: their ratio is below "
             f"{ratio:.4g}; l_scale {l_bad.min():.3g}..{l_bad.max():.3g}, r_scale "
             f"{r_bad.min():.3g}..{r_bad.max():.3g}): they will diverge and be counted as "

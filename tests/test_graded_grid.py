@@ -95,15 +95,35 @@ def auto(name, **kw):
 
 
 def test_montecarlo_auto_grid():
-    """The conventional controller's declared graded grid, with etdrk4's step fitted to
-    the 5.5 s after the transient; the others' etdrk4 at 3 ms; one grid where asked."""
+    """The conventional controller's declared graded grid (its loop solved directly),
+    with etdrk4's step fitted to the 5.5 s after the transient; the others' etdrk4 at
+    3 ms; one grid where asked."""
     g = auto("conventional")
     assert g == dict(integrator="etdrk4", dt=5.5 / 1834, transient_time=0.5,
-                     transient_integrator="rk4", transient_dt=5e-4)
-    assert jaxvcs.Config(controller="conventional", **g).n_steps == 1000 + 1834
-    assert auto("conventional", horizon=0.5) == dict(integrator="rk4", dt=5e-4)
+                     transient_integrator="rk4", transient_dt=5e-4, ia_dot_solver="direct",
+                     ia_dot_iterations=None)
+    cfg = jaxvcs.Config(controller="conventional", **g)
+    assert cfg.n_steps == 1000 + 1834 and cfg.ia_dot_iterations == 6
+    assert auto("conventional", horizon=0.5) == dict(integrator="rk4", dt=5e-4,
+                                                     ia_dot_solver="direct",
+                                                     ia_dot_iterations=None)
     assert auto("conventional", dt=2.5e-4) == dict(integrator="rk4", dt=2.5e-4)
     assert auto("conventional", control_rate=1000.0) == dict(integrator="rk4")
     assert auto("legendre") == dict(integrator="etdrk4", dt=3e-3)
     assert auto("legendre", integrator="heun") == dict(integrator="heun")
     assert jnp.isclose(auto("legendre", horizon=1.0)["dt"], 1.0 / 334)
+
+
+def test_stability_warning_sees_the_transients_step():
+    """A graded grid's rk4 part is checked against RK4's L/R limit, though the rest is
+    etdrk4 (no limit): L at a tenth of Table 3 puts 0.5 ms past 2.785 L/R = 0.22 ms."""
+    from jaxvcs.scenarios import sample_scenarios
+    from jaxvcs.stability import describe_unstable, unstable_scenarios
+    sc = sample_scenarios("robustness", 4, seed=0)
+    sc = sc._replace(l_scale=np.array([1.0, 0.1, 1.0, 1.0]))
+    cfg = jaxvcs.Config(**GRADED)
+    motors = jaxvcs.paper_params(cfg).motors
+    np.testing.assert_array_equal(unstable_scenarios(motors, sc, cfg), [0, 1, 0, 0])
+    assert "dt = 0.0005 s past the rk4 stability limit" in describe_unstable(motors, sc, cfg)
+    one = cfg.replace(transient_time=0.0, transient_dt=None)
+    assert describe_unstable(motors, sc, one) is None
