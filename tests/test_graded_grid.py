@@ -95,18 +95,14 @@ def auto(name, **kw):
 
 
 def test_montecarlo_auto_grid():
-    """The conventional controller's declared graded grid (its loop solved directly),
-    with etdrk4's step fitted to the 5.5 s after the transient; the others' etdrk4 at
+    """The conventional controller's declared graded grid, with etdrk4's step fitted to the 5.5 s after the transient; the others' etdrk4 at
     3 ms; one grid where asked."""
     g = auto("conventional")
     assert g == dict(integrator="etdrk4", dt=5.5 / 1834, transient_time=0.5,
-                     transient_integrator="rk4", transient_dt=5e-4, ia_dot_solver="direct",
-                     ia_dot_iterations=None)
+                     transient_integrator="rk4", transient_dt=5e-4)
     cfg = jaxvcs.Config(controller="conventional", **g)
-    assert cfg.n_steps == 1000 + 1834 and cfg.ia_dot_iterations == 6
-    assert auto("conventional", horizon=0.5) == dict(integrator="rk4", dt=5e-4,
-                                                     ia_dot_solver="direct",
-                                                     ia_dot_iterations=None)
+    assert cfg.n_steps == 1000 + 1834
+    assert auto("conventional", horizon=0.5) == dict(integrator="rk4", dt=5e-4)
     assert auto("conventional", dt=2.5e-4) == dict(integrator="rk4", dt=2.5e-4)
     assert auto("conventional", control_rate=1000.0) == dict(integrator="rk4")
     assert auto("legendre") == dict(integrator="etdrk4", dt=3e-3)

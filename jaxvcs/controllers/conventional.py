@@ -215,16 +215,16 @@ class Conventional(Controller):
     default_dt_etdrk4 = 5e-4
     # ... but a longer step's error is made in the saturated approach (the first 0.5 s,
     # where the loop's fast mode is excited) and hardly grows after it. So montecarlo's
-    # --integrator auto runs RK4 at 0.5 ms to 0.5 s, then etdrk4 at 3 ms, with the loop
-    # solved directly (its root also where 30 fixed-point iterations oscillate): 4.2x
-    # fewer steps, and on 256 robustness scenarios against RK4 at 0.0625 ms worst 1.0e-3
-    # (RK4 0.5 ms with the fixed point: 1.45e-3), median 2.7e-5 (1.5e-6); Simulation 1
-    # 3.3e-5 (1.5e-5): python -m experiments.stiff_step --controller conventional
-    # --preset --reference-solver direct --ia-dot-solver direct --transient 0.5,rk4,5e-4
-    # --dts 3e-3 --reference-dt 1.25e-4 (experiments/PERFORMANCE.md)
+    # --integrator auto runs RK4 at 0.5 ms to 0.5 s, then etdrk4 at 3 ms: 4.2x fewer
+    # steps, as close to the converged Cf as RK4 0.5 ms throughout (256 robustness
+    # scenarios against RK4 at 0.0625 ms: worst 1.32e-3 against 1.30e-3, the same
+    # scenario, 3 above 0.1 % in both; median 2.7e-5 against 1.5e-6; Simulation 1 3.3e-5
+    # against 1.5e-5): python -m experiments.stiff_step --controller conventional
+    # --preset --transient 0.5,rk4,5e-4 --dts 3e-3 --reference-dt 1.25e-4. The loop's
+    # direct solve is more accurate still (worst 1.0e-3 against a direct-solve
+    # reference) but costs 36 % more per etdrk4 step there (experiments/PERFORMANCE.md)
     montecarlo_steps = dict(integrator="etdrk4", dt=3e-3, transient_time=0.5,
-                            transient_integrator="rk4", transient_dt=5e-4,
-                            ia_dot_solver="direct", ia_dot_iterations=None)
+                            transient_integrator="rk4", transient_dt=5e-4)
     tunable = ("k0", "k1", "T", "lam", "beta")
 
     def default_gains(self, robot=None, motors=None) -> ConventionalGains:
