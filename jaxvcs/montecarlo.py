@@ -626,8 +626,8 @@ def step_check(params_template: Params, scenarios: Scenario, config: Config,
                devices=None, limit: float = STEP_CHECK_LIMIT) -> dict:
     """How much Cf moves when the integration step is halved, on the same scenarios.
 
-    The default steps are chosen on the presets (experiments/stiff_step.py): 0.1 % of a
-    converged reference there. Another distribution, robot or gains can need a smaller
+    The default steps are chosen on the presets (experiments/stiff_step.py): about 0.1 %
+    of a converged reference there. Another distribution, robot or gains can need a smaller
     step, and nothing in the run itself would show it (a too-long step rarely diverges;
     it is just off: the conventional controller at its 0.5 ms on scenarios with a
     quarter of the paper's inductance is up to 87 % off, experiments/PERFORMANCE.md).
