@@ -47,16 +47,6 @@ SCIPY_AGREEMENT = 1e-4
 GRAD_BATCH = 64                 # gradient target rows at B = 64 and (full run) 256
 GRAD_BATCH_LARGE = 256          # jaxvcs tune's default --train
 MEMORY_GROWTH_LIMIT = 1.10      # "independent of the horizon": < 10 % more at 2x horizon
-def _graded_steps(config) -> dict:
-    """The grid ``jaxvcs montecarlo --integrator auto`` gives config's controller at its
-    horizon (jaxvcs.cli.auto_steps: for the conventional one, RK4 0.5 ms for the first
-    0.5 s, then etdrk4 at about 3 ms)."""
-    import argparse
-    from jaxvcs.cli import auto_steps
-    return auto_steps(argparse.Namespace(integrator="auto", dt=None, control_rate=None,
-                                         horizon=config.horizon), config.controller)
-
-
 SECTIONS = ("stiff", "cli", "tune_compile", "conventional")   # issue 13 (--sections)
 TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
                grad_ratio=4.0, compile_forward_s=10.0, compile_grad_s=20.0)
@@ -375,6 +365,7 @@ class _Bench:
         import jax.numpy as jnp
         import numpy as np
         import jaxvcs
+        from jaxvcs.montecarlo import auto_grid
         from jaxvcs.params import tree_astype
         from jaxvcs.scenarios import sample_scenarios
 
@@ -389,7 +380,8 @@ class _Bench:
                        default_step_one_iteration=default.replace(ia_dot_iterations=1),
                        etdrk4_3ms_direct=default.replace(integrator="etdrk4", dt=3e-3,
                                                          **direct),
-                       graded_montecarlo_default=default.replace(**_graded_steps(default)),
+                       graded_montecarlo_default=default.replace(**auto_grid(
+                           default.controller, default.horizon)),
                        legendre_montecarlo_default=jaxvcs.Config(
                            controller="legendre", record="summary", integrator="etdrk4"))
         sc_ref = jax.tree_util.tree_map(lambda x: jnp.asarray(x[:n_ref]), all_sc)

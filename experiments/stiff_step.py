@@ -83,10 +83,9 @@ def graded(cfg, dt: float, transient):
     a whole number of steps of what follows the transient; cfg itself for None."""
     if transient is None:
         return cfg
-    import math
+    from jaxvcs.montecarlo import fitted_step
     t, scheme, t_dt = transient
-    span = cfg.horizon - t
-    return cfg.replace(dt=span / math.ceil(span / dt - 1e-9), transient_time=t,
+    return cfg.replace(dt=fitted_step(cfg.horizon - t, dt), transient_time=t,
                        transient_integrator=scheme, transient_dt=t_dt)
 
 

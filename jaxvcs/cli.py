@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib
-import math
 import os
 import sys
 import time
@@ -486,45 +485,17 @@ def draw_figure(path: str, body: dict) -> None:
 
 
 def auto_steps(args, name: str) -> dict:
-    """The Config fields of the grid for controller name: --integrator and --dt as
-    given, with ``auto`` resolved. Under --control-rate: rk4 (a period is a whole number
-    of steps of one grid). Without --dt: the controller's ``montecarlo_steps`` where it
-    declares them (the conventional law: RK4 0.5 ms for the first 0.5 s, then
-    etdrk4 at 3 ms), else etdrk4 at its own step where that is longer than its RK4 step (the
-    exact -R/L pays), else rk4; an etdrk4 step is fitted to the time it covers (a whole
-    number of steps). With --dt: etdrk4 or rk4 by the same rule, on one grid."""
-    step = {} if args.dt is None else dict(dt=args.dt)
-    if args.integrator != "auto":
-        return dict(integrator=args.integrator, **step)
-    from jaxvcs import controllers
-    ctrl = controllers.get(name)
-    if getattr(args, "control_rate", None) is not None:
-        return dict(integrator="rk4", **step)
-    fit = lambda span, dt: span / math.ceil(span / dt - 1e-9)
-    graded = ctrl.montecarlo_steps
-    if args.dt is None and graded:
-        t = graded.get("transient_time", 0.0)
-        if t and args.horizon <= t:    # all of it is the transient: its grid alone
-            rest = {k: v for k, v in graded.items()
-                    if not k.startswith("transient") and k not in ("integrator", "dt")}
-            return dict(rest, integrator=graded["transient_integrator"],
-                        dt=graded["transient_dt"])
-        out = dict(graded)
-        if out.get("integrator") == "etdrk4":
-            out["dt"] = fit(args.horizon - t, out["dt"])
-        return out
-    if ctrl.default_dt_etdrk4 > ctrl.default_dt:
-        return dict(integrator="etdrk4",
-                    **(step or dict(dt=fit(args.horizon, ctrl.default_dt_etdrk4))))
-    return dict(integrator="rk4", **step)
+    """The Config fields of the grid for controller name from --integrator, --dt,
+    --control-rate and --horizon (:func:`jaxvcs.montecarlo.auto_grid`)."""
+    from jaxvcs.montecarlo import auto_grid
+    return auto_grid(name, args.horizon, integrator=args.integrator, dt=args.dt,
+                     sampled=getattr(args, "control_rate", None) is not None)
 
 
 def steps_text(config) -> str:
     """The grid in words: 'rk4 dt = 0.0005 s', or 'rk4 dt = 0.0005 s to 1 s, then etdrk4
     dt = 0.003 s' (a graded grid)."""
     rest = f"{config.integrator} dt = {config.dt:g} s"
-    if config.ia_dot_solver != "fixed_point":
-        rest += f" (dIa/dt loop: {config.ia_dot_solver} solve)"
     if not config.transient_time:
         return rest
     return (f"{config.transient_integrator} dt = {config.transient_dt:g} s to "

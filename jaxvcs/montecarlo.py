@@ -616,6 +616,48 @@ def precision_check(params_template: Params, scenarios: Scenario, config: Config
                 low=str(np.dtype(low)), high=str(np.dtype(high)))
 
 
+def fitted_step(span: float, dt: float) -> float:
+    """The longest step <= dt (s) that divides span (s) into a whole number of steps."""
+    return span / math.ceil(span / dt - 1e-9)
+
+
+def auto_grid(controller: str, horizon: float, *, integrator: str = "auto",
+              dt: float | None = None, sampled: bool = False) -> dict:
+    """The Config fields of the grid ``jaxvcs montecarlo`` uses (its --integrator, --dt
+    and --control-rate), with ``auto`` resolved for ``controller`` at ``horizon`` (s).
+
+    Sampled-data control (``sampled``): rk4 (a period is a whole number of steps of one
+    grid). Without dt: the controller's ``montecarlo_steps`` where it declares them (the
+    conventional law: RK4 0.5 ms for the first 0.5 s, then etdrk4 at 3 ms), else etdrk4
+    at its own step where that is longer than its RK4 step (the exact -R/L pays), else
+    rk4; an etdrk4 step is fitted to the time it covers (:func:`fitted_step`). With dt:
+    etdrk4 or rk4 by the same rule, on one grid.
+    """
+    step = {} if dt is None else dict(dt=dt)
+    if integrator != "auto":
+        return dict(integrator=integrator, **step)
+    from jaxvcs import controllers
+    ctrl = controllers.get(controller)
+    if sampled:
+        return dict(integrator="rk4", **step)
+    graded = ctrl.montecarlo_steps
+    if dt is None and graded:
+        t = graded.get("transient_time", 0.0)
+        if t and horizon <= t:    # all of it is the transient: its grid alone
+            rest = {k: v for k, v in graded.items()
+                    if not k.startswith("transient") and k not in ("integrator", "dt")}
+            return dict(rest, integrator=graded["transient_integrator"],
+                        dt=graded["transient_dt"])
+        out = dict(graded)
+        if out.get("integrator") == "etdrk4":
+            out["dt"] = fitted_step(horizon - t, out["dt"])
+        return out
+    if ctrl.default_dt_etdrk4 > ctrl.default_dt:
+        return dict(integrator="etdrk4",
+                    **(step or dict(dt=fitted_step(horizon, ctrl.default_dt_etdrk4))))
+    return dict(integrator="rk4", **step)
+
+
 # Relative change of Cf under step halving above which step_check counts a scenario
 # (the accuracy the default steps are chosen to hold: experiments/stiff_step.py).
 STEP_CHECK_LIMIT = 1e-3
@@ -676,6 +718,6 @@ to_jsonable = jsonable  # kept as this module's name for it
 
 
 __all__ = ["BatchResult", "FailureCriteria", "METRICS", "Progress", "REASONS",
-           "ResumeMismatch", "ResumeWriteWarning", "atomic_write_text", "cvar", "default_chunk_size",
-           "failure_reasons", "gains_grid", "precision_check", "run_batch", "run_grid", "step_check", "STEP_CHECK_LIMIT",
+           "ResumeMismatch", "ResumeWriteWarning", "atomic_write_text", "auto_grid", "cvar",
+           "default_chunk_size", "failure_reasons", "fitted_step", "gains_grid", "precision_check", "run_batch", "run_grid", "step_check", "STEP_CHECK_LIMIT",
            "summarize", "to_jsonable"]

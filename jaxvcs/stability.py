@@ -31,7 +31,7 @@ def step_limits(motors, scenarios) -> np.ndarray:
 def _parts(config) -> list:
     """(scheme, step) of each part of config's grid (a graded grid has two)."""
     parts = [(config.integrator, config.dt)]
-    if getattr(config, "transient_time", 0):
+    if config.transient_time:
         parts.insert(0, (config.transient_integrator, config.transient_dt))
     return parts
 
