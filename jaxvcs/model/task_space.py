@@ -125,6 +125,26 @@ def task_terms_sf(space: str, joint_types: tuple, rot_tip: list, rots_true: list
                      x_out=pos + so3.log_sf(rot_tip), xd_out=xd)
 
 
+def task_point_sf(space: str, rot_tip: list, pos: list) -> list:
+    """Natural task coordinates of the tip (scalar form, m,): planar the plane's two
+    position coordinates, m; position the tip's origin pos, m; pose (pos m, rotation
+    vector of rot_tip rad). These are what a record (x, xd) holds."""
+    if space == "position":
+        return list(pos)
+    if space in PLANE_AXES:
+        return [pos[i] for i in PLANE_AXES[space]]
+    return list(pos) + so3.log_sf(rot_tip)
+
+
+def task_error_sf(space: str, rot_tip: list, pos: list, xd: list) -> list:
+    """X~ (scalar form, m,) of the tip (rotation rot_tip, origin pos) against the desired
+    task coordinates xd: planar / position xd - X, m; pose (p_d - p m, log(R_d R^T) rad),
+    xd = (p_d, r_d). Its norm is the running cost of Cf in any space."""
+    if space != "pose":
+        return vsub(xd, task_point_sf(space, rot_tip, pos))
+    return vsub(xd[:3], pos) + so3.log_sf(mmul(so3.exp_sf(xd[3:]), mtrans(rot_tip)))
+
+
 # ------------------------------------------------------------------ array forms (any space)
 
 def task_value(robot: Robot, q: jax.Array, space: str) -> jax.Array:
@@ -145,9 +165,8 @@ def task_error(robot: Robot, q: jax.Array, space: str, xd: jax.Array) -> jax.Arr
     if space != "pose":
         return jnp.asarray(xd) - task_value(robot, q, space)
     rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
-    xd_l = to_list(jnp.asarray(xd))
-    e = so3.log_sf(mmul(so3.exp_sf(xd_l[3:]), mtrans(rots[-1])))
-    return from_list(vsub(xd_l[:3], origins[-1]) + e, robot.dh.dtype)
+    return from_list(task_error_sf(space, rots[-1], origins[-1], to_list(jnp.asarray(xd))),
+                     robot.dh.dtype)
 
 
 def task_jacobian(robot: Robot, q: jax.Array, space: str, xd: jax.Array | None = None
