@@ -119,3 +119,53 @@ def test_bad_shapes_are_one_line_errors():
         L.inv(np.ones(3))
     with pytest.raises(InputError, match="jaxvcs.model.linalg.dpinv"):
         L.dpinv(np.ones(3))
+
+
+# ------------------------------------------------------------------ spectral_norm
+# (the conventional controller's bound for planar and pose tasks, m = 2 and 6)
+
+@pytest.mark.parametrize("shape", [(1, 4), (2, 2), (7, 2), (3, 3), (6, 3), (4, 4), (6, 6),
+                                   (7, 6), (6, 7)])
+def test_spectral_norm_matches_svd(shape):
+    """Against NumPy's SVD over six decades of scale; never below it by more than
+    rounding (an upper bound for min(m, n) > 3, exact in closed form below)."""
+    rng = np.random.default_rng(sum(shape))
+    f = jax.jit(L.spectral_norm)
+    for _ in range(20):
+        a = rng.normal(size=shape) * 10.0 ** rng.uniform(-3, 3)
+        s = np.linalg.svd(a, compute_uv=False)[0]
+        assert abs(float(f(a)) / s - 1) < 1e-13
+
+
+def test_spectral_norm_bound_at_equal_singular_values():
+    """All six singular values equal: the trace-power bound is off by exactly
+    6^(1/2p), p = 2^squarings, and from above."""
+    a = 2.0 * np.eye(6)
+    for k in (4, 10):
+        assert float(L.spectral_norm(a, squarings=k)) == pytest.approx(
+            2.0 * 6.0 ** (1.0 / 2.0 ** (k + 1)), rel=1e-14)
+    # two equal top values and a smaller rest: between the value and 2^(1/2p) above it
+    u, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(6, 6)))
+    b = u @ np.diag([3.0, 3.0, 1.0, 0.5, 0.2, 0.1]) @ u.T
+    v = float(L.spectral_norm(b))
+    assert 3.0 <= v * (1 + 1e-14) and v <= 3.0 * 2.0 ** (1.0 / 2048) * (1 + 1e-14)
+    assert float(L.spectral_norm(np.zeros((6, 7)))) == 0.0
+
+
+def test_spectral_norm_gradient_and_float32():
+    """d sigma_max / d a = u v^T (a simple top singular value), float32 within 1e-6."""
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(7, 6))
+    u, s, vt = np.linalg.svd(a)
+    g = np.asarray(jax.grad(L.spectral_norm)(jnp.asarray(a)))
+    assert np.abs(g - np.outer(u[:, 0], vt[0])).max() < 1e-10
+    a32 = a.astype(np.float32)
+    assert L.spectral_norm(a32).dtype == jnp.float32
+    assert abs(float(L.spectral_norm(a32)) / s[0] - 1) < 1e-6
+
+
+def test_spectral_norm_has_no_custom_call():
+    """No eigensolver: a vmapped program has no LAPACK custom call (safe to cache)."""
+    a = jnp.ones((4, 7, 6))
+    text = jax.jit(jax.vmap(L.spectral_norm)).lower(a).as_text()
+    assert "custom_call" not in text

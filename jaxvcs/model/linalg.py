@@ -4,6 +4,8 @@
     jaxvcs.model.linalg.inv(a)                  a^-1
     jaxvcs.model.linalg.det(a)                  det a
     jaxvcs.model.linalg.dpinv(a, damping=0.0)   damped pseudo-inverse, a (m, n)
+    jaxvcs.model.linalg.spectral_norm(a)        largest singular value (an upper bound
+                                                for min(m, n) > 3), a (m, n)
 
 Why not ``jnp.linalg``: a control law runs at every right-hand-side evaluation of every
 scenario of a batch. Under vmap a batch of tiny ``jnp.linalg`` calls becomes a batched
@@ -28,7 +30,7 @@ import jax.numpy as jnp
 
 from jaxvcs.core.errors import InputError
 from jaxvcs.model.smallmat import (as_scalar, from_list, mmul, mtrans, mvec, sadjugate3, sdet3,
-                                   to_list)
+                                   snorm_from_gram3, to_list)
 
 
 def _square(a, what: str):
@@ -180,4 +182,84 @@ def dpinv(a, damping=0.0) -> jax.Array:
     return from_list(solve_lists(gram, mtrans(al)), a.dtype)
 
 
-__all__ = ["det", "dpinv", "inv", "solve", "solve_lists"]
+def _gram_sym(a: list) -> list:
+    """The smaller Gram matrix of a list matrix (a^T a or a a^T, k x k, k = min(m, n)),
+    each off-diagonal entry computed once (the two are the same scalar)."""
+    if len(a) > len(a[0]):
+        a = mtrans(a)
+    k = len(a)
+    g = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            g[i][j] = g[j][i] = sum(u * v for u, v in zip(a[i], a[j]))
+    return g
+
+
+def _sym_square(c: list) -> list:
+    """c c for a symmetric list matrix c (symmetric; the upper triangle computed)."""
+    k = len(c)
+    out = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            out[i][j] = out[j][i] = sum(c[i][l] * c[l][j] for l in range(k))
+    return out
+
+
+def spectral_norm_lists(a: list, squarings: int = 10):
+    """Largest singular value of a list matrix (m x n, scalar form; :func:`spectral_norm`).
+
+    k = min(m, n) <= 3: exact, in closed form (the largest root of the Gram matrix's
+    characteristic polynomial). k > 3: the upper bound
+
+        sigma_max <= (tr G^p)^(1 / 2p) <= k^(1 / 2p) sigma_max,   G the Gram matrix,
+
+    p = 2^squarings (tr G^p = sum lambda_i^p lies between lambda_max^p and k lambda_max^p),
+    by repeated squaring of G normalized by its trace (no overflow). The factor is
+    k^(1/2p) only when all k singular values are equal; with a simple top one the bound
+    is within (1 + (sigma_2 / sigma_1)^(2p))^(1/2p) of it. squarings = 10: at most 1.0009
+    for k = 6. An upper bound, not an estimate from below, so that a robust bound
+    (the conventional controller's eta) stays a bound.
+    """
+    g = _gram_sym(a)
+    k = len(g)
+    if k == 1:
+        return jnp.sqrt(g[0][0])
+    if k == 3:
+        return snorm_from_gram3(g)
+    dtype = jnp.result_type(*[v for row in g for v in row])
+    tiny = jnp.finfo(dtype).tiny ** 0.5
+    tr = sum(g[i][i] for i in range(k))
+    nonzero = tr > tiny
+    tr_safe = jnp.where(nonzero, tr, 1.0)
+    if k == 2:   # lambda_max = tr / 2 + sqrt(((g00 - g11) / 2)^2 + g01^2), exact
+        half = 0.5 * (g[0][0] - g[1][1])
+        disc = half * half + g[0][1] * g[0][1]
+        pos = disc > 0
+        lam = 0.5 * tr + jnp.where(pos, jnp.sqrt(jnp.where(pos, disc, 1.0)), 0.0)
+        return jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, lam, 1.0)), 0.0)
+    c = [[v / tr_safe for v in row] for row in g]        # eigenvalues mu_i, sum 1
+    log_c = 0.0                                           # log tr(C0^(2^j)), running
+    for j in range(squarings):
+        c = _sym_square(c)
+        t = sum(c[i][i] for i in range(k))                # in [1/k, 1] for a PSD c
+        t = jnp.maximum(t, 1.0 / k)                       # rounding cannot go below
+        c = [[v / t for v in row] for row in c]
+        log_c = 2.0 * log_c + jnp.log(t)
+    lam = tr_safe * jnp.exp(log_c / 2.0 ** squarings)     # >= lambda_max(G)
+    return jnp.where(nonzero, jnp.sqrt(lam), 0.0)
+
+
+def spectral_norm(a, squarings: int = 10) -> jax.Array:
+    """Largest singular value ||a||_2 of a (m, n): exact for min(m, n) <= 3, else a tight
+    upper bound (:func:`spectral_norm_lists`); no eigensolver, so no custom call."""
+    a = jnp.asarray(a)
+    if a.ndim != 2 or 0 in a.shape:
+        raise InputError(f"jaxvcs.model.linalg.spectral_norm: a has shape {a.shape}: must be "
+                         "an (m, n) matrix")
+    if not jnp.issubdtype(a.dtype, jnp.floating):
+        a = a.astype(jnp.result_type(float))
+    return jnp.asarray(spectral_norm_lists(to_list(a), squarings), a.dtype)
+
+
+__all__ = ["det", "dpinv", "inv", "solve", "solve_lists", "spectral_norm",
+           "spectral_norm_lists"]

@@ -274,7 +274,13 @@ def scho_solve_spd(a, b):
 
 def sspectral_norm3(a):
     """Largest singular value of a 3x3 list matrix (see :func:`spectral_norm3`)."""
-    m = mmul(mtrans(a), a)
+    return snorm_from_gram3(mmul(mtrans(a), a))
+
+
+def snorm_from_gram3(m):
+    """sqrt(lambda_max(m)) of a symmetric positive semi-definite 3x3 list matrix m (a
+    Gram matrix a^T a: the largest singular value of a), by the trigonometric solution
+    of its characteristic cubic; 0 for m = 0."""
     dtype = jnp.result_type(*[v for row in m for v in row if not isinstance(v, float)])
     q = (m[0][0] + m[1][1] + m[2][2]) / 3.0
     p1 = m[0][1] ** 2 + m[0][2] ** 2 + m[1][2] ** 2

@@ -20,7 +20,8 @@ from jaxvcs.control.controllers.base import Controller, register
 from jaxvcs.control.controllers.common import (Measurement, Model, check_positive_gains,
                                                jhat_inverse_sf, meas_to_lists, model_to_lists, mu_vector_sf,
                                                nominal_voltage_sf, paper_kp, robust_term_sf)
-from jaxvcs.model.smallmat import (from_list, materialize, mmul, mtrans, smul, snorm,
+from jaxvcs.model.linalg import spectral_norm_lists
+from jaxvcs.model.smallmat import (materialize, smul, snorm,
                                    sspectral_norm3, vadd, vsub)
 
 NEEDS_IA_DOT = True
@@ -49,24 +50,17 @@ def kinematic_mismatch_bound_sf(config, model: Model):
     """||Kr J^-1 - Krhat Jhat^-1||, V s/m (Config.kinematic_bound says how); lists."""
     # n != 3: the (damped) pseudo-inverses; the spectral norm of an n x 3 matrix M is
     # sqrt(lambda_max(M^T M)), M^T M 3 x 3, which sspectral_norm3 computes for any n.
+    # A planar or pose task (m = 2, 6): jaxvcs.model.linalg.spectral_norm_lists, exact
+    # for m = 2, a bound within 1e-3 (10 squarings) for m = 6, with no eigensolver: a
+    # batched LAPACK eigh in every stage made the 6-D law 100-200x slower.
     nominal = [[smul(k, v) for v in row] for k, row in zip(model.krhat,
                                                            jhat_inverse_sf(model.jhat))]
-    norm = sspectral_norm3 if len(model.jhat) == 3 else spectral_norm_any
+    norm = sspectral_norm3 if len(model.jhat) == 3 else spectral_norm_lists
     if config.kinematic_bound == "triangle":
         return 2.0 * norm(nominal)
     true = [[smul(k, v) for v in row] for k, row in zip(model.kr_true,
                                                         jhat_inverse_sf(model.j_true))]
     return norm([vsub(a, b) for a, b in zip(true, nominal)])
-
-
-def spectral_norm_any(a: list):
-    """Largest singular value of an n x m list matrix, m != 3 (a planar or a pose task):
-    sqrt(lambda_max(A^T A)) by a symmetric eigensolver on the m x m product."""
-    ata = mmul(mtrans(a), a)
-    dtype = jnp.result_type(*[v for row in ata for v in row if not isinstance(v, float)])
-    lam = jnp.linalg.eigvalsh(from_list(ata, dtype))[-1]
-    positive = lam > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, lam, 1.0)), 0.0)
 
 
 def _bound_parts(config, params, meas: Measurement, model: Model):
