@@ -48,7 +48,7 @@ GRAD_BATCH = 64                 # gradient target rows at B = 64 and (full run) 
 GRAD_BATCH_LARGE = 256          # jaxvcs tune's default --train
 MEMORY_GROWTH_LIMIT = 1.10      # "independent of the horizon": < 10 % more at 2x horizon
 SECTIONS = ("stiff", "cli", "tune_compile", "conventional",   # issue 13 (--sections)
-            "dof",                                              # issue 22
+            "dof", "tune_panda",                                # issue 22
             "plugin_speed",                                     # issue 21
             "drive_train")                                      # issue 23
 TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
@@ -656,6 +656,49 @@ class _Bench:
                              trace_s=float(m.group(2)) if m else None))
             self.log(f"  run {k + 1}: {wall:.1f} s whole process; {grad}")
         self.results["tune_compile"] = dict(runs=rows)
+
+    def tune_panda(self):
+        """``jaxvcs tune`` on the Panda's pose task (7 DOF, URDF, m = 6) as a user runs it,
+        a short run (8 training, 16 held-out scenarios, 5 steps, 1 s horizon, no
+        gradient-free baseline), next to the same command on the paper's SCARA circle:
+        whole-process wall time (start-up and compile included, compile cache off) and
+        the held-out Cf of the paper's and the tuned gains from each run's JSON."""
+        import json
+        import tempfile
+        self.log("jaxvcs tune: the Panda's pose task against the paper's SCARA, same run")
+        tmp = tempfile.mkdtemp(prefix="jaxvcs-bench-tune-panda-")
+        env = dict(os.environ, JAXVCS_COMPILE_CACHE="off", PYTHONPATH=os.getcwd())
+        env.pop("XLA_FLAGS", None)
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        panda = ["--robot", os.path.join(root, "examples", "robots", "panda.urdf"),
+                 "--task", os.path.join(root, "examples", "tasks", "panda_pose_circle.toml")]
+        short = ["--train", "8", "--holdout", "16", "--steps", "5", "--horizon", "1.0",
+                 "--baseline", "none", "--no-figure", "--no-resume"]
+        rows = {}
+        for name, extra in (("scara_paper", []), ("panda_pose", panda)):
+            out = os.path.join(tmp, f"{name}.json")
+            wall, _ = self._command(["tune", *extra, *short, "--out", out], env)
+            body = json.load(open(out))
+            val = body["validation"]
+            rows[name] = dict(
+                wall_s=wall, command="jaxvcs tune " + " ".join(
+                    [os.path.relpath(a, root) if os.path.isabs(a) else a
+                     for a in extra + short]),
+                feasible=body["answer"]["feasible"],
+                heldout={k: dict(cf_mean=v["summary"]["cf"]["mean"],
+                                 cf_p95=v["summary"]["cf"]["p95"],
+                                 n_failed=v["summary"]["n_failed"],
+                                 v_cmd_peak=v["summary"]["v_cmd_peak"]["max"])
+                         for k, v in val.items()})
+            h = rows[name]["heldout"]
+            self.log(f"  {name:12s} {wall:6.1f} s whole process; held-out Cf mean paper "
+                     f"{h['paper']['cf_mean']:.5f} -> tuned {h['tuned']['cf_mean']:.5f} "
+                     f"(peak v_cmd {h['tuned']['v_cmd_peak']:.1f} V, failed "
+                     f"{h['tuned']['n_failed']})")
+        rows["panda_pose"]["wall_vs_scara"] = (rows["panda_pose"]["wall_s"]
+                                               / rows["scara_paper"]["wall_s"])
+        self.log(f"  Panda / SCARA whole-process time: {rows['panda_pose']['wall_vs_scara']:.2f}x")
+        self.results["tune_panda"] = dict(rows=rows)
 
     def run(self):
         from jaxvcs.jobs.io import atomic_write_json, provenance
