@@ -330,8 +330,8 @@ def test_too_few_joints_and_unsupported_loops_are_refused(tmp_path):
         paper_params(Config(controller="none"), robot=robot, motors=motors, task=pose,
                      q_guess=q_guess)
     params, config, _ = _params("planar2", horizon=0.1)
-    with pytest.raises(InputError, match="sampled-data loop supports the position task only"):
-        jaxvcs.validate(params, config.replace(control_period=2), check_path=False)
+    # the sampled-data loop takes any space (tests/test_sampled_task_spaces.py)
+    jaxvcs.validate(params, config.replace(control_period=2), check_path=False)
 
 
 def test_slerped_pose_task_file_runs(tmp_path):

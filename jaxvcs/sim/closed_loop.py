@@ -27,11 +27,11 @@ from jaxvcs.model import drive_train
 from jaxvcs.sim import sampled
 from jaxvcs.control.controllers.common import Measurement, Model, safe_norm
 from jaxvcs.sim.freeze import guard_step, mark_failed
-from jaxvcs.model.kinematics import (forward_kinematics, joint_trig, rotations_sf)
-from jaxvcs.model.task_space import space_of, task_error, task_terms_sf
+from jaxvcs.model.kinematics import forward_kinematics
+from jaxvcs.model.task_space import space_of, task_error
 from jaxvcs.model.motor import current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params, State, Stats
-from jaxvcs.sim.plant import acceleration_sf, integrate, kinematics_sf
+from jaxvcs.sim.plant import acceleration_sf, integrate, kinematics_sf, task_kinematics_sf
 from jaxvcs.sim.prepare import Prepared, det_measure, noise_samples, prepare, true_plant
 from jaxvcs.control.reference import desired, disturbance, disturbance_sf
 from jaxvcs.sim.nominal_cap import effective_params
@@ -127,11 +127,7 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     x_out, xd_out = pos, xd
     space = space_of(params.task)
     if space != "position":   # planar / pose (docs/task_spaces.md); position: as it was
-        rots_nom = (kin.rots if prep.shared_trig else
-                    rotations_sf(prep.table_nom, joint_trig(prep.joint_types, prep.table_nom,
-                                                            x.q)))
-        task = task_terms_sf(space, prep.joint_types, kin.rots[-1], kin.rots, rots_nom, pos,
-                             j_true, j_nom, x.qd, xd, xd_dot)
+        task = task_kinematics_sf(prep, space, kin, x.q, x.qd, xd, xd_dot)
         pos, j_true, x_dot, j_nom = task.x, task.j_true, task.x_dot, task.j_nom
         xd, xd_dot, x_out, xd_out = task.xd, task.xd_dot, task.x_out, task.xd_out
     sc = params.scenario

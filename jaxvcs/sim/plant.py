@@ -31,6 +31,8 @@ from jaxvcs.control.controllers.common import Measurement
 from jaxvcs.model.dynamics import mass_matrix_sf, rnea_sf
 from jaxvcs.sim.integrators import SCHEMES, etdrk4
 from jaxvcs.model.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf
+from jaxvcs.model.task_space import (TaskTerms, space_of, task_error_sf, task_point_sf,
+                                     task_terms_sf)
 from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.sim.prepare import det_measure, noise_samples, prepare
@@ -86,6 +88,19 @@ def kinematics_sf(prep, q: list, qd: list) -> Kinematics:
                       j_nom=j_nom)
 
 
+def task_kinematics_sf(prep, space: str, kin: Kinematics, q: list, qd: list, xd: list,
+                       xd_dot: list) -> TaskTerms:
+    """The task terms of a ``planar`` or ``pose`` space (:class:`TaskTerms`, m-sized)
+    from the kinematics kin at q (joint readings, rad or m) and qd, against the
+    trajectory's xd, xd_dot at the law's time (the pose: (p_d, r_d), (p_d_dot, omega_d);
+    its Jacobian and Xd_dot depend on the error against them). The nominal robot's
+    rotations are the true ones when the trig is shared (link lengths do not rotate)."""
+    rots_nom = (kin.rots if prep.shared_trig else
+                rotations_sf(prep.table_nom, joint_trig(prep.joint_types, prep.table_nom, q)))
+    return task_terms_sf(space, prep.joint_types, kin.rots[-1], kin.rots, rots_nom, kin.pos,
+                         kin.j_true, kin.j_nom, qd, xd, xd_dot)
+
+
 def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None) -> list:
     """qddot of the motor-driven rigid body (10) for the currents ia, per joint (the
     symmetric form, :mod:`jaxvcs.model.motor`: right for unequal gear ratios).
@@ -108,7 +123,8 @@ def _arrays(v, dtype):
 
 class Flow(NamedTuple):
     """The integrated part of the open loop: the plant state and the running cost
-    Cf = int ||Xd - X|| dt (m s) against params.task."""
+    Cf = int ||X~|| dt against params.task, in its space (m s; a pose's m s and rad s,
+    docs/task_spaces.md)."""
 
     q: list
     qd: list
@@ -119,7 +135,9 @@ class Flow(NamedTuple):
 
 def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list, effects: tuple = ()):
     """d/dt of :class:`Flow` under the applied voltage v (V, already clipped), and the
-    samples at (x, t): x, xd, err, det_j (the closed loop's singularity measure), ia_dot.
+    samples at (x, t): x, xd (the task's natural coordinates, m-sized: a pose's (p, log R)
+    and (p_d, r_d)), err = ||X~||, det_j (the closed loop's singularity measure, on the
+    task Jacobian), ia_dot.
     effects: Config.drive_train (friction, current limit, ...: jaxvcs.model.drive_train)."""
     with materialize_clock(t):
         dtype = jnp.result_type(x.cf)
@@ -132,13 +150,23 @@ def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list, effects: t
             v = drive_train.driver_sf(effects, params.scenario, m, v, x.qd, phi)
         ia_dot = current_rate_sf(m, x.ia, x.qd, v, phi)
         qdd = acceleration_sf(prep, kin, x.qd, x.ia, tau)
-        xd = to_list(params.task.evaluate(t)[0])
-        err = snorm(vsub(xd, kin.pos))
+        ref = params.task.evaluate(t)
+        xd = to_list(ref[0])
+        space = space_of(params.task)
+        if space == "position":   # the paper's 3-D task: as it was
+            err = snorm(vsub(xd, kin.pos))
+            x_out, j_task = kin.pos, kin.j_true
+        else:   # planar / pose: X~, the record's X and the task Jacobian of the space
+            err = snorm(task_error_sf(space, kin.rots[-1], kin.pos, xd))
+            x_out = task_point_sf(space, kin.rots[-1], kin.pos)
+            # the nominal half of the terms is not used here (traced, then dropped by XLA)
+            j_task = task_kinematics_sf(prep, space, kin, x.q, x.qd, xd,
+                                        to_list(ref[1])).j_true
         arr = lambda u: _arrays(u, dtype)
         drive_dot = jax.tree_util.tree_map(arr, drive_dot, is_leaf=lambda u: isinstance(u, list))
         return (Flow(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot), cf=arr(err), drive=drive_dot),
-                dict(x=arr(kin.pos), xd=arr(xd), err=arr(err), ia_dot=arr(ia_dot),
-                     det_j=arr(det_measure(kin.j_true))))
+                dict(x=arr(x_out), xd=arr(xd), err=arr(err), ia_dot=arr(ia_dot),
+                     det_j=arr(det_measure(j_task))))
 
 
 def integrate(config: Config, f, x, t, stage_carry: str = "packed", motors=None,
@@ -350,4 +378,4 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
 
 __all__ = ["Flow", "Kinematics", "PlantState", "acceleration_sf", "check_shapes",
            "flow_rhs_sf", "integrate", "kinematics_sf", "measure", "plant_derivatives",
-           "plant_step", "quantize_sf", "sense_sf", "step_sf"]
+           "plant_step", "quantize_sf", "sense_sf", "step_sf", "task_kinematics_sf"]

@@ -21,9 +21,24 @@ sample instant t_j = j T (the steps k with k mod N = 0):
    steps of the period while :func:`jaxvcs.sim.plant.step_sf` integrates the plant and Cf
    (``Config.integrator``; the disturbance phi at each step's midpoint).
 
+**Task spaces** (docs/task_spaces.md). In the ``position`` task (the paper's) a reading
+(:class:`Reading`) holds X, its rate and both Jacobians, evaluated at the reading. In a
+``planar`` or ``pose`` task the delay line holds only the joint-side reading
+(:class:`TaskReading`: quantized q, qdot, Ia, dIa/dt) and the m-sized noise samples of X
+and its rate drawn with it; at t_j the law's task terms are built from that reading
+against Xd(t_j) exactly as the continuous loop builds them
+(:func:`jaxvcs.sim.plant.task_kinematics_sf`): for the pose the error e = log(R_d(t_j)
+R(q_{j-K})^T), the Jacobian [J_v; J_r(e)^-1 J_w] and Xd_dot = (p_d_dot, J_l(e)^-1
+omega_d) all take the current reference and the (possibly old) reading. The plant's
+running cost is ||X~|| of the space and det_j the task Jacobian's measure
+(:func:`jaxvcs.sim.plant.flow_rhs_sf`); the record holds the natural coordinates
+(a pose's (p, log R) and (p_d, r_d)), as the continuous loop's does.
+
 As T -> dt -> 0 this converges to the continuous loop at first order in T (the hold,
 the Euler step of the controller state and the one-sample-old dIa/dt are all O(T));
-``tests/test_sampled.py`` checks it.
+``tests/test_sampled.py`` checks it for the position task, and
+``tests/test_sampled_task_spaces.py`` for a planar task (the 2-link arm) and a pose task
+(the UR5e, there with a one-sample delay, also O(T)).
 """
 
 from __future__ import annotations
@@ -37,15 +52,18 @@ from jaxvcs.control import controllers
 from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.model.motor import current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params
-from jaxvcs.sim.plant import Flow, sense_sf, step_sf
+from jaxvcs.model.task_space import dimension, space_of
+from jaxvcs.sim.plant import (Flow, kinematics_sf, quantize_sf, sense_sf, step_sf,
+                              task_kinematics_sf)
 from jaxvcs.sim.nominal_cap import effective_params
 from jaxvcs.model.smallmat import as_scalar, materialize_clock, smul, to_list
 
 
 class Reading(NamedTuple):
-    """One sample of the sensors, as the law will see it (noise included): q (n,)
-    encoder reading, qd (n,), x (3,) m, x_dot (3,) m/s, ia (n,) A, ia_dot (n,) A/s, and
-    the true and nominal Jacobians at the reading, flattened row-major (3 n,)."""
+    """One sample of the sensors in the ``position`` task, as the law will see it (noise
+    included): q (n,) encoder reading, qd (n,), x (3,) m, x_dot (3,) m/s, ia (n,) A,
+    ia_dot (n,) A/s, and the true and nominal Jacobians at the reading, flattened
+    row-major (3 n,)."""
 
     q: jax.Array
     qd: jax.Array
@@ -57,12 +75,29 @@ class Reading(NamedTuple):
     j_nom: jax.Array
 
 
+class TaskReading(NamedTuple):
+    """One sample of the sensors in a ``planar`` or ``pose`` task: the joint-side reading
+    only, q (n,) encoder reading, qd (n,), ia (n,) A, ia_dot (n,) A/s (their noise
+    included), and the task-sized noise samples of x and x_dot (m,) drawn at the reading
+    (zeros with Config.noise off). Its task terms are built when the law uses it, at
+    the sample instant t_j, against Xd(t_j): a pose's Jacobian and Xd_dot depend on the
+    error against the current reference, not the one of the reading's time."""
+
+    q: jax.Array
+    qd: jax.Array
+    ia: jax.Array
+    ia_dot: jax.Array
+    noise_x: jax.Array
+    noise_x_dot: jax.Array
+
+
 class Held(NamedTuple):
     """What the controller holds between samples (``State.sampled``).
 
     v_cmd (n,): the commanded voltage held since the last sample, V. eta: its bound
-    (estimate), V. line: the delay line, ``Config.control_delay + 1`` readings, newest
-    first; the law uses the last one.
+    (estimate), V. line: the delay line, ``Config.control_delay + 1`` readings
+    (:class:`Reading` for the position task, :class:`TaskReading` for the others),
+    newest first; the law uses the last one.
     """
 
     v_cmd: jax.Array
@@ -92,8 +127,14 @@ def init(config: Config, params: Params):
     q = jnp.asarray(params.q0)
     n, dtype = q.shape[0], q.dtype
     z = lambda m: jnp.zeros(m, dtype)
-    reading = Reading(q=z(n), qd=z(n), x=z(3), x_dot=z(3), ia=z(n), ia_dot=z(n),
-                      j_true=z(3 * n), j_nom=z(3 * n))
+    space = space_of(params.task)
+    if space == "position":
+        reading = Reading(q=z(n), qd=z(n), x=z(3), x_dot=z(3), ia=z(n), ia_dot=z(n),
+                          j_true=z(3 * n), j_nom=z(3 * n))
+    else:
+        m = dimension(space)
+        reading = TaskReading(q=z(n), qd=z(n), ia=z(n), ia_dot=z(n), noise_x=z(m),
+                              noise_x_dot=z(m))
     return Held(v_cmd=z(n), eta=z(()), line=(reading,) * (config.control_delay + 1))
 
 
@@ -109,6 +150,56 @@ def _rows(flat: list, n: int) -> list:
     return [flat[i * n:(i + 1) * n] for i in range(len(flat) // n)]
 
 
+def _read_position(config, params, prep, state, ia_dot, noise, t, dtype) -> Reading:
+    """The sensors at t_j for the position task (:func:`sense_sf`; task terms at the
+    reading)."""
+    meas, kin = sense_sf(config, params, prep, state.q, state.qd, state.ia, ia_dot, noise, t)
+    return _arrays(Reading(q=meas.q, qd=meas.qd, x=meas.x, x_dot=meas.x_dot, ia=meas.ia,
+                           ia_dot=meas.ia_dot, j_true=[v for row in kin.j_true for v in row],
+                           j_nom=[v for row in kin.j_nom for v in row]), dtype)
+
+
+def _law_inputs_position(params, prep, seen: Reading, n: int, xd, xd_dot, xd_ddot, t):
+    """(Model, Measurement) of the position task from the seen reading."""
+    sc = params.scenario
+    model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in _rows(seen.j_nom, n)],
+                  krhat=prep.krhat, j_true=_rows(seen.j_true, n), kr_true=prep.kr_true,
+                  xd=xd, xd_dot=xd_dot, xd_ddot=xd_ddot)
+    m = Measurement(t=t, q=seen.q, qd=seen.qd, x=seen.x, x_dot=seen.x_dot, ia=seen.ia,
+                    ia_dot=seen.ia_dot)
+    return model, m
+
+
+def _read_task(config, params, prep, state, ia_dot, noise, t, dtype, m_task: int
+               ) -> TaskReading:
+    """The joint-side sensors at t_j for a planar / pose task, and the task-sized noise
+    samples of that step (:func:`jaxvcs.sim.prepare.noise_samples`; zeros without noise)."""
+    q_meas = quantize_sf(prep, state.q, params.scenario.encoder_counts)
+    n_x, n_xd, n_ia, n_iad = noise if noise is not None else ([0.0] * m_task,) * 2 + (None,) * 2
+    plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
+    return _arrays(TaskReading(q=q_meas, qd=state.qd, ia=plus(state.ia, n_ia),
+                               ia_dot=plus(ia_dot, n_iad), noise_x=n_x, noise_x_dot=n_xd),
+                   dtype)
+
+
+def _law_inputs_task(config, params, prep, space: str, seen: TaskReading, xd, xd_dot,
+                     xd_ddot, t):
+    """(Model, Measurement) of a planar / pose task from the seen reading: its
+    kinematics, and the task terms against the reference at t (the sample instant), as
+    the continuous loop builds them (:func:`task_kinematics_sf`), the reading's noise
+    added to X and its rate."""
+    kin = kinematics_sf(prep, seen.q, seen.qd)
+    task = task_kinematics_sf(prep, space, kin, seen.q, seen.qd, xd, xd_dot)
+    plus = (lambda a, b: [u + w for u, w in zip(a, b)]) if config.noise else (lambda a, b: a)
+    sc = params.scenario
+    model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in task.j_nom],
+                  krhat=prep.krhat, j_true=task.j_true, kr_true=prep.kr_true, xd=task.xd,
+                  xd_dot=task.xd_dot, xd_ddot=xd_ddot)
+    m = Measurement(t=t, q=seen.q, qd=seen.qd, x=plus(task.x, seen.noise_x),
+                    x_dot=plus(task.x_dot, seen.noise_x_dot), ia=seen.ia, ia_dot=seen.ia_dot)
+    return model, m
+
+
 def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
                stage_carry: str = "packed"):
     """One integration step of the sampled-data loop (scalar form).
@@ -122,17 +213,17 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
     n = len(state.q)
     held = state.sampled
     period = config.control_period * config.dt
+    space = space_of(params.task)
 
     def sample(_):
         with materialize_clock(t):
             v_before = saturate_sf(held.v_cmd, prep.v_max)
             ia_dot = current_rate_sf(prep.motors, state.ia, state.qd, v_before, phi)
-            meas, kin = sense_sf(config, params, prep, state.q, state.qd, state.ia, ia_dot,
-                                 noise, t)
-            new = _arrays(Reading(q=meas.q, qd=meas.qd, x=meas.x, x_dot=meas.x_dot,
-                                  ia=meas.ia, ia_dot=meas.ia_dot,
-                                  j_true=[v for row in kin.j_true for v in row],
-                                  j_nom=[v for row in kin.j_nom for v in row]), dtype)
+            if space == "position":
+                new = _read_position(config, params, prep, state, ia_dot, noise, t, dtype)
+            else:
+                new = _read_task(config, params, prep, state, ia_dot, noise, t, dtype,
+                                 dimension(space))
             # The first sample has no past: it fills the whole line.
             first = state.k == 0
             older = tuple(jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), new, r)
@@ -140,14 +231,12 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
             line = (new,) + older
             seen = line[-1]
             xd, xd_dot, xd_ddot = (to_list(v) for v in params.task.evaluate(t))
-            sc = params.scenario
-            model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row]
-                                for row in _rows(seen.j_nom, n)],
-                          krhat=prep.krhat, j_true=_rows(seen.j_true, n),
-                          kr_true=prep.kr_true, xd=xd, xd_dot=xd_dot, xd_ddot=xd_ddot)
-            m = Measurement(t=t, q=seen.q, qd=seen.qd, x=seen.x, x_dot=seen.x_dot,
-                            ia=seen.ia, ia_dot=seen.ia_dot)
-            law_params = effective_params(config, params, model, seen.x, t)
+            if space == "position":
+                model, m = _law_inputs_position(params, prep, seen, n, xd, xd_dot, xd_ddot, t)
+            else:
+                model, m = _law_inputs_task(config, params, prep, space, seen, xd, xd_dot,
+                                            xd_ddot, t)
+            law_params = effective_params(config, params, model, m.x, t)
             v_cmd, ctrl_dot, aux = controller.control_sf(config, law_params, state.ctrl, m,
                                                          model)
             # forward Euler of the controller's ODE over one period
@@ -166,4 +255,4 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
     return x_next, ctrl, s, held
 
 
-__all__ = ["Held", "Reading", "advance_sf", "init", "period_steps"]
+__all__ = ["Held", "Reading", "TaskReading", "advance_sf", "init", "period_steps"]

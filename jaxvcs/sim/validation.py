@@ -208,9 +208,6 @@ def validate(params: Params, config: Config = Config(), check_path: bool = True)
     check_joints(space, n)
     if space != "position":
         # what is written for the paper's 3-D position only (docs/task_spaces.md)
-        _require(not config.control_period, "Config.control_period", config.control_period,
-                 f"the sampled-data loop supports the position task only, not a {space} "
-                 "task: use continuous control (control_period 0)")
         _require(config.controller != "adaptive_jacobian", "Config.controller",
                  config.controller, f"the adaptive Jacobian controller (a 3-DOF SCARA law) "
                  f"supports the position task only, not a {space} task")
