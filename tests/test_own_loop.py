@@ -126,3 +126,28 @@ def test_the_readme_own_loop_example_runs_and_prints_its_numbers(capsys):
     assert round(cf, 4) == float(quoted.group(1))
     assert round(1e3 * err, 1) == float(quoted.group(2))
     assert round(v_peak, 1) == float(quoted.group(3)) and v_peak < 40.0
+
+
+@pytest.mark.parametrize("robot, task, controller", [
+    ("planar2.urdf", "planar2_circle.toml", "legendre"),
+    ("ur5e.urdf", "ur5e_pose_circle.toml", "none")])
+def test_own_loop_equals_the_sampled_rollout_in_planar_and_pose_tasks(robot, task,
+                                                                       controller):
+    """measure, controller_model and control_law in the task's own coordinates: the
+    own loop is the built-in sampled loop of a planar and a pose task."""
+    import os
+
+    from jaxvcs.studies.loaders import load_robot, load_task
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        "examples")
+    rob, motors, q_guess = load_robot(os.path.join(root, "robots", robot))
+    cfg = jaxvcs.Config(horizon=0.05, control_period=1, controller=controller)
+    params = jaxvcs.paper_params(cfg, robot=rob, motors=motors, q_guess=q_guess,
+                                 task=load_task(os.path.join(root, "tasks", task)))
+    params = params._replace(scenario=params.scenario._replace(
+        q0_offset=0.01 * jnp.ones(rob.n_dof)))
+    built_in = jaxvcs.rollout(params, cfg)
+    (plant, _, _), (q, v_cmd) = jax.jit(lambda p: own_loop(cfg, p))(params)
+    np.testing.assert_allclose(v_cmd, built_in.trajectory.v_cmd, rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(plant.q, built_in.final_state.q, rtol=1e-12, atol=1e-14)
+    assert float(jnp.max(jnp.abs(built_in.trajectory.v_cmd))) > 1.0

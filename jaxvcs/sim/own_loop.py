@@ -24,7 +24,8 @@ import jax.numpy as jnp
 from jaxvcs.control import controllers
 from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.sim.params import Config, Params
-from jaxvcs.sim.plant import kinematics_sf
+from jaxvcs.model.task_space import space_of
+from jaxvcs.sim.plant import kinematics_sf, task_kinematics_sf
 from jaxvcs.sim.prepare import prepare
 from jaxvcs.sim.nominal_cap import effective_params
 from jaxvcs.model.smallmat import as_scalar, from_list, materialize_clock, smul, to_list
@@ -43,9 +44,16 @@ def _lists(x):
 
 def _model_sf(params: Params, prep, meas: Measurement) -> Model:
     """The Model in scalar form (lists) at meas.q, meas.t."""
-    kin = kinematics_sf(prep, _lists(meas.q), _lists(meas.qd))
+    q, qd = _lists(meas.q), _lists(meas.qd)
+    kin = kinematics_sf(prep, q, qd)
     sc = params.scenario
     xd, xd_dot, xd_ddot = (to_list(jnp.asarray(v)) for v in params.task.evaluate(meas.t))
+    space = space_of(params.task)
+    if space != "position":   # the task's Jacobians and reference (docs/task_spaces.md)
+        task = task_kinematics_sf(prep, space, kin, q, qd, xd, xd_dot)
+        return Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in task.j_nom],
+                     krhat=prep.krhat, j_true=task.j_true, kr_true=prep.kr_true, xd=task.xd,
+                     xd_dot=task.xd_dot, xd_ddot=xd_ddot)
     return Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in kin.j_nom],
                  krhat=prep.krhat, j_true=kin.j_true, kr_true=prep.kr_true, xd=xd,
                  xd_dot=xd_dot, xd_ddot=xd_ddot)
@@ -56,7 +64,9 @@ def controller_model(params: Params, meas: Measurement, prep=None) -> Model:
     (arrays): jhat (3, n) the controller's Jacobian at meas.q, m/rad (m/m for a
     prismatic joint), krhat (n,) its Kr estimate, V s/rad, j_true (3, n) and kr_true (n,)
     the true plant's, xd (3,) m, xd_dot (3,) m/s, xd_ddot (3,) m/s^2 the reference at
-    meas.t. prep: ``jaxvcs.prepare(params)`` to reuse (built if None). Pure; jit, vmap,
+    meas.t. A planar or pose task: the task's (m, n) Jacobians and its xd, xd_dot (m,)
+    as the built-in loops hand them (the pose: xd = (p_d, 0) and the exact rate of the
+    error, docs/task_spaces.md); xd_ddot is the trajectory's. prep: ``jaxvcs.prepare(params)`` to reuse (built if None). Pure; jit, vmap,
     grad apply."""
     prep = _prepared(params, prep)
     dtype = jnp.result_type(jnp.asarray(meas.q))

@@ -348,8 +348,9 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
     :class:`~jaxvcs.control.controllers.common.Measurement` with q the encoder reading
     (quantized by Scenario.encoder_counts; 0 = ideal), qd the joint rates, x and x_dot
     the task position (m) and velocity (m/s) through the true kinematics at the encoder
-    reading, ia the currents (A) and ia_dot their rate (A/s) under v and phi(t). With
-    Config.noise on, the noise of step k (default round(t / config.dt)) is added, the
+    reading, ia the currents (A) and ia_dot their rate (A/s) under v and phi(t). A planar
+    or pose task: x, x_dot (m,) in the task's coordinates as the law sees them (for the
+    pose x = (p, -e), e = log(R_d(t) R^T), docs/task_spaces.md). With Config.noise on, the noise of step k (default round(t / config.dt)) is added, the
     same samples as the closed loop draws at that step. InputError if v or a state
     vector is not of shape (n,).
     """
@@ -370,10 +371,30 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
         if k is None:
             k = jnp.round(jnp.asarray(t) / config.dt).astype(jnp.int32)
         noise = noise_samples(config, params, k, n, q.dtype)
+    space = space_of(params.task)
     with materialize_clock(jnp.asarray(t, q.dtype)):
-        meas, _ = sense_sf(config, params, prep, _list(q), qd, ia, ia_dot, noise, t)
+        if space == "position":
+            meas, _ = sense_sf(config, params, prep, _list(q), qd, ia, ia_dot, noise, t)
+        else:
+            meas = _sense_task_sf(config, params, prep, space, _list(q), qd, ia, ia_dot,
+                                  noise, t)
     return Measurement(*(m if i == 0 else from_list(m, q.dtype)
                          for i, m in enumerate(meas)))
+
+
+def _sense_task_sf(config, params, prep, space, q, qd, ia, ia_dot, noise, t) -> Measurement:
+    """:func:`sense_sf` of a planar / pose task: X and its rate in the task's
+    coordinates as the law sees them (the pose: x = (p, -e), e against Xd(t); the
+    m-sized noise added to them), as the continuous and the sampled-data loop build
+    them (:func:`task_kinematics_sf`)."""
+    q_meas = quantize_sf(prep, q, params.scenario.encoder_counts)
+    kin = kinematics_sf(prep, q_meas, qd)
+    xd, xd_dot, _ = (to_list(v) for v in params.task.evaluate(t))
+    task = task_kinematics_sf(prep, space, kin, q_meas, qd, xd, xd_dot)
+    n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
+    plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
+    return Measurement(t=t, q=q_meas, qd=qd, x=plus(task.x, n_x), x_dot=plus(task.x_dot, n_xd),
+                       ia=plus(ia, n_ia), ia_dot=plus(ia_dot, n_iad))
 
 
 __all__ = ["Flow", "Kinematics", "PlantState", "acceleration_sf", "check_shapes",
