@@ -75,6 +75,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--err-bound", type=positive_float, default=0.5, metavar="M",
                    help="failure: peak task error above this, m")
     add_output_options(p, "montecarlo")
+    p.add_argument("--paths", type=nonnegative_int, default=300, metavar="N",
+                   help="after the batch, re-run the first, the median-Cf and the worst-Cf "
+                        "non-failed scenario of each controller with a full record and keep "
+                        "their paths, N points each, in the results file (key 'paths', "
+                        "jaxvcs.studies.montecarlo_paths) for the figure's workspace panels; "
+                        "0: none (the figure is then the Cf distribution alone)")
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="keep finished chunks in OUT_STEM.NAME.resume.json (NAME: the "
                         "controller's name, a plug-in's class name if it has none) and "
@@ -137,6 +143,44 @@ def draw_figure(path: str, body: dict) -> None:
     from jaxvcs.studies.figure_style import save
     from jaxvcs.studies.montecarlo_figure import montecarlo_figure
     save(montecarlo_figure(body), path)
+
+
+def record_paths(setup: dict, results: dict, n_points: int) -> dict:
+    """The results file's ``paths`` (jaxvcs.studies.montecarlo_paths): each controller's
+    representative scenarios re-run with a full record, one compiled program per
+    controller (reused across runs through the compile cache)."""
+    import jax
+
+    from jaxvcs.control import controllers
+    from jaxvcs.jobs.compile_cache import first_call_reported
+    from jaxvcs.studies import montecarlo_paths as mp
+
+    per_controller = {}
+    for name, r in results.items():
+        run = setup["runs"][name]
+        config = mp.full_config(run["config"])
+        template = run["template"]
+        # the key names everything the program closes over: the config and the
+        # structure of Params (the task's class, the controller's state)
+        key = f"paths|{config!r}|{jax.tree_util.tree_structure(template)}"
+        program = first_call_reported(mp.record_fn(config),
+                                      f"{name}, full record of its paths", key=key,
+                                      code=(controllers.get(config.controller),))
+        per_controller[name] = mp.controller_paths(
+            template, setup["scenarios"], config, r.metrics["cf"], r.failed, n_points,
+            run=program)
+    first = setup["runs"][setup["controllers"][0]]
+    return mp.paths_record(first["template"].task, first["config"].horizon, per_controller,
+                           dtype=setup["dtype"])
+
+
+def paths_line(paths: dict, seconds: float) -> str:
+    """One printed line on the re-run scenarios whose paths the results file keeps."""
+    parts = [f"{name}: " + ", ".join(f"#{p['scenario']} ({p['label']})" for p in ps)
+             if ps else f"{name}: none (every scenario failed)"
+             for name, ps in paths["controllers"].items()]
+    return (f"paths ({paths['space']} task, full record, {seconds:.1f} s) of "
+            + "; ".join(parts))
 
 
 def auto_steps(args, name: str) -> dict:
@@ -337,6 +381,11 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
               "scenarios")
     if not lead:
         return EXIT_OK
+    paths, paths_s = None, 0.0
+    if args.paths:
+        t_paths = time.perf_counter()
+        paths = record_paths(setup, results, args.paths)
+        paths_s = time.perf_counter() - t_paths
     # the files first, then the printout (a closed stdout cannot lose the results)
     options = {k: v for k, v in vars(args).items()
                if k != "command" and not k.startswith("_")}
@@ -360,6 +409,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
                                      for i in range(len(r.failed))])
             for name, r in results.items()},
         precision_check=checks or None, step_check=step_checks or None)
+    if paths is not None:
+        body["paths"] = paths
     replaced = earlier_run(args.out)
     body = mc.to_jsonable(body)
     # figure first, results file last: the JSON is the record, and a stop between the
@@ -380,6 +431,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     for path in kept:
         os.unlink(path)
     _print_summary(header, summaries, results, checks, wall, step_checks)
+    if paths is not None:
+        print(paths_line(paths, paths_s))
     print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else "")
           + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
     return EXIT_OK

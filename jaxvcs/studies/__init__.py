@@ -1,6 +1,7 @@
 """Studies: what is run over the closed loop, and the inputs that describe it.
 
-Batched Monte Carlo (:mod:`~jaxvcs.studies.montecarlo` and its figure), uncertainty
+Batched Monte Carlo (:mod:`~jaxvcs.studies.montecarlo`, its figure and the paths of
+its re-run scenarios, :mod:`~jaxvcs.studies.montecarlo_paths`), uncertainty
 scenarios and their files (:mod:`~jaxvcs.studies.scenarios`), robot, task and plug-in
 files (:mod:`~jaxvcs.studies.loaders`), the physical limit by optimal control
 (:mod:`~jaxvcs.studies.optimal_control`), the paper's setup (:mod:`~jaxvcs.studies.paper`)
