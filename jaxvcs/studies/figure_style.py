@@ -32,8 +32,10 @@ RC = {
 }
 
 
-def new_figure(figsize=(5.5, 4.0), **subplots_kwargs):
-    """(Figure, axes) drawn off-screen with the project's style (no pyplot state)."""
+def new_figure(figsize=(5.5, 4.0), mosaic=None, **subplots_kwargs):
+    """(Figure, axes) drawn off-screen with the project's style (no pyplot state).
+    mosaic: a layout for ``Figure.subplot_mosaic`` (axes is then its dict of axes by
+    name); None: ``Figure.subplots(**subplots_kwargs)``."""
     from cycler import cycler
     from matplotlib import rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -43,7 +45,8 @@ def new_figure(figsize=(5.5, 4.0), **subplots_kwargs):
     with rc_context(style):
         fig = Figure(figsize=figsize, layout="constrained")
         FigureCanvasAgg(fig)
-        axes = fig.subplots(**subplots_kwargs)
+        axes = (fig.subplots(**subplots_kwargs) if mosaic is None
+                else fig.subplot_mosaic(mosaic, **subplots_kwargs))
     fig._jaxvcs_style = style   # re-entered when saving, so text and lines agree
     return fig, axes
 
