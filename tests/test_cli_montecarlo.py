@@ -18,7 +18,7 @@ from jaxvcs.cli import main
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = ["montecarlo", "--controller", "legendre", "--n", "6", "--chunk", "4",
          "--horizon", "0.3", "--dt", "1e-3", "--integrator", "euler", "--seed", "3",
-         "--quiet"]
+         "--quiet", "--paths", "0"]   # paths: tests/test_montecarlo_figure.py
 
 
 def run(capsys, *argv):

@@ -51,3 +51,5 @@ def test_two_processes_equal_one(tmp_path):
     b = np.asarray(one["controllers"]["legendre"]["metrics"]["cf"])
     assert a.shape == (6,) and np.all(a > 0)
     np.testing.assert_array_equal(a, b)
+    # the figure's paths, re-run by process 0 alone, are the single process's
+    assert dist["paths"]["controllers"]["legendre"] and dist["paths"] == one["paths"]

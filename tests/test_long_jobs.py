@@ -26,7 +26,8 @@ from jaxvcs.jobs.output_lock import OutputLock
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = ["montecarlo", "--controller", "legendre", "--n", "6", "--chunk", "4",
          "--horizon", "0.3", "--dt", "1e-3", "--integrator", "euler", "--seed", "3",
-         "--quiet", "--dtype", "float64", "--no-figure"]
+         "--quiet", "--dtype", "float64", "--no-figure",
+         "--paths", "0"]   # the figure's paths: tests/test_montecarlo_figure.py
 
 
 def run(capsys, *argv):
