@@ -24,6 +24,11 @@ def _free_port() -> int:
 
 def _env(**extra):
     env = dict(os.environ, PYTHONPATH=ROOT, JAXVCS_COMPILE_CACHE="off", **extra)
+    # a command run earlier in this pytest process (jaxvcs.cli.main) leaves its host
+    # device count in XLA_FLAGS; with it each process here had 2 devices, not 1 (4 in all)
+    flags = [f for f in env.get("XLA_FLAGS", "").split()
+             if not f.startswith("--xla_force_host_platform_device_count")]
+    env["XLA_FLAGS"] = " ".join(flags)
     return env
 
 
