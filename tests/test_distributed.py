@@ -24,6 +24,11 @@ def _free_port() -> int:
 
 def _env(**extra):
     env = dict(os.environ, PYTHONPATH=ROOT, JAXVCS_COMPILE_CACHE="off", **extra)
+    # a command run earlier in this pytest process (jaxvcs.cli.main) leaves its host
+    # device count in XLA_FLAGS; with it each process here had 2 devices, not 1 (4 in all)
+    flags = [f for f in env.get("XLA_FLAGS", "").split()
+             if not f.startswith("--xla_force_host_platform_device_count")]
+    env["XLA_FLAGS"] = " ".join(flags)
     return env
 
 
@@ -51,3 +56,5 @@ def test_two_processes_equal_one(tmp_path):
     b = np.asarray(one["controllers"]["legendre"]["metrics"]["cf"])
     assert a.shape == (6,) and np.all(a > 0)
     np.testing.assert_array_equal(a, b)
+    # the figure's paths, re-run by process 0 alone, are the single process's
+    assert dist["paths"]["controllers"]["legendre"] and dist["paths"] == one["paths"]
