@@ -75,12 +75,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--err-bound", type=positive_float, default=0.5, metavar="M",
                    help="failure: peak task error above this, m")
     add_output_options(p, "montecarlo")
-    p.add_argument("--paths", type=nonnegative_int, default=300, metavar="N",
+    p.add_argument("--paths", type=nonnegative_int, default=None, metavar="N",
                    help="after the batch, re-run the first, the median-Cf and the worst-Cf "
                         "non-failed scenario of each controller with a full record and keep "
                         "their paths, N points each, in the results file (key 'paths', "
-                        "jaxvcs.studies.montecarlo_paths) for the figure's workspace panels; "
-                        "0: none (the figure is then the Cf distribution alone)")
+                        "jaxvcs.studies.montecarlo_paths) for the figure's workspace panels "
+                        "(one more compile per controller, ~5 s on 2 CPU cores); 0: none "
+                        "(the figure is then the Cf distribution alone) (default: 300 when "
+                        "a figure is drawn, 0 with --no-figure)")
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="keep finished chunks in OUT_STEM.NAME.resume.json (NAME: the "
                         "controller's name, a plug-in's class name if it has none) and "
@@ -143,6 +145,9 @@ def draw_figure(path: str, body: dict) -> None:
     from jaxvcs.studies.figure_style import save
     from jaxvcs.studies.montecarlo_figure import montecarlo_figure
     save(montecarlo_figure(body), path)
+
+
+DEFAULT_PATH_POINTS = 300   # --paths when a figure is drawn
 
 
 def record_paths(setup: dict, results: dict, n_points: int) -> dict:
@@ -379,6 +384,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     if not lead:
         return EXIT_OK
     paths, paths_s = None, 0.0
+    if args.paths is None:   # the paths are the figure's: none without one
+        args.paths = 0 if setup["figure"] is None else DEFAULT_PATH_POINTS
     if args.paths:
         t_paths = time.perf_counter()
         paths = record_paths(setup, results, args.paths)
