@@ -209,8 +209,10 @@ def validate(params: Params, config: Config = Config(), check_path: bool = True)
     if space != "position":
         # what is written for the paper's 3-D position only (docs/task_spaces.md)
         _require(config.controller != "adaptive_jacobian", "Config.controller",
-                 config.controller, f"the adaptive Jacobian controller (a 3-DOF SCARA law) "
-                 f"supports the position task only, not a {space} task")
+                 config.controller, f"the adaptive Jacobian controller supports the "
+                 f"position task only, not a {space} task: its regressors are the SCARA's "
+                 "closed forms for the 3-D tip position (docs/adaptive_jacobian.md); use "
+                 "legendre, conventional or none for this task")
     # the user's pieces once on concrete values at t = 0 (jaxvcs.sim.pieces)
     check_controller(params, config)
     limit = stable_step(params, config)
