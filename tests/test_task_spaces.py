@@ -374,10 +374,3 @@ def test_cost_gradient_in_the_planar_and_pose_spaces():
         fd = (float(f(k1 + h)) - float(f(k1 - h))) / (2 * h)
         assert abs(grad) > 0
         np.testing.assert_allclose(grad, fd, rtol=1e-5)
-
-
-def test_bound_refuses_other_task_spaces():
-    from jaxvcs.studies.optimal_control import solve_bound
-    params, config, _ = _params("planar2", horizon=0.1)
-    with pytest.raises(InputError, match="supports the position task only, not a planar_xz"):
-        solve_bound(params, config)

@@ -2,6 +2,10 @@
 
     jaxvcs bound                               # the paper's nominal case, 6 s
     jaxvcs bound --scenarios robustness --index 3 --horizon 2
+    jaxvcs bound --robot examples/robots/planar2.urdf --task examples/tasks/planar2_circle.toml
+
+Any robot and task space (--robot, --task: planar, position or pose,
+docs/task_spaces.md): the cost is ||X~|| of the task's space.
 
 Solves :func:`jaxvcs.studies.optimal_control.solve_bound` (float64), replays the optimal voltages
 through the plant, repeats the solve with the knot spacing and the step halved (the
@@ -18,7 +22,8 @@ import datetime
 import sys
 import time
 
-from jaxvcs.cli.common import HelpFormatter, add_output_options, number_type, output_paths
+from jaxvcs.cli.common import (HelpFormatter, add_output_options, add_task_robot_options,
+                               number_type, output_paths, task_and_robot)
 
 COMPARED = ("conventional", "legendre", "none")
 # Largest --index: the scenario is draw number INDEX of the distribution, and the draws
@@ -33,12 +38,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description="Compute the smallest Cf any voltage signal |v| <= v_max reaches on a "
                     "scenario's true plant from the paper's start (open-loop optimal "
                     "control by stabilized single shooting and L-BFGS, float64), check it "
-                    "on a grid twice as fine, and compare with the controllers.",
+                    "on a grid twice as fine, and compare with the controllers. Any robot "
+                    "and task space (--robot, --task: planar, position or pose): the cost "
+                    "is ||X~|| of the task's space.",
         formatter_class=HelpFormatter)
     from jaxvcs.studies.scenarios import preset_names
     p.add_argument("--scenarios", default="paper", metavar="FILE_OR_PRESET",
                    help=f"scenario distribution (preset {preset_names()}, or .json / "
                         ".toml); the scenario is its draw number --index")
+    add_task_robot_options(p)
     p.add_argument("--index", type=number_type(int, 0), default=0,
                    help=f"which sampled scenario, 0 to {MAX_INDEX}")
     p.add_argument("--seed", type=number_type(int, 0), default=None,
@@ -75,27 +83,35 @@ def _log(args, text):
         print(text, file=sys.stderr, flush=True)
 
 
-def scenario_params(source, index: int = 0, seed=None, config=None):
-    """Params of draw ``index`` of a scenario distribution (the paper's gains)."""
+def scenario_params(source, index: int = 0, seed=None, config=None, plant=None):
+    """Params of draw ``index`` of a scenario distribution (the paper's gains); plant:
+    paper_params keywords of another robot / task (:func:`task_and_robot`), whose paper
+    scenario the draw starts from (as ``jaxvcs montecarlo``)."""
     import jax
     import numpy as np
 
-    from jaxvcs.studies.paper import paper_params
+    from jaxvcs.studies.paper import paper_params, paper_scenario
     from jaxvcs.studies.scenarios import load_scenario_config, sample_scenarios
-    dist = load_scenario_config(source)
+    plant = plant or {}
+    robot = plant.get("robot")
+    dims = {} if robot is None else dict(n_links=robot.n_links, n_dof=robot.n_dof,
+                                         joint_types=robot.joint_types)
+    base = None if robot is None else paper_scenario(robot.n_links, robot.n_dof)
+    dist = load_scenario_config(source, **dims)
     seed = int(dist.get("seed", 0)) if seed is None else seed
-    sc = sample_scenarios(dist, index + 1, seed=seed)
+    sc = sample_scenarios(dist, index + 1, seed=seed, base=base)
     one = jax.tree_util.tree_map(lambda a: np.asarray(a)[index], sc)
-    return paper_params(config, scenario=one) if config is not None else \
-        paper_params(scenario=one), dist, seed
+    return paper_params(config, scenario=one, **plant) if config is not None else \
+        paper_params(scenario=one, **plant), dist, seed
 
 
 COMPARED_BUILTIN = ("conventional", "legendre", "none", "adaptive_jacobian")
 
 
-def compared_runs(args) -> dict:
+def compared_runs(args, plant=None) -> dict:
     """{run name: (spec, Config, Params)} of the controllers ``--compare`` names, each with
-    its own default gains on the bound's scenario (checked before anything compiles)."""
+    its own default gains on the bound's scenario and plant (paper_params keywords of
+    --robot / --task), checked before anything compiles."""
     if args.no_compare:
         return {}
     from jaxvcs.cli.common import check_controllers
@@ -108,7 +124,7 @@ def compared_runs(args) -> dict:
     for spec, name in run_names(specs).items():
         cfg = Config(controller=spec, horizon=args.horizon)
         # the controller's own gains and state (P(0) of Legendre...), the bound's scenario
-        params = scenario_params(args.scenarios, args.index, args.seed, cfg)[0]
+        params = scenario_params(args.scenarios, args.index, args.seed, cfg, plant)[0]
         validate(params, cfg)
         out[name] = (spec, cfg, params)
     return out
@@ -134,10 +150,12 @@ def run(args) -> int:
         jax.config.update("jax_enable_x64", True)
         from jaxvcs.sim.params import Config
         config = Config(controller="none", dt=args.dt, horizon=args.horizon)
-        params, dist, seed = scenario_params(args.scenarios, args.index, args.seed, config)
+        plant = task_and_robot(args)
+        params, dist, seed = scenario_params(args.scenarios, args.index, args.seed, config,
+                                             plant)
         from jaxvcs.sim.validation import validate
         validate(params, config)
-        compared = compared_runs(args)
+        compared = compared_runs(args, plant)
     except ValueError as e:
         raise UsageError(f"jaxvcs bound: error: {e}") from None
 
@@ -148,8 +166,10 @@ def run(args) -> int:
     from jaxvcs.jobs.run_folder import announce
     announce(args)
 
-    _log(args, f"bound: {args.scenarios} scenario {args.index} (seed {seed}), horizon "
-               f"{args.horizon:g} s, dt {args.dt:g} s, knots {args.knot_dt:g} s, window "
+    from jaxvcs.model.task_space import space_of
+    space = space_of(params.task)
+    _log(args, f"bound: {args.scenarios} scenario {args.index} (seed {seed}), {space} task, "
+               f"horizon {args.horizon:g} s, dt {args.dt:g} s, knots {args.knot_dt:g} s, window "
                f"{args.window:g} s; compiling ...")
 
     def show(row):
@@ -181,16 +201,15 @@ def run(args) -> int:
                              dt=cfg.dt,
                              v_cmd_peak=float(r.stats.v_cmd_peak),
                              t=np.asarray(r.trajectory.t)[::10].tolist(),
-                             err=np.linalg.norm(np.asarray(r.trajectory.xd)
-                                                - np.asarray(r.trajectory.x),
-                                                axis=1)[::10].tolist())
+                             err=_error_norms(p, cfg, r.trajectory)[::10].tolist())
     wall = time.perf_counter() - t_start
     body = dict(
         format="jaxvcs-bound/1",
         created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         command=["jaxvcs"] + list(getattr(args, "_argv", [])), provenance=provenance(),
         options={k: v for k, v in vars(args).items() if k not in ("command", "_argv")},
-        scenario_distribution=dist, seed=seed, index=args.index,
+        scenario_distribution=dist, seed=seed, index=args.index, task_space=space,
+        v_max=np.asarray(params.motors.v_max, float).ravel().tolist(),
         method="stabilized single shooting, L-BFGS, smoothing continuation "
                f"{list(oc.DEFAULT_SMOOTHING)} m (jaxvcs.studies.optimal_control)",
         cf=res.cf, cf_policy=res.cf_policy, window=res.window, window_cf=res.window_cf,
@@ -209,6 +228,25 @@ def run(args) -> int:
     print(summary(body))
     print(f"wrote {args.out}" + (f" and {figure}" if figure else ""))
     return 0
+
+
+def _error_norms(params, config, trajectory):
+    """||X~(t_k)|| of a closed-loop trajectory, (N,): the position task's |xd - x| as it
+    always was; another space's from its q by the array-form task_error (a pose record's
+    xd - x is a difference of rotation vectors, not the orientation error)."""
+    import numpy as np
+    from jaxvcs.model.task_space import space_of
+    space = space_of(params.task)
+    if space == "position":
+        return np.linalg.norm(np.asarray(trajectory.xd) - np.asarray(trajectory.x), axis=1)
+    import jax
+    import jax.numpy as jnp
+    from jaxvcs.model.task_space import task_error
+    from jaxvcs.sim.prepare import true_plant
+    robot = true_plant(params)[0]
+    xd = jax.vmap(lambda t: params.task.evaluate(t)[0])(jnp.asarray(trajectory.t))
+    err = jax.jit(jax.vmap(lambda q, x: jnp.linalg.norm(task_error(robot, q, space, x))))
+    return np.asarray(err(jnp.asarray(trajectory.q), xd))
 
 
 def summary(body: dict) -> str:
@@ -248,10 +286,12 @@ def bound_figure(path: str, body: dict) -> None:
     w = t <= max(body["window"], 0.5) if body["window"] < body["horizon"] else t <= 1.0
     for i in range(v.shape[1]):
         ax_v.step(t[w], v[w, i], where="post", lw=1.0, label=f"motor {i + 1}")
-    vmax = float(np.max(np.abs(v))) if v.size else 40.0
-    for s in (1, -1):
-        ax_v.axhline(s * 40.0, color="k", ls="--", lw=0.8,
-                     label="±40 V limit" if s == 1 else None)
+    vmax = float(np.max(np.abs(v))) if v.size else 0.0
+    limits = sorted(set(body.get("v_max", [40.0])))   # a result of before v_max: 40 V
+    for lim in limits:
+        for s in (1, -1):
+            ax_v.axhline(s * lim, color="k", ls="--", lw=0.8,
+                         label=f"±{lim:g} V limit" if s == 1 else None)
     ax_v.set(xlabel="t (s)", ylabel="applied voltage (V)",
              title=f"optimal voltages (peak {vmax:.1f} V)")
     ax_v.legend(fontsize=8, loc="lower right")
@@ -265,10 +305,15 @@ def bound_figure(path: str, body: dict) -> None:
         ax_e.semilogy(tc, np.maximum(ec, 1e-12), lw=0.9, label=f"{name} ({gains})")
         ax_c.plot(tc, np.concatenate([[0.0], np.cumsum(ec[:-1] * np.diff(tc))]), lw=0.9,
                   label=f"{name}: {c['cf']:.4g} ({c['ratio']:.2f}x)")
-    ax_e.set(xlabel="t (s)", ylabel="‖X̃‖ (m)", title="task error")
+    space = body.get("task_space", "position")
+    pose = space == "pose"   # its X~ = (p_d - p, e) mixes m and rad
+    ax_e.set(xlabel="t (s)", ylabel="‖X̃‖ (m, rad)" if pose else "‖X̃‖ (m)",
+             title="task error" if space == "position" else f"task error ({space})")
     ax_e.legend(fontsize=8)
-    ax_c.set(xlabel="t (s)", ylabel="∫‖X̃‖dt (m·s)", title="running cost")
+    ax_c.set(xlabel="t (s)", title="running cost",
+             ylabel="∫‖X̃‖dt (m·s, rad·s)" if pose else "∫‖X̃‖dt (m·s)")
     ax_c.legend(fontsize=8, loc="lower right")
-    fig.suptitle(f"open-loop optimal control, |v| ≤ 40 V, dt {dt:g} s, knots "
+    bound = f"{limits[0]:g} V" if len(limits) == 1 else "v_max"
+    fig.suptitle(f"open-loop optimal control, |v| ≤ {bound}, dt {dt:g} s, knots "
                  f"{body['knot_dt']:g} s", fontsize=10)
     atomic_save_figure(fig, path, dpi=150)

@@ -354,9 +354,10 @@ def _check_args(args):
     # the bound is read now, so a bad file ends the run before it starts, not after it
     bound = None if args.bound == "none" else nominal_bound(args.bound, args.horizon)
     if bound is not None and (args.task or args.robot not in (None, "scara")):
-        # Cf* is the paper's circle on the paper's SCARA (jaxvcs bound solves that plant)
+        # --bound reads a bound of the nominal case (results/bound.json: the paper's
+        # circle on the paper's SCARA); another plant's is 'jaxvcs bound --robot --task'
         why = ("this run's --task / --robot differ from the nominal case of the bound (the "
-               "paper's circle on the paper's SCARA, the only plant 'jaxvcs bound' solves)")
+               "paper's circle on the paper's SCARA)")
         if args.bound != "auto":
             raise ValueError(f"--bound {args.bound!r}: {why}; use --bound none")
         bound = dict(path=None, why=why)
@@ -790,12 +791,17 @@ def nominal_bound(source: str, horizon: float) -> dict:
         raise ValueError(f"{where}: {', '.join(bad) or 'first_window'} = "
                          f"{[b[k] for k in bad] or b['first_window']} must be finite and > 0; "
                          f"{make}, or --bound none")
-    nominal = b.get("index") == 0 and b.get("options", {}).get("scenarios") == "paper"
+    options = b.get("options", {})
+    # a bound of another robot or task (jaxvcs bound --robot / --task / --motors)
+    plant = {k: options[k] for k in ("robot", "task", "motors") if options.get(k)}
+    nominal = b.get("index") == 0 and options.get("scenarios") == "paper" and not plant
     same_horizon = abs(b["horizon"] - horizon) < 1e-9
     if not (nominal and same_horizon):
-        why = (f"it is the bound of {b.get('options', {}).get('scenarios')!r} scenario "
-               f"{b.get('index')} on a {b['horizon']:g} s horizon, the ratios need the nominal "
-               f"case (--scenarios paper --index 0) on {horizon:g} s")
+        other = "".join(f" --{k} {v}" for k, v in plant.items())
+        why = (f"it is the bound of {options.get('scenarios')!r} scenario "
+               f"{b.get('index')}{other and ' with' + other} on a {b['horizon']:g} s horizon, "
+               f"the ratios need the nominal case (--scenarios paper --index 0, the paper's "
+               f"robot and task) on {horizon:g} s")
         if given:
             raise ValueError(f"{where}: {why}; {make}, or --bound none")
         return dict(path=None, why=f"the committed results/bound.json does not fit: {why}; "

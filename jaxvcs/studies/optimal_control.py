@@ -8,6 +8,11 @@ Problem, for one deterministic scenario (no measurement noise)::
                           the paper's start (at rest at q0 + offset, Ia = 0),
                           |v_i(t)| <= v_max_i.
 
+In any task space (docs/task_spaces.md): X~ = Xd - X is the position error (m) of the
+paper's ``position`` task, that of the plane's two coordinates (m) for a ``planar`` one,
+and (p_d - p m, log(R_d R^T) rad) for a ``pose`` task
+(:func:`jaxvcs.model.task_space.task_error_sf`, the closed loop's running cost).
+
 Any controller, run on the same scenario, produces one admissible voltage signal (its
 applied, saturated voltage), so its Cf is at least Cf*: the minimum bounds what *any*
 gains of *any* controller can reach. What this module computes is the best signal found
@@ -26,9 +31,12 @@ continuation. The applied voltage of step k is
 
 with the decision variables u held over ``knot_dt`` (5 ms: 5 steps) and f the exact-model
 voltage whose back-emf drives the joints at J^+ (Xd_dot + k_fb X~), the known disturbance
-cancelled, sampled at the step's start (adding the resistive drop R Ia made the start
-better, 0.0131 against 0.0165 m s, but the optimization slower: 0.00996 against
-0.00985 after 500 iterations on a 0.5 s horizon). Why this form:
+cancelled (J and Xd_dot the task's: for the pose [J_v; J_r(e)^-1 J_w] and (p_d_dot,
+J_l(e)^-1 omega_d), so that dX~/dt = Xd_dot - J qdot; J^+ the exact pseudo-inverse in the
+position space, J^-1 or the controllers' damped least squares in the others), sampled
+at the step's start (adding the resistive drop R Ia made the start better, 0.0131
+against 0.0165 m s, but the optimization slower: 0.00996 against 0.00985 after 500
+iterations on a 0.5 s horizon). Why this form:
 
 * soft_clip (identity up to 0.75 v_max, a tanh beyond) maps every real w onto
   (-v_max, v_max): the box |v| <= v_max holds by construction and an unconstrained quasi-Newton method applies (no projection);
@@ -58,12 +66,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.control.controllers.common import jhat_inverse_apply_sf
 from jaxvcs.sim.closed_loop import initial_state, true_plant
 from jaxvcs.model.dynamics import inertials_sf, mass_matrix_sf, rnea_sf
 from jaxvcs.sim.integrators import SCHEMES
 from jaxvcs.model.kinematics import (dh_table, jacobian_sf, joint_trig, origins_sf,
                                      rotations_sf)
 from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, motor_lists
+from jaxvcs.model.task_space import space_of, task_error_sf, task_point_sf, task_terms_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.control.reference import desired_sf, disturbance_sf
 from jaxvcs.model.smallmat import (as_scalar, from_list, mmul, mtrans, mtvec, scho_solve_spd,
@@ -85,8 +95,11 @@ class PlantState(NamedTuple):
 class OpenLoopTrajectory(NamedTuple):
     """Samples at the start of each step k = 0 .. n_steps - 1 and the end state.
 
-    t (N,) s; q, qd, ia (N, n); x, xd (N, 3) m; err (N,) ||X~|| m; v (N, n) applied V;
-    cf (N,) running cost at t_k, m s; cf_final: Cf at the horizon, m s; final: PlantState.
+    t (N,) s; q, qd, ia (N, n); x, xd (N, m): the task's natural coordinates of the tip and
+    of the desired path (:func:`jaxvcs.model.task_space.task_point_sf`: position (N, 3) m,
+    planar (N, 2) m, pose (N, 6): position m and rotation vector rad); err (N,) ||X~||
+    (m; the pose's mixes m and rad, as its Cf); v (N, n) applied V; cf (N,) running cost
+    at t_k; cf_final: Cf at the horizon (m s); final: PlantState.
     """
 
     t: jax.Array
@@ -102,22 +115,13 @@ class OpenLoopTrajectory(NamedTuple):
     final: PlantState
 
 
-def require_position_task(params: Params, what: str) -> None:
-    """InputError unless params.task is a 3-D position task: the open-loop plant and the
-    bound's running cost are written for the paper's task position."""
-    from jaxvcs.core.errors import InputError
-    from jaxvcs.model.task_space import space_of
-    space = space_of(params.task)
-    if space != "position":
-        raise InputError(f"task: {what} supports the position task only, not a {space} task "
-                         "(docs/task_spaces.md)")
-
-
 def running_cost(err_vec, eps=0.0):
-    """||X~|| (eps = 0, zero gradient at 0) or its smoothing sqrt(||X~||^2 + eps^2) - eps, m.
+    """||X~|| (eps = 0, zero gradient at 0) or its smoothing sqrt(||X~||^2 + eps^2) - eps
+    (m; the pose's X~ mixes m and rad, eps then smooths both alike).
 
-    err_vec: a (3,) array or a 3-list (scalar form)."""
-    terms = list(err_vec) if isinstance(err_vec, list) else [err_vec[i] for i in range(3)]
+    err_vec: X~ of any task space, an (m,) array or an m-list (scalar form)."""
+    terms = (list(err_vec) if isinstance(err_vec, list)
+             else [err_vec[i] for i in range(jnp.shape(err_vec)[0])])
     if isinstance(eps, (int, float)) and eps == 0:
         return snorm(terms)
     return jnp.sqrt(ssum([e * e for e in terms]) + eps * eps) - eps
@@ -146,9 +150,18 @@ def _frames(plant: _Plant, q: list):
     return rots, origins_sf(plant.table, trig, rots)
 
 
+def _task_error(space: str, rots: list, origins: list, xd: list) -> list:
+    """X~ of the tip against xd (scalar form): the position's as it always was, the other
+    spaces' by :func:`jaxvcs.model.task_space.task_error_sf` (the closed loop's X~)."""
+    if space == "position":
+        return vsub(xd, origins[-1])
+    return task_error_sf(space, rots[-1], origins[-1], xd)
+
+
 def _rhs(plant: _Plant, task, x: PlantState, t, v: list, phi: list, eps):
     """d/dt of the plant state (scalar form: lists of scalars), the closed loop's
-    equations: (10) solved for qdd with the true robot and motors, (12) for dIa/dt."""
+    equations: (10) solved for qdd with the true robot and motors, (12) for dIa/dt; the
+    cost rate is ||X~|| of the task's space (smoothed by eps)."""
     rots, origins = _frames(plant, x.q)
     jt, m = plant.joint_types, plant.motors
     d = mass_matrix_sf(jt, plant.inertials, rots, origins)
@@ -157,7 +170,7 @@ def _rhs(plant: _Plant, task, x: PlantState, t, v: list, phi: list, eps):
     qdd = acceleration_solve_sf(m, d, x.ia, x.qd, bias)
     xd, _ = desired_sf(task, t)
     return PlantState(q=list(x.qd), qd=qdd, ia=current_rate_sf(m, x.ia, x.qd, v, phi),
-                      cf=running_cost(vsub(xd, origins[-1]), eps))
+                      cf=running_cost(_task_error(space_of(task), rots, origins, xd), eps))
 
 
 def plant_derivatives(params: Params, x: PlantState, t, v, phi, eps=0.0) -> PlantState:
@@ -186,18 +199,42 @@ def _plant_step(plant, params, config, x, t, v_of_stage, eps):
     return SCHEMES["rk4"](f, x, t, config.dt)[0]
 
 
-def _sample(plant, params, x, t):
-    """Task position, desired position and velocity (lists) and the true Jacobian."""
+class _Sample(NamedTuple):
+    """The task at a step's start (scalar form, m the space's dimension): x, xd (m,) the
+    natural coordinates of the tip and the path (the record's); err (m,) X~; xd_dot (m,)
+    the desired task rate and jac (m x n) the true task Jacobian, with dX~/dt =
+    xd_dot - jac qdot (the pose: (p_d_dot, J_l(e)^-1 omega_d) and [J_v; J_r(e)^-1 J_w],
+    :func:`jaxvcs.model.task_space.task_terms_sf`)."""
+
+    x: list
+    xd: list
+    err: list
+    xd_dot: list
+    jac: list
+
+
+def _sample(plant, params, x, t) -> _Sample:
+    """The :class:`_Sample` of the true robot at the plant state x and time t."""
     rots, origins = _frames(plant, x.q)
     xd, xd_dot = desired_sf(params.task, t)
-    return origins[-1], xd, xd_dot, jacobian_sf(plant.joint_types, rots, origins)
+    jac = jacobian_sf(plant.joint_types, rots, origins)
+    space = space_of(params.task)
+    if space == "position":
+        pos = origins[-1]
+        return _Sample(x=pos, xd=xd, err=vsub(xd, pos), xd_dot=xd_dot, jac=jac)
+    # the true robot is the only one here: it is the "nominal" of task_terms_sf too
+    terms = task_terms_sf(space, plant.joint_types, rots[-1], rots, rots, origins[-1], jac,
+                          jac, x.qd, xd, xd_dot)
+    return _Sample(x=task_point_sf(space, rots[-1], origins[-1]), xd=xd,
+                   err=_task_error(space, rots, origins, xd), xd_dot=terms.xd_dot,
+                   jac=terms.j_true)
 
 
-def _row(x: PlantState, t, pos, xd, v, dtype):
+def _row(x: PlantState, t, s: _Sample, v, dtype):
     arr = lambda a: from_list(a, dtype)
-    xd = [as_scalar(c, dtype) for c in xd]
-    return (t, arr(x.q), arr(x.qd), arr(x.ia), arr(pos), arr(xd),
-            as_scalar(running_cost(vsub(xd, pos)), dtype), arr(v), x.cf)
+    xd = [as_scalar(c, dtype) for c in s.xd]
+    return (t, arr(x.q), arr(x.qd), arr(x.ia), arr(s.x), arr(xd),
+            as_scalar(running_cost(s.err), dtype), arr(v), x.cf)
 
 
 def _trajectory(final: PlantState, out, dtype) -> OpenLoopTrajectory:
@@ -216,8 +253,10 @@ def simulate_open_loop(params: Params, config: Config, voltages, hold: str = "zo
         v_k+1 (the last sample held), the hold that reproduces a closed-loop rollout from
         its samples to O(dt^2).
       eps: smoothing of the running cost (0: the exact ||X~||).
+
+    Any task space (docs/task_spaces.md): the running cost is ||X~|| of the task's space,
+    x and xd are recorded in its natural coordinates (:class:`OpenLoopTrajectory`).
     """
-    require_position_task(params, "simulate_open_loop")
     if hold not in HOLDS:
         raise ValueError(f"hold = {hold!r}: must be one of {HOLDS}")
     plant = _plant(params)
@@ -235,8 +274,7 @@ def simulate_open_loop(params: Params, config: Config, voltages, hold: str = "zo
         vk, vn = to_list(v[k]), to_list(v_next[k])
         stage = (lambda c: vk) if hold == "zoh" else \
             (lambda c: [a + c * (b - a) for a, b in zip(vk, vn)])
-        pos, xd, _, _ = _sample(plant, params, x, t)
-        out = _row(x, t, pos, xd, vk, dtype)
+        out = _row(x, t, _sample(plant, params, x, t), vk, dtype)
         return _plant_step(plant, params, config, x, t, stage, eps), out
 
     final, out = jax.lax.scan(body, x0, jnp.arange(n_steps))
@@ -289,13 +327,20 @@ def policy_rollout(u, params: Params, config: Config, knot_dt: float,
     kr = plant.motors["kr"]
 
     sc = params.scenario
+    position = space_of(params.task) == "position"
 
     def body(x, k):
         t = k.astype(dtype) * config.dt
-        pos, xd, xd_dot, jac = _sample(plant, params, x, t)
-        w = vadd(xd_dot, vscale(feedback_gain, vsub(xd, pos)))
-        # J^+ w = J^T (J J^T)^-1 w: J^-1 w for a square Jacobian (SCARA)
-        qd_ref = mtvec(jac, scho_solve_spd(mmul(jac, mtrans(jac)), w))
+        s = _sample(plant, params, x, t)
+        w = vadd(s.xd_dot, vscale(feedback_gain, s.err))
+        if position:
+            # J^+ w = J^T (J J^T)^-1 w: J^-1 w for a square Jacobian (SCARA)
+            qd_ref = mtvec(s.jac, scho_solve_spd(mmul(s.jac, mtrans(s.jac)), w))
+        else:
+            # m != 3 task coordinates: J^-1 w (n = m), else the controllers' damped least
+            # squares J^T (J J^T + rho^2 I)^-1 w (the damping only conditions u, any f
+            # leaves the set of reachable signals as it is)
+            qd_ref = jhat_inverse_apply_sf(s.jac, w)
         phi = disturbance_sf(sc.dist_amp, sc.dist_onset, t + 0.5 * config.dt, len(x.q))
         uk = u[k // ks]
         if resistive_from is None:
@@ -310,7 +355,7 @@ def policy_rollout(u, params: Params, config: Config, knot_dt: float,
                     / m["Km"][i] for i in range(len(x.q))]
         vk = [soft_clip(uk[i] + kr[i] * qd_ref[i] + phi[i] + load[i], vm)
               for i, vm in enumerate(vmax)]
-        out = _row(x, t, pos, xd, vk, dtype)
+        out = _row(x, t, s, vk, dtype)
         return _plant_step(plant, params, config, x, t, lambda c: vk, eps), out
 
     final, out = jax.lax.scan(body, x0, jnp.arange(config.n_steps))
@@ -379,8 +424,9 @@ class BoundResult(NamedTuple):
     cf_policy: the same from the optimizer's own rollout (equal to rounding).
     cf_first, first_window: Cf* accumulated over [0, first_window] s (where it is spent).
     u: (n_knots, n) knot values; v: (n_steps, n) applied voltages, V; t: (n_steps,) s.
-    err: (n_steps,) ||X~|| at t_k, m. saturated_fraction: share of (step, motor) samples
-    with |v| >= 0.99 v_max. start_cf: Cf of u = 0 (the exact-model controller).
+    err: (n_steps,) ||X~|| at t_k (m; m and rad for a pose). saturated_fraction: share
+    of (step, motor) samples with |v| >= 0.99 v_max. start_cf: Cf of u = 0 (the
+    exact-model controller).
     history: one dict per iteration (stage, eps, loss, cf). iterations, wall_s.
     dt, knot_dt, horizon, feedback_gain: the grid and the parameterization.
     window, window_cf: the optimized window [0, window] and the optimum on it, m s
@@ -428,8 +474,9 @@ def solve_bound(params: Params, config: Config = Config(controller="none"), *,
                 window: float | None = 1.0, polish_iterations: int = 60,
                 resistive_from: float | None = None,
                 progress: Callable[[dict], None] | None = None) -> BoundResult:
-    """Cf* of the scenario in ``params`` on the horizon and step of ``config`` (the
-    position task only: a planar or pose task is an InputError, docs/task_spaces.md).
+    """Cf* of the scenario in ``params`` on the horizon and step of ``config``, in the
+    task's space (position, planar or pose: the cost is ||X~|| of that space,
+    docs/task_spaces.md).
 
     Args:
       params: the scenario (its true plant, disturbance, start; gains are not used).
@@ -452,7 +499,6 @@ def solve_bound(params: Params, config: Config = Config(controller="none"), *,
       resistive_from: see :func:`policy_rollout` (set from ``window`` when it applies).
       progress: called with each history row.
     """
-    require_position_task(params, "the optimal-control bound (jaxvcs bound)")
     if not jax.config.jax_enable_x64:
         raise ValueError("solve_bound needs float64 (the optimum tracks to ~1e-9 m): call "
                          "jax.config.update('jax_enable_x64', True) first")
