@@ -25,7 +25,7 @@ from jaxvcs.control import controllers
 from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.model.task_space import space_of
-from jaxvcs.sim.plant import kinematics_sf, task_kinematics_sf
+from jaxvcs.sim.plant import kinematics_sf, task_kinematics_sf, task_model_sf
 from jaxvcs.sim.prepare import prepare
 from jaxvcs.sim.nominal_cap import effective_params
 from jaxvcs.model.smallmat import as_scalar, from_list, materialize_clock, smul, to_list
@@ -51,9 +51,7 @@ def _model_sf(params: Params, prep, meas: Measurement) -> Model:
     space = space_of(params.task)
     if space != "position":   # the task's Jacobians and reference (docs/task_spaces.md)
         task = task_kinematics_sf(prep, space, kin, q, qd, xd, xd_dot)
-        return Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in task.j_nom],
-                     krhat=prep.krhat, j_true=task.j_true, kr_true=prep.kr_true, xd=task.xd,
-                     xd_dot=task.xd_dot, xd_ddot=xd_ddot)
+        return task_model_sf(params, prep, task, xd_ddot)
     return Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in kin.j_nom],
                  krhat=prep.krhat, j_true=kin.j_true, kr_true=prep.kr_true, xd=xd,
                  xd_dot=xd_dot, xd_ddot=xd_ddot)

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxvcs.model import drive_train
-from jaxvcs.control.controllers.common import Measurement
+from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.model.dynamics import mass_matrix_sf, rnea_sf
 from jaxvcs.sim.integrators import SCHEMES, etdrk4
 from jaxvcs.model.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf
@@ -36,7 +36,7 @@ from jaxvcs.model.task_space import (TaskTerms, space_of, task_error_sf, task_po
 from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.sim.prepare import det_measure, noise_samples, prepare
-from jaxvcs.model.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec,
+from jaxvcs.model.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec, smul,
                                    snorm, to_list, vsub)
 from jaxvcs.sim.vmap_layout import by_batching, split_static
 
@@ -99,6 +99,16 @@ def task_kinematics_sf(prep, space: str, kin: Kinematics, q: list, qd: list, xd:
                 rotations_sf(prep.table_nom, joint_trig(prep.joint_types, prep.table_nom, q)))
     return task_terms_sf(space, prep.joint_types, kin.rots[-1], kin.rots, rots_nom, kin.pos,
                          kin.j_true, kin.j_nom, qd, xd, xd_dot)
+
+
+def task_model_sf(params: Params, prep, task: TaskTerms, xd_ddot: list) -> Model:
+    """The controller's :class:`Model` of a planar / pose task from its task terms: Jhat
+    = jhat_scale times the nominal task Jacobian, the true one, Krhat, and the task's
+    reference (xd, its rate; xd_ddot the trajectory's)."""
+    sc = params.scenario
+    return Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in task.j_nom],
+                 krhat=prep.krhat, j_true=task.j_true, kr_true=prep.kr_true, xd=task.xd,
+                 xd_dot=task.xd_dot, xd_ddot=xd_ddot)
 
 
 def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None) -> list:
@@ -399,4 +409,4 @@ def _sense_task_sf(config, params, prep, space, q, qd, ia, ia_dot, noise, t) -> 
 
 __all__ = ["Flow", "Kinematics", "PlantState", "acceleration_sf", "check_shapes",
            "flow_rhs_sf", "integrate", "kinematics_sf", "measure", "plant_derivatives",
-           "plant_step", "quantize_sf", "sense_sf", "step_sf", "task_kinematics_sf"]
+           "plant_step", "quantize_sf", "sense_sf", "step_sf", "task_kinematics_sf", "task_model_sf"]

@@ -54,7 +54,7 @@ from jaxvcs.model.motor import current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.model.task_space import dimension, space_of
 from jaxvcs.sim.plant import (Flow, kinematics_sf, quantize_sf, sense_sf, step_sf,
-                              task_kinematics_sf)
+                              task_kinematics_sf, task_model_sf)
 from jaxvcs.sim.nominal_cap import effective_params
 from jaxvcs.model.smallmat import as_scalar, materialize_clock, smul, to_list
 
@@ -191,10 +191,7 @@ def _law_inputs_task(config, params, prep, space: str, seen: TaskReading, xd, xd
     kin = kinematics_sf(prep, seen.q, seen.qd)
     task = task_kinematics_sf(prep, space, kin, seen.q, seen.qd, xd, xd_dot)
     plus = (lambda a, b: [u + w for u, w in zip(a, b)]) if config.noise else (lambda a, b: a)
-    sc = params.scenario
-    model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in task.j_nom],
-                  krhat=prep.krhat, j_true=task.j_true, kr_true=prep.kr_true, xd=task.xd,
-                  xd_dot=task.xd_dot, xd_ddot=xd_ddot)
+    model = task_model_sf(params, prep, task, xd_ddot)
     m = Measurement(t=t, q=seen.q, qd=seen.qd, x=plus(task.x, seen.noise_x),
                     x_dot=plus(task.x_dot, seen.noise_x_dot), ia=seen.ia, ia_dot=seen.ia_dot)
     return model, m
