@@ -13,7 +13,8 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMMON = ["-m", "jaxvcs", "montecarlo", "--n", "6", "--chunk", "4", "--horizon", "0.09",
-          "--no-figure", "--no-resume", "--quiet", "--seed", "5"]
+          "--no-figure", "--no-resume", "--quiet", "--seed", "5",
+          "--paths", "40"]   # asked for: --no-figure alone keeps none
 
 
 def _free_port() -> int:
