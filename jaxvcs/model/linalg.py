@@ -43,6 +43,17 @@ def _square(a, what: str):
     return a
 
 
+def _matrix(a, what: str):
+    """a as a floating (m, n) array, m, n >= 1; InputError naming the function otherwise."""
+    a = jnp.asarray(a)
+    if a.ndim != 2 or 0 in a.shape:
+        raise InputError(f"jaxvcs.model.linalg.{what}: a has shape {a.shape}: must be an "
+                         "(m, n) matrix")
+    if not jnp.issubdtype(a.dtype, jnp.floating):
+        a = a.astype(jnp.result_type(float))
+    return a
+
+
 def _adjugate(a: list) -> list:
     n = len(a)
     if n == 1:
@@ -164,12 +175,7 @@ def dpinv(a, damping=0.0) -> jax.Array:
     robotics; the built-in laws use 1e-2 m for n != 3 joints,
     ``jaxvcs.control.controllers.common.PINV_DAMPING``).
     """
-    a = jnp.asarray(a)
-    if a.ndim != 2 or 0 in a.shape:
-        raise InputError(f"jaxvcs.model.linalg.dpinv: a has shape {a.shape}: must be an (m, n) "
-                         "matrix")
-    if not jnp.issubdtype(a.dtype, jnp.floating):
-        a = a.astype(jnp.result_type(float))
+    a = _matrix(a, "dpinv")
     m, n = a.shape
     al = to_list(a)
     rho2 = jnp.asarray(damping, a.dtype) ** 2
@@ -252,12 +258,7 @@ def spectral_norm_lists(a: list, squarings: int = 10):
 def spectral_norm(a, squarings: int = 10) -> jax.Array:
     """Largest singular value ||a||_2 of a (m, n): exact for min(m, n) <= 3, else a tight
     upper bound (:func:`spectral_norm_lists`); no eigensolver, so no custom call."""
-    a = jnp.asarray(a)
-    if a.ndim != 2 or 0 in a.shape:
-        raise InputError(f"jaxvcs.model.linalg.spectral_norm: a has shape {a.shape}: must be "
-                         "an (m, n) matrix")
-    if not jnp.issubdtype(a.dtype, jnp.floating):
-        a = a.astype(jnp.result_type(float))
+    a = _matrix(a, "spectral_norm")
     return jnp.asarray(spectral_norm_lists(to_list(a), squarings), a.dtype)
 
 
