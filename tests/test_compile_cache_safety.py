@@ -90,13 +90,14 @@ def test_custom_calls_found_in_a_lapack_program_and_not_in_a_plain_one():
     assert compile_cache.custom_calls('stablehlo.custom_call @Sharding(%0)') == set()
 
 
-def test_a_lapack_program_runs_three_times_on_one_cache(tmp_path):
+def test_a_lapack_program_runs_twice_on_one_cache(tmp_path):
+    # twice: the second run is the first to read the cache (the crash was its first call)
     folder = str(tmp_path)
-    runs = [_run(folder, "lapack") for _ in range(3)]
+    runs = [_run(folder, "lapack") for _ in range(2)]
     # nothing of ours saved for it (neither the traced program nor an executable)
     assert _saved(folder, ".jaxexport") == [] and _saved(folder, ".xlaexec") == []
     outs = [r[0]["out"] for r in runs]
-    assert outs[0] == outs[1] == outs[2]
+    assert outs[0] == outs[1]
     assert all(r[0]["totals"]["executable_loads"] == 0 for r in runs)
     # the same numbers as without any cache, in this process
     want = jax.jit(lambda m: (jnp.linalg.pinv(m) @ jnp.ones(3)
