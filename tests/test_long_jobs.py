@@ -318,7 +318,10 @@ def test_sigterm_and_sigint_say_what_is_kept(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     line = err.strip().splitlines()[-1]
-    assert "interrupted (SIGINT) before anything finished" in line and ".resume" not in line
+    # "... before anything finished; nothing to keep" from the run, or "... before anything
+    # was written" from jaxvcs.cli.main when the signal lands between taking the lock and
+    # the run's own handler: both say that nothing is kept, and name no resume file
+    assert "interrupted (SIGINT) before anything" in line and ".resume" not in line
     assert not os.path.exists(str(tmp_path / "b.legendre.resume.json"))
     assert not os.path.exists(out2 + ".lock")
 
