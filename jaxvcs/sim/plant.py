@@ -31,13 +31,12 @@ from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.model.dynamics import mass_matrix_sf, rnea_sf
 from jaxvcs.sim.integrators import SCHEMES, etdrk4
 from jaxvcs.model.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf
-from jaxvcs.model.task_space import (TaskTerms, space_of, task_error_sf, task_point_sf,
-                                     task_terms_sf)
+from jaxvcs.model.task_space import (TaskTerms, space_of, task_terms_sf)
 from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.sim.prepare import det_measure, noise_samples, prepare
-from jaxvcs.model.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec, smul,
-                                   snorm, to_list, vsub)
+from jaxvcs.model.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec,
+                                   smul, snorm, to_list, vsub)
 from jaxvcs.sim.vmap_layout import by_batching, split_static
 
 
@@ -166,12 +165,12 @@ def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list, effects: t
         if space == "position":   # the paper's 3-D task: as it was
             err = snorm(vsub(xd, kin.pos))
             x_out, j_task = kin.pos, kin.j_true
-        else:   # planar / pose: X~, the record's X and the task Jacobian of the space
-            err = snorm(task_error_sf(space, kin.rots[-1], kin.pos, xd))
-            x_out = task_point_sf(space, kin.rots[-1], kin.pos)
-            # the nominal half of the terms is not used here (traced, then dropped by XLA)
-            j_task = task_kinematics_sf(prep, space, kin, x.q, x.qd, xd,
-                                        to_list(ref[1])).j_true
+        else:   # planar / pose: X~ = xd - x of the task terms (the pose: (p_d - p, e)),
+            # the record's natural coordinates and the task Jacobian of the space (the
+            # nominal half of the terms is not used here: traced, then dropped by XLA)
+            task = task_kinematics_sf(prep, space, kin, x.q, x.qd, xd, to_list(ref[1]))
+            err = snorm(vsub(task.xd, task.x))
+            x_out, j_task = task.x_out, task.j_true
         arr = lambda u: _arrays(u, dtype)
         drive_dot = jax.tree_util.tree_map(arr, drive_dot, is_leaf=lambda u: isinstance(u, list))
         return (Flow(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot), cf=arr(err), drive=drive_dot),
@@ -360,8 +359,9 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
     the task position (m) and velocity (m/s) through the true kinematics at the encoder
     reading, ia the currents (A) and ia_dot their rate (A/s) under v and phi(t). A planar
     or pose task: x, x_dot (m,) in the task's coordinates as the law sees them (for the
-    pose x = (p, -e), e = log(R_d(t) R^T), docs/task_spaces.md). With Config.noise on, the noise of step k (default round(t / config.dt)) is added, the
-    same samples as the closed loop draws at that step. InputError if v or a state
+    pose x = (p, -e), e = log(R_d(t) R^T), docs/task_spaces.md). With Config.noise on,
+    the noise of step k (default round(t / config.dt)) is added, the same samples as the
+    closed loop draws at that step. InputError if v or a state
     vector is not of shape (n,).
     """
     check_shapes("measure", params, plant_state, v)
@@ -393,20 +393,33 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
 
 
 def _sense_task_sf(config, params, prep, space, q, qd, ia, ia_dot, noise, t) -> Measurement:
-    """:func:`sense_sf` of a planar / pose task: X and its rate in the task's
-    coordinates as the law sees them (the pose: x = (p, -e), e against Xd(t); the
-    m-sized noise added to them), as the continuous and the sampled-data loop build
-    them (:func:`task_kinematics_sf`)."""
+    """:func:`sense_sf` of a planar / pose task: encoders quantized, X and its rate in the
+    task's coordinates against Xd(t) (:func:`task_measurement_sf`), noise added."""
     q_meas = quantize_sf(prep, q, params.scenario.encoder_counts)
-    kin = kinematics_sf(prep, q_meas, qd)
     xd, xd_dot, _ = (to_list(v) for v in params.task.evaluate(t))
-    task = task_kinematics_sf(prep, space, kin, q_meas, qd, xd, xd_dot)
     n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
     plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
-    return Measurement(t=t, q=q_meas, qd=qd, x=plus(task.x, n_x), x_dot=plus(task.x_dot, n_xd),
-                       ia=plus(ia, n_ia), ia_dot=plus(ia_dot, n_iad))
+    meas, _ = task_measurement_sf(prep, space, q_meas, qd, plus(ia, n_ia),
+                                  plus(ia_dot, n_iad), t, xd, xd_dot, n_x, n_xd)
+    return meas
+
+
+def task_measurement_sf(prep, space: str, q_meas: list, qd: list, ia: list, ia_dot: list, t,
+                        xd: list, xd_dot: list, noise_x=None, noise_x_dot=None
+                        ) -> tuple[Measurement, TaskTerms]:
+    """What a law sees of a planar / pose task at a joint reading (scalar form): the
+    kinematics at the encoder reading q_meas, its task terms against the reference xd,
+    xd_dot (:func:`task_kinematics_sf`; the pose: x = (p, -e), e against xd), and the
+    Measurement with the m-sized noise samples (or None) added to X and its rate; ia,
+    ia_dot as read (A, A/s, their noise included). Returns (Measurement, TaskTerms)."""
+    kin = kinematics_sf(prep, q_meas, qd)
+    task = task_kinematics_sf(prep, space, kin, q_meas, qd, xd, xd_dot)
+    plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
+    return Measurement(t=t, q=q_meas, qd=qd, x=plus(task.x, noise_x),
+                       x_dot=plus(task.x_dot, noise_x_dot), ia=ia, ia_dot=ia_dot), task
 
 
 __all__ = ["Flow", "Kinematics", "PlantState", "acceleration_sf", "check_shapes",
            "flow_rhs_sf", "integrate", "kinematics_sf", "measure", "plant_derivatives",
-           "plant_step", "quantize_sf", "sense_sf", "step_sf", "task_kinematics_sf", "task_model_sf"]
+           "plant_step", "quantize_sf", "sense_sf", "step_sf", "task_kinematics_sf",
+           "task_measurement_sf", "task_model_sf"]

@@ -53,8 +53,8 @@ from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.model.motor import current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.model.task_space import dimension, space_of
-from jaxvcs.sim.plant import (Flow, kinematics_sf, quantize_sf, sense_sf, step_sf,
-                              task_kinematics_sf, task_model_sf)
+from jaxvcs.sim.plant import (Flow, quantize_sf, sense_sf, step_sf, task_measurement_sf,
+                              task_model_sf)
 from jaxvcs.sim.nominal_cap import effective_params
 from jaxvcs.model.smallmat import as_scalar, materialize_clock, smul, to_list
 
@@ -184,17 +184,13 @@ def _read_task(config, params, prep, state, ia_dot, noise, t, dtype, m_task: int
 
 def _law_inputs_task(config, params, prep, space: str, seen: TaskReading, xd, xd_dot,
                      xd_ddot, t):
-    """(Model, Measurement) of a planar / pose task from the seen reading: its
-    kinematics, and the task terms against the reference at t (the sample instant), as
-    the continuous loop builds them (:func:`task_kinematics_sf`), the reading's noise
-    added to X and its rate."""
-    kin = kinematics_sf(prep, seen.q, seen.qd)
-    task = task_kinematics_sf(prep, space, kin, seen.q, seen.qd, xd, xd_dot)
-    plus = (lambda a, b: [u + w for u, w in zip(a, b)]) if config.noise else (lambda a, b: a)
-    model = task_model_sf(params, prep, task, xd_ddot)
-    m = Measurement(t=t, q=seen.q, qd=seen.qd, x=plus(task.x, seen.noise_x),
-                    x_dot=plus(task.x_dot, seen.noise_x_dot), ia=seen.ia, ia_dot=seen.ia_dot)
-    return model, m
+    """(Model, Measurement) of a planar / pose task from the seen reading: its task terms
+    against the reference at t (the sample instant), as the continuous loop builds them,
+    the reading's noise added to X and its rate (:func:`task_measurement_sf`)."""
+    noise = (seen.noise_x, seen.noise_x_dot) if config.noise else (None, None)
+    m, task = task_measurement_sf(prep, space, seen.q, seen.qd, seen.ia, seen.ia_dot, t, xd,
+                                  xd_dot, *noise)
+    return task_model_sf(params, prep, task, xd_ddot), m
 
 
 def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
