@@ -16,6 +16,7 @@ import pytest
 
 import jaxvcs
 from jaxvcs.studies import optimal_control as oc
+from open_loop_replay import assert_open_loop_replays
 
 HORIZON = 0.3
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -45,15 +46,8 @@ def _gains_for(controller, values):
 def test_open_loop_plant_fed_the_closed_loop_voltages_reproduces_it():
     cfg = jaxvcs.Config(controller="legendre", horizon=HORIZON)
     params = jaxvcs.paper_params(cfg)
-    r = jaxvcs.rollout(params, cfg)
+    r, sim = assert_open_loop_replays(params, cfg)   # tests/open_loop_replay.py
     tr = r.trajectory
-    sim = jax.jit(lambda v: oc.simulate_open_loop(params, cfg, v, hold="linear"))(tr.v)
-    # the closed loop's voltage varies inside a step; linear interpolation of its samples
-    # is O(dt^2) from it: Cf to ~1e-6 relative, the joints to ~1e-7
-    assert abs(float(sim.cf_final) / float(r.cf) - 1) < 1e-5
-    np.testing.assert_allclose(np.asarray(sim.q), np.asarray(tr.q), atol=2e-6)
-    np.testing.assert_allclose(np.asarray(sim.x), np.asarray(tr.x), atol=2e-6)
-    np.testing.assert_allclose(np.asarray(sim.cf), np.asarray(tr.cf), rtol=1e-5, atol=1e-9)
     # and the same identity in array form: the plant's derivative at the start
     x0 = oc.PlantState(q=tr.q[0], qd=tr.qd[0], ia=tr.ia[0], cf=jnp.zeros(()))
     d = oc.plant_derivatives(params, x0, 0.0, tr.v[0], jnp.zeros(3))

@@ -33,6 +33,7 @@ from jaxvcs.sim.prepare import true_plant
 from jaxvcs.studies import optimal_control as oc
 from jaxvcs.studies.loaders import load_robot, load_task
 from jaxvcs.studies.paper import paper_params, paper_scenario
+from open_loop_replay import assert_open_loop_replays
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROBOTS = os.path.join(ROOT, "examples", "robots")
@@ -122,19 +123,11 @@ def test_open_loop_plant_fed_the_closed_loop_voltages_reproduces_it_in_the_plana
     """The bound's plant and cost are the closed loop's (as the position test in
     tests/test_optimal_control.py, same horizon and tolerances): the Legendre controller's
     applied voltages, linearly interpolated, replayed open loop on the planar arm."""
-    import jaxvcs
     params, _ = _params("planar2", "planar2_circle.toml", 0.3)
     cfg = Config(controller="legendre", horizon=0.3)
     params = paper_params(cfg, robot=params.robot, motors=params.motors, task=params.task,
                           q0=params.q0, scenario=params.scenario)
-    r = jaxvcs.rollout(params, cfg)
-    tr = r.trajectory
-    sim = jax.jit(lambda v: oc.simulate_open_loop(params, cfg, v, hold="linear"))(tr.v)
-    assert abs(float(sim.cf_final) / float(r.cf) - 1) < 1e-5
-    np.testing.assert_allclose(np.asarray(sim.q), np.asarray(tr.q), atol=2e-6)
-    np.testing.assert_allclose(np.asarray(sim.x), np.asarray(tr.x), atol=2e-6)
-    np.testing.assert_allclose(np.asarray(sim.xd), np.asarray(tr.xd), rtol=0, atol=1e-15)
-    np.testing.assert_allclose(np.asarray(sim.cf), np.asarray(tr.cf), rtol=1e-5, atol=1e-9)
+    assert_open_loop_replays(params, cfg)   # tests/open_loop_replay.py
 
 
 def test_bound_command_on_the_planar_arm_is_below_the_legendre_controller(tmp_path, capsys):
