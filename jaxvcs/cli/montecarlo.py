@@ -80,9 +80,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "non-failed scenario of each controller with a full record and keep "
                         "their paths, N points each, in the results file (key 'paths', "
                         "jaxvcs.studies.montecarlo_paths) for the figure's workspace panels "
-                        "(one more compile per controller, ~5 s on 2 CPU cores); 0: none "
-                        "(the figure is then the Cf distribution alone) (default: 300 when "
+                        "(one more compile per controller: 12-25 s per controller on 2 "
+                        "shared CPU cores, measured on the SCARA and on the planar arm); 0: "
+                        "none (the figure then has no workspace panels) (default: 300 when "
                         "a figure is drawn, 0 with --no-figure)")
+    p.add_argument("--traces", type=nonnegative_int, default=None, metavar="N",
+                   help="keep per-step statistics over the scenarios, N samples over the "
+                        "horizon, computed in the batch (error, voltage and current per "
+                        "joint, time at the limits, failures; key 'traces' of each "
+                        "controller, jaxvcs.studies.montecarlo_stats) for the study figure "
+                        "and report.html; 0: none (default: 200 when a figure is drawn, 0 "
+                        "with --no-figure)")
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="keep finished chunks in OUT_STEM.NAME.resume.json (NAME: the "
                         "controller's name, a plug-in's class name if it has none) and "
@@ -140,11 +148,72 @@ def summary_table(summaries: dict) -> str:
 
 
 def draw_figure(path: str, body: dict) -> None:
-    """The results file's figure (jaxvcs.studies.montecarlo_figure), at path and, for a .png, as a
-    .pdf beside it; atomically."""
+    """The results file's figure (jaxvcs.studies.montecarlo_study_figure; without traces
+    the classic one), at path and, for a .png, as a .pdf beside it; atomically."""
     from jaxvcs.studies.figure_style import save
-    from jaxvcs.studies.montecarlo_figure import montecarlo_figure
-    save(montecarlo_figure(body), path)
+    from jaxvcs.studies.montecarlo_study_figure import study_figure
+    save(study_figure(body), path)
+
+
+def report_path(args, figure: str | None) -> str | None:
+    """report.html in a new run folder, else OUT_STEM.report.html; None without a figure."""
+    if figure is None:
+        return None
+    folder = getattr(args, "_run_folder", None)
+    return os.path.join(folder, "report.html") if folder else args.out[:-5] + ".report.html"
+
+
+def write_report(path: str, body: dict, figure: str, timing: dict) -> None:
+    """report.html (jaxvcs.studies.montecarlo_report) with the figure embedded as PNG
+    (the written .png itself, else drawn again as one) and, where the results have a
+    ``sensitivity`` key and a sensitivity_figure exists, that figure too; atomically."""
+    import io
+
+    from jaxvcs.jobs.io import atomic_write_text
+    from jaxvcs.studies.montecarlo_report import report_html
+
+    if figure.lower().endswith(".png"):
+        with open(figure, "rb") as f:
+            figures = {"study figure": f.read()}
+    else:
+        from jaxvcs.studies.montecarlo_study_figure import study_figure
+        buf = io.BytesIO()
+        study_figure(body).savefig(buf, format="png", dpi=150)
+        figures = {"study figure": buf.getvalue()}
+    if body.get("sensitivity"):
+        try:   # the sensitivity study's own figure, where that module provides one
+            from jaxvcs.studies.sensitivity import sensitivity_figure
+        except ImportError:
+            sensitivity_figure = None
+        if sensitivity_figure is not None:
+            buf = io.BytesIO()
+            sensitivity_figure(body).savefig(buf, format="png", dpi=150)
+            figures["sensitivity"] = buf.getvalue()
+    atomic_write_text(path, report_html(body, figures, timing))
+
+
+def trace_entries(setup: dict, results: dict, points: int) -> dict:
+    """{controller: the results file's ``traces``} (jaxvcs.studies.montecarlo_stats)."""
+    import numpy as np
+
+    from jaxvcs.model.task_space import space_of
+    from jaxvcs.studies import montecarlo_traces as mt
+    from jaxvcs.studies.montecarlo_stats import trace_statistics
+
+    out = {}
+    for name, r in results.items():
+        if not r.traces:
+            continue
+        run = setup["runs"][name]
+        cfg = run["config"]
+        v_max = np.asarray(run["template"].motors.v_max, float)
+        limit = (mt.current_limits(setup["scenarios"], v_max.size)
+                 if mt.has_current_limit(cfg) else None)
+        out[name] = trace_statistics(r.traces, r.metrics, r.failed, r.reasons, cfg,
+                                     mt.sample_times(cfg, points), v_max, limit,
+                                     setup["criteria"].err_bound,
+                                     space_of(run["template"].task))
+    return out
 
 
 DEFAULT_PATH_POINTS = 300   # --paths when a figure is drawn
@@ -270,8 +339,21 @@ def _prepare(args):
 prepare_montecarlo = _prepare   # public name of the check phase (tests, callers)
 
 
+def process_age() -> float:
+    """Seconds since this process started (Linux /proc; 0 where unknown): the imports
+    and start-up before the command's own code, counted in its printed wall time."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = float(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return max(0.0, uptime - start_ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError, AttributeError):
+        return 0.0
+
+
 def run(args) -> int:
-    t_start = time.perf_counter()
+    t_start = time.perf_counter() - process_age()
     try:
         setup = _prepare(args)
     except ValueError as e:
@@ -301,6 +383,8 @@ def run(args) -> int:
                                           for name in setup["controllers"]]
         if setup["figure"] and setup["figure"].lower().endswith(".png"):
             companions.append(setup["figure"][:-4] + ".pdf")   # figure_style.save's twin
+        if setup["figure"]:
+            companions.append(report_path(args, setup["figure"]))
         with guarded_run(prog, args.out, companions,
                          ["jaxvcs"] + list(getattr(args, "_argv", [])), lead=lead):
             try:
@@ -322,6 +406,7 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
 
     import jaxvcs
     from jaxvcs.studies import montecarlo as mc
+    from jaxvcs.studies import montecarlo_traces as mt
     from jaxvcs.jobs.io import dumps
     from jaxvcs.jobs.progress import batch_printer
     from jaxvcs.jobs.run_folder import continue_hint
@@ -330,7 +415,11 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
 
     scenarios = setup["scenarios"]
     results, checks, step_checks = {}, {}, {}
+    if args.traces is None:   # the traces are the figure's: none without one
+        args.traces = 0 if setup["figure"] is None else mt.TRACE_POINTS
+    phases = {"start-up and checks": time.perf_counter() - t_start}   # s, each phase named
     for name in setup["controllers"]:
+        t_phase = time.perf_counter()
         run = setup["runs"][name]
         resume = resumes[name]
         printer = batch_printer(name, quiet=args.quiet or not lead)
@@ -338,7 +427,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
             res = mc.run_batch(run["template"], scenarios, run["config"],
                                args.chunk or mc.default_chunk_size(),
                                criteria=setup["criteria"], resume_path=resume,
-                               max_chunks=args.max_chunks, progress=printer)
+                               max_chunks=args.max_chunks, progress=printer,
+                               trace_points=args.traces or None)
         except mc.ResumeMismatch as e:
             raise UsageError(f"jaxvcs montecarlo: error: {e}") from None
         finally:
@@ -353,6 +443,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
                   f"{continue_hint(args)}", file=sys.stderr)
             continue
         results[name] = res
+        phases[f"batch {name}"] = time.perf_counter() - t_phase
+        t_phase = time.perf_counter()
         if args.check_f64:
             k = min(args.check_f64, len(res.failed))
             low = res._replace(metrics={m: v[:k] for m, v in res.metrics.items()},
@@ -366,6 +458,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
             step_checks[name] = mc.step_check(run["template"], take(scenarios, slice(0, k)),
                                               run["config"], args.chunk or k,
                                               coarse_result=coarse)
+        if args.check_f64 or args.check_step:
+            phases[f"checks {name}"] = time.perf_counter() - t_phase
     if len(results) < len(setup["controllers"]):
         return EXIT_OK
 
@@ -386,10 +480,15 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     paths, paths_s = None, 0.0
     if args.paths is None:   # the paths are the figure's: none without one
         args.paths = 0 if setup["figure"] is None else DEFAULT_PATH_POINTS
+    t_phase = time.perf_counter()
+    traces = trace_entries(setup, results, args.traces) if args.traces else {}
+    if traces:
+        phases["trace statistics"] = time.perf_counter() - t_phase
     if args.paths:
         t_paths = time.perf_counter()
         paths = record_paths(setup, results, args.paths)
         paths_s = time.perf_counter() - t_paths
+        phases["paths"] = paths_s
     # the files first, then the printout (a closed stdout cannot lose the results)
     options = {k: v for k, v in vars(args).items()
                if k != "command" and not k.startswith("_")}
@@ -410,7 +509,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
                        summary=r.summary, timing=r.timing,
                        metrics=r.metrics, failed=r.failed,
                        fail_reasons=[",".join(k for k in mc.REASONS if r.reasons[k][i])
-                                     for i in range(len(r.failed))])
+                                     for i in range(len(r.failed))],
+                       **({"traces": traces[name]} if name in traces else {}))
             for name, r in results.items()},
         precision_check=checks or None, step_check=step_checks or None)
     if paths is not None:
@@ -420,10 +520,26 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     # figure first, results file last: the JSON is the record, and a stop between the
     # two leaves the earlier JSON (or none) beside the new figure, never the reverse
     writes = []
+    report = report_path(args, setup["figure"])
+
+    def timed(phase, write):
+        def run_it():
+            t0 = time.perf_counter()
+            write()
+            phases[phase] = time.perf_counter() - t0
+        return run_it
     if setup["figure"]:
-        writes.append((setup["figure"], lambda: draw_figure(setup["figure"], body)))
-    writes.append((args.out, lambda: mc.atomic_write_text(
-        args.out, dumps(body))))
+        writes.append((setup["figure"], timed("figure", lambda: draw_figure(setup["figure"],
+                                                                            body))))
+        writes.append((report, timed("report", lambda: write_report(
+            report, body, setup["figure"], dict(phases)))))
+
+    def write_results():
+        # the command's time up to this file, each phase named (the printed line adds
+        # this write itself)
+        body.update(timing=dict(phases_s=dict(phases)), wall_s=time.perf_counter() - t_start)
+        mc.atomic_write_text(args.out, dumps(body))
+    writes.append((args.out, timed("results file", write_results)))
     kept = [p for p in resumes.values() if p and os.path.exists(p)]
     error = write_outputs("jaxvcs montecarlo", writes,
                           kept_hint=(f"finished chunks are kept in {', '.join(kept)}; fix "
@@ -434,12 +550,39 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
         return EXIT_FAILURE
     for path in kept:
         os.unlink(path)
-    _print_summary(header, summaries, results, checks, wall, step_checks)
+    _print_summary(header, summaries, results, checks, None, step_checks)
     if paths is not None:
         print(paths_line(paths, paths_s))
-    print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else "")
+    for line in limit_lines(traces):
+        print(line)
+    print(f"wrote {args.out}" + (f", {setup['figure']} and {report}" if setup["figure"]
+                                 else "")
           + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
+    wall = time.perf_counter() - t_start
+    print(f"wall time {wall:.1f} s, the whole command (" + ", ".join(
+        f"{k} {v:.1f} s" for k, v in phases.items()) + ")")
     return EXIT_OK
+
+
+def limit_lines(traces: dict) -> list[str]:
+    """One printed line per controller: how much of the time a limit acted (mean over
+    non-failed scenarios, and the share of scenarios where it acted at all)."""
+    out = []
+    for name, tr in traces.items():
+        parts = []
+        for kind in ("voltage", "current"):
+            block = tr["limits"][kind]
+            if block is None:
+                parts.append("no current limit in the drive train")
+                continue
+            a = block["any_joint"]
+            if a["mean"] is None:
+                continue
+            parts.append(f"{kind} limit {100 * a['mean']:.3g} % of the time (worst scenario "
+                         f"{100 * a['max']:.3g} %, acted in {100 * a['scenarios_active']:.3g} % "
+                         "of scenarios)")
+        out.append(f"[{name}] " + "; ".join(parts))
+    return out
 
 
 def _print_summary(header, summaries, results, checks, wall, step_checks=None):
@@ -466,7 +609,8 @@ def _print_summary(header, summaries, results, checks, wall, step_checks=None):
                   f"{c['worst']}: {c['max_rel']:.3g}): their reported Cf is uncertain by at "
                   f"least that much; run again with --dt {c['shortest_half']:g} or smaller (and "
                   "--check-step to see it settle)", file=sys.stderr)
-    print(f"wall time {wall:.1f} s")
+    if wall is not None:
+        print(f"wall time {wall:.1f} s")
 
 
 def step_check_line(name: str, c: dict) -> str:

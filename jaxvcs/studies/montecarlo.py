@@ -144,6 +144,10 @@ class BatchResult(NamedTuple):
       list of one summary per gain. complete: False when stopped by max_chunks.
     timing: compile_s, run_s, scenarios_per_s, scenario_steps_per_s, chunk_size,
       n_chunks, chunks_done, n_devices, resumed_chunks, computed_scenarios.
+    traces: with ``trace_points``, {name: array with a leading scenario axis} of
+      :func:`jaxvcs.studies.montecarlo_traces.traced_metrics` (names without ``trace_``)
+      and ``scenario``, the indices of the scenarios they cover: those computed in this
+      call (a resumed chunk's traces are not kept in the resume file); None without.
     """
 
     metrics: dict
@@ -152,6 +156,7 @@ class BatchResult(NamedTuple):
     summary: Any
     complete: bool
     timing: dict
+    traces: dict | None = None
 
 
 class ResumeWriteWarning(UserWarning):
@@ -183,14 +188,22 @@ def _mesh(devices) -> Mesh | None:
     return Mesh(np.array(devices), (AXIS,))
 
 
-def _chunk_program(config: Config, mesh: Mesh | None, args):
-    """The compiled (template, gains chunk, scenario chunk) -> metrics program, cached."""
+def _chunk_program(config: Config, mesh: Mesh | None, args, trace_points: int | None = None):
+    """The compiled (template, gains chunk, scenario chunk) -> metrics program, cached
+    (with trace_points: :func:`jaxvcs.studies.montecarlo_traces.traced_metrics`'s)."""
     leaves, tree = jax.tree_util.tree_flatten(args)
     mesh_key = None if mesh is None else tuple(d.id for d in mesh.devices.flat)
     key = (config, mesh_key, tree, tuple((x.shape, str(x.dtype)) for x in leaves))
+    if trace_points:
+        key = key + (("trace_points", int(trace_points)),)
     if key in _COMPILED:
         return _COMPILED[key], 0.0
-    fn = jax.vmap(lambda p, g, s: pair_metrics(p, g, s, config), in_axes=(None, 0, 0))
+    if trace_points:
+        from jaxvcs.studies.montecarlo_traces import traced_metrics
+        kernel = lambda p, g, s: traced_metrics(p, g, s, config, trace_points)
+    else:
+        kernel = lambda p, g, s: pair_metrics(p, g, s, config)
+    fn = jax.vmap(kernel, in_axes=(None, 0, 0))
     if mesh is not None:
         fn = jax.shard_map(fn, mesh=mesh,
                            in_specs=(PartitionSpec(), PartitionSpec(AXIS), PartitionSpec(AXIS)),
@@ -310,8 +323,13 @@ def _save_chunks(log: ResumeLog, done: dict, pending: list, failing: bool):
 
 def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
                chunk_size: int, criteria: FailureCriteria, resume_path: str | None,
-               max_chunks: int | None, progress: Callable | None, devices) -> BatchResult:
+               max_chunks: int | None, progress: Callable | None, devices,
+               trace_points: int | None = None) -> BatchResult:
     config = config.replace(record="summary")
+    if trace_points is not None and (not isinstance(trace_points, (int, np.integer))
+                                     or isinstance(trace_points, bool) or trace_points < 2):
+        raise InputError(f"trace_points = {trace_points!r}: must be an int >= 2 (samples "
+                         "over the horizon), or None for no traces")
     if progress is True:
         from jaxvcs.jobs.progress import batch_printer
         progress = batch_printer()
@@ -336,6 +354,9 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
     mesh = _mesh(devices)
 
     fingerprint = _fingerprint(config, chunk, template_host, gains, scenarios)
+    if trace_points:   # the traced kernel is another program: its chunks are its own
+        fingerprint = hashlib.sha256(f"{fingerprint} traces {int(trace_points)}".encode()
+                                     ).hexdigest()
     log = ResumeLog(resume_path, fingerprint, n, chunk, METRICS) if resume_path else None
     done = log.load() if log else {}
     if log and log.dropped_tail:
@@ -355,6 +376,7 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
                 _put(take(scenarios), mesh, PartitionSpec(AXIS)))
 
     todo = [i for i in range(n_chunks) if i not in done]
+    traced: dict = {}   # chunk -> its traces (host memory only; not in the resume file)
     if max_chunks is not None:
         todo = todo[:max_chunks]
     compile_s = run_s = 0.0
@@ -379,7 +401,7 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
                                   rate=computed / run_s if run_s > 0 else 0.0,
                                   eta_s=float("inf"), phase="compiling"))
             args = chunk_args(i)
-            program, c = _chunk_program(config, mesh, args)
+            program, c = _chunk_program(config, mesh, args, trace_points)
             compile_s += c
             launched = (i, program(*args), time.perf_counter())
             if pending is not None:
@@ -398,6 +420,10 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
         t_prev = t1
         valid = min(chunk, n - i * chunk)
         done[i] = {m: out[m][:valid] for m in METRICS}
+        if trace_points:
+            traced[i] = {k[len("trace_"):]: out[k][:valid] for k in out
+                         if k.startswith("trace_")}
+            traced[i]["scenario"] = np.arange(i * chunk, i * chunk + valid)
         computed += valid
         if writer:
             unsaved, failing = _save_chunks(log, done, unsaved + [i], failing)
@@ -420,9 +446,14 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
                   chunk_size=chunk, n_chunks=n_chunks, n_devices=n_dev,
                   chunks_done=len(done), resumed_chunks=resumed, computed_scenarios=computed,
                   unsaved_chunks=len(unsaved))
+    traces = None
+    if trace_points:
+        keys = sorted(traced)
+        traces = {k: np.concatenate([traced[i][k] for i in keys]) for k in traced[keys[0]]} \
+            if keys else {"scenario": np.zeros(0, int)}
     return BatchResult(metrics=metrics, failed=failed, reasons=reasons,
                        summary=summarize(metrics, failed, reasons) if complete else None,
-                       complete=complete, timing=timing)
+                       complete=complete, timing=timing, traces=traces)
 
 
 def _broadcast_gains(gains, n: int):
@@ -435,7 +466,8 @@ def run_batch(params_template: Params, scenarios: Scenario, config: Config,
               criteria: FailureCriteria = FailureCriteria(), resume_path: str | None = None,
               max_chunks: int | None = None,
               progress: Callable[[Progress], None] | bool | None = None,
-              devices: Sequence | None = None) -> BatchResult:
+              devices: Sequence | None = None,
+              trace_points: int | None = None) -> BatchResult:
     """Roll out every scenario of a batch with the same gains.
 
     Args:
@@ -453,6 +485,9 @@ def run_batch(params_template: Params, scenarios: Scenario, config: Config,
         the default display (:func:`jaxvcs.jobs.progress.batch_printer`: a live line on a
         terminal, a line per chunk otherwise); None for none.
       devices: the devices to shard over (default ``jax.devices()``).
+      trace_points: also keep per-step traces decimated to about this many samples over
+        the horizon (:mod:`jaxvcs.studies.montecarlo_traces`; the same rollout, scanned
+        in segments) in ``BatchResult.traces``; None (default) for none.
 
     Returns:
       :class:`BatchResult`.
@@ -466,7 +501,7 @@ def run_batch(params_template: Params, scenarios: Scenario, config: Config,
     n = batch_size(scenarios)
     g = _broadcast_gains(params_template.gains if gains is None else gains, n)
     return _run_pairs(params_template, g, scenarios, config, chunk_size, criteria,
-                      resume_path, max_chunks, progress, devices)
+                      resume_path, max_chunks, progress, devices, trace_points)
 
 
 def gains_grid(base, **axes: Sequence[float]):

@@ -207,6 +207,10 @@ def _setup_line(body: dict, paths: dict) -> str:
             f"{name(opts.get('task'), 'the paper circle')} ({paths['space']} task space)")
 
 
+cf_panels = _cf_panels     # public names for the study figure
+title_text = _title
+setup_line = _setup_line
+
 MOSAICS = {1: [["w0", "h"], ["w0", "b"]],
            2: [["w0", "w1"], ["h", "b"]],
            3: [["w0", "w1", "w2"], ["h", "h", "b"]]}
