@@ -18,8 +18,9 @@ def figure_of(body: dict):
     """The Figure of a results dict, by its ``format`` field."""
     kind = body.get("format", "")
     if kind.startswith("jaxvcs-montecarlo/"):
-        from jaxvcs.studies.montecarlo_figure import montecarlo_figure
-        return montecarlo_figure(body)
+        # the study figure where the file keeps per-step traces, else the classic one
+        from jaxvcs.studies.montecarlo_study_figure import study_figure
+        return study_figure(body)
     if kind.startswith("jaxvcs-tune/"):
         from tuning.figure import tune_figure_from_results
         return tune_figure_from_results(body)

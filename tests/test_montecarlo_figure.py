@@ -5,7 +5,10 @@ Three short command-line runs (planar2 planar, SCARA position, UR5e pose; a few
 scenarios over 0.1-0.3 s, float64) shared by the tests through module fixtures: the
 stored path of a re-run scenario equals a direct rollout of it, the figure draws for
 each task space with axis ranges that contain the desired path, and a results file
-without paths draws the Cf distribution alone.
+without paths draws the Cf distribution alone. The same runs keep per-step statistics
+(``traces``) and a report.html: the study figure has every panel in each space, a pose's
+Cf parts bound its Cf, the committed results file (no traces) still redraws, and the
+report opens in headless Chromium with every image loaded and the JSON's numbers.
 """
 
 import json
@@ -258,3 +261,127 @@ def test_results_without_paths_draw_the_distribution_alone(position, tmp_path):
     with open(os.path.join(ROOT, "results", "montecarlo.json")) as f:
         old = json.load(f)   # the committed file, written before paths were kept
     assert "paths" not in old and len(mf.montecarlo_figure(old).axes) == 2
+
+
+# ----------------------------------------------------------------------- the study figure
+# (jaxvcs.studies.montecarlo_study_figure, from the per-step statistics each run keeps)
+
+def _titles(fig):
+    return [ax.get_title() for ax in fig.axes]
+
+
+@pytest.mark.parametrize("name", ["planar", "position", "pose"])
+def test_study_figure_has_every_panel(name, request):
+    from jaxvcs.studies.montecarlo_study_figure import study_figure
+    run = request.getfixturevalue(name)
+    body = run["body"]
+    tr = body["controllers"]["legendre"]["traces"]
+    n = len(body["controllers"]["legendre"]["failed"])
+    assert tr["n_traced"] == n and len(tr["t"]) == tr["points"] >= 2
+    assert tr["t"][0] == 0.0 and tr["t"][-1] < body["controllers"]["legendre"][
+        "config"]["horizon"]
+    fig = study_figure(body)
+    titles = _titles(fig)
+    assert "task error ‖X̃‖ over time" in titles
+    assert any(t.startswith("time at the limits") for t in titles)
+    n_j = len(tr["joints"])
+    v_titles = [t for t in titles if "±v_max" in t]
+    assert len(v_titles) == n_j
+    for j, t in enumerate(v_titles):   # each joint against its own limit
+        assert f"{tr['voltage']['v_max'][j]:.3g} V" in t
+    assert sum("no current limit" in t for t in titles) == n_j   # none in these drives
+    if name == "pose":
+        assert "translational error ‖p_d − p‖ over time" in titles
+        assert "rotational error |log(R_d Rᵀ)| over time" in titles
+        labels = [ax.get_xlabel() for ax in fig.axes]
+        assert any(lb.endswith("(m s)") and "translational" in lb for lb in labels)
+        assert any(lb.endswith("(rad s)") and "rotational" in lb for lb in labels)
+        ylabels = [ax.get_ylabel() for ax in fig.axes]
+        assert any("(m)" in y and "translational" in y for y in ylabels)
+        assert any("(rad)" in y and "rotational" in y for y in ylabels)
+    # the phases of the whole command's time are in the file, the paths' re-run included
+    phases = body["timing"]["phases_s"]
+    assert {"batch legendre", "paths", "figure", "report"} <= set(phases)
+    assert body["wall_s"] >= sum(phases.values()) - 1e-6
+
+
+def test_pose_cf_parts_bound_cf(pose):
+    """Euler's Cf is the left Riemann sum of ||X~||, the same sum the parts are taken
+    with: max(Cf_t, Cf_r) <= Cf <= Cf_t + Cf_r (the triangle inequality per step)."""
+    c = pose["body"]["controllers"]["legendre"]
+    parts = c["traces"]["cf_parts"]
+    assert parts["translational"]["unit"] == "m s" and parts["rotational"]["unit"] == "rad s"
+    for cf, a, b in zip(c["metrics"]["cf"], parts["translational"]["values"],
+                        parts["rotational"]["values"]):
+        assert a > 0 and b > 0
+        assert max(a, b) <= cf * (1 + 1e-9) and cf <= (a + b) * (1 + 1e-9)
+
+
+def test_committed_results_redraw():
+    """A results file from before the traces (the committed one) draws its old figure,
+    through the study figure and experiments.redraw alike."""
+    from experiments.redraw import figure_of
+    from jaxvcs.studies.montecarlo_study_figure import study_figure
+    with open(os.path.join(ROOT, "results", "montecarlo.json")) as f:
+        old = json.load(f)
+    assert not any("traces" in c for c in old["controllers"].values())
+    assert len(study_figure(old).axes) == 2 and len(figure_of(old).axes) == 2
+
+
+# ----------------------------------------------------------------------- report.html
+
+def _report(run):
+    return run["out"][:-5] + ".report.html"
+
+
+def test_report_opens_in_a_browser_with_the_json_numbers(planar, tmp_path):
+    """Headless Chromium loads report.html from disk: every figure decodes, and every
+    number of the summary table is the results file's (to its 6 printed digits)."""
+    import re
+    import shlex
+    from html import unescape
+
+    from experiments.render_report import chromium, loaded_dom
+    if chromium() is None:
+        pytest.skip("no chromium installed (Debian: apt-get install chromium): the "
+                    "browser check of report.html is not run")
+    body = planar["body"]
+    page = loaded_dom(_report(planar))
+    assert page["total"] >= 1 and page["loaded"] == page["total"]
+    cells = dict(re.findall(r'<td data-key="([^"]+)">([^<]*)</td>', page["dom"]))
+    summary = [k for k in cells if k.startswith("controllers.legendre.summary.")]
+    assert len(summary) >= 10
+    for key in summary:
+        v = body
+        for part in key.split("."):
+            v = v[part]
+        text = unescape(cells[key])
+        if v is None:
+            assert text == "–", key
+        else:
+            assert float(text) == pytest.approx(v, rel=5e-6, abs=0), key
+    command = re.search(r'<code id="command">([^<]*)</code>', page["dom"]).group(1)
+    assert unescape(command) == shlex.join(body["command"])
+    # the check can fail: a broken image is counted as not loaded
+    with open(_report(planar)) as f:
+        broken = f.read().replace("base64,", "base64,AAAA", 1)
+    bad = tmp_path / "broken.html"
+    bad.write_text(broken)
+    page = loaded_dom(str(bad))
+    assert page["loaded"] == page["total"] - 1
+
+
+def test_report_sensitivity_table_when_the_key_is_there(planar):
+    """A ``sensitivity`` block (what --sensitivity stores) becomes a table ranked by
+    |effect|; without it there is none."""
+    import re
+
+    from jaxvcs.studies.montecarlo_report import report_html
+    body = dict(planar["body"], sensitivity={"legendre": [
+        dict(parameter="km_scale", spread=0.1, mean_dcf=0.02, effect=0.002),
+        dict(parameter="payload", spread=0.5, mean_dcf=-0.5, effect=-0.25)]})
+    page = report_html(body, {})
+    rows = re.findall(r'<tr><th>([^<]+)</th><td data-key="sensitivity\.legendre\.(\d)'
+                      r'\.spread">([^<]+)</td>', page)
+    assert [(p, float(s)) for p, _, s in rows] == [("payload", 0.5), ("km_scale", 0.1)]
+    assert "sensitivity" not in report_html(planar["body"], {}).split("<h2>Run it again")[0]
