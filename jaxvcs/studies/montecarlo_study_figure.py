@@ -35,6 +35,7 @@ from jaxvcs.studies.figure_style import colors
 
 BAND_ALPHA = 0.22
 FAILED_ALPHA = 0.55
+LOG_RATIO = 30.0   # the error axis is logarithmic where the band spans more than this
 
 
 def traced(body: dict) -> dict:
@@ -61,15 +62,16 @@ def _band(ax, t, block: dict, color, label: str, joint: int | None = None) -> No
 
 def draw_error(ax, traces: dict, palette: dict, part: str = "norm") -> None:
     """Task error over time: bands per controller, failed scenarios apart (x at failure)."""
-    positive = []
+    lows, highs = [], []
     unit = next(iter(traces.values()))["error"][part]["unit"]
     for name, tr in traces.items():
         t = _arr(tr["t"])
         block = tr["error"][part]
         _band(ax, t, block, palette[name],
               f"{name}: median, 5-95 % of {tr['n_ok']}")
-        if block.get("p05") is not None:
-            positive.append(_arr(block["p05"]))
+        if block.get("p50") is not None:
+            lows.append(_arr(block["p50"]))
+            highs.append(_arr(block["p95"]))
         if part != "norm":
             continue
         for k, f in enumerate(tr["failed"]["shown"]):
@@ -80,10 +82,11 @@ def draw_error(ax, traces: dict, palette: dict, part: str = "norm") -> None:
                 last = np.flatnonzero(np.isfinite(e) & (t <= f["fail_time"]))
                 y = e[last[-1]] if last.size else np.nanmax(e)
                 ax.plot([f["fail_time"]], [y], "x", color=palette[name], ms=7, mew=1.6)
-    lows = np.concatenate(positive) if positive else np.zeros(0)
-    lows = lows[np.isfinite(lows) & (lows > 0)]
-    if lows.size and lows.min() < 1e-2 * np.nanmax(lows):
-        ax.set_yscale("log")
+    lo = np.concatenate(lows) if lows else np.zeros(0)
+    lo = lo[np.isfinite(lo) & (lo > 0)]
+    hi = np.concatenate(highs) if highs else np.zeros(0)
+    if lo.size and np.nanmax(hi) > LOG_RATIO * lo.min():
+        ax.set_yscale("log")   # a transient and a steady state decades apart: both shown
     what = dict(norm="task error ‖X̃‖", translational="translational error ‖p_d − p‖",
                 rotational="rotational error |log(R_d Rᵀ)|")[part]
     ax.set(xlabel="t (s)", ylabel=f"{what} ({unit})", title=what + " over time")
