@@ -80,8 +80,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "non-failed scenario of each controller with a full record and keep "
                         "their paths, N points each, in the results file (key 'paths', "
                         "jaxvcs.studies.montecarlo_paths) for the figure's workspace panels "
-                        "(one more compile per controller: 12-25 s per controller on 2 "
-                        "shared CPU cores, measured on the SCARA and on the planar arm); 0: "
+                        "(one more compile per controller; measured per controller at the "
+                        "6 s horizon on 2 shared CPU cores: 25 s on the SCARA paper case, "
+                        "29 s on planar2, 51 s on the UR5e pose task); 0: "
                         "none (the figure then has no workspace panels) (default: 300 when "
                         "a figure is drawn, 0 with --no-figure)")
     p.add_argument("--traces", type=nonnegative_int, default=None, metavar="N",

@@ -103,7 +103,7 @@ def draw_limit_fractions(ax, traces: dict, palette: dict) -> None:
     slots = len(names) * len(kinds)
     width = 0.8 / slots
     x = np.arange(len(joints) + 1)
-    k = 0
+    k, peak = 0, 0.0
     for name in names:
         for kind in kinds:
             block = traces[name]["limits"][kind]
@@ -118,10 +118,11 @@ def draw_limit_fractions(ax, traces: dict, palette: dict) -> None:
                    hatch=None if kind == "voltage" else "//", edgecolor=palette[name],
                    label=f"{name}: {kind} limit")
             ax.plot(pos, 100 * np.asarray(worst, float), "v", color=palette[name], ms=4)
+            peak = max(peak, float(np.nanmax(np.asarray(worst, float))))
             k += 1
-    top = ax.get_ylim()[1]
-    ax.set_ylim(0.0, max(top, 1.0))   # % of the horizon; a limit that never acts sits at 0
-    if top <= 1e-9:
+    # % of the horizon; a limit that never acts sits at 0, and says so
+    ax.set_ylim(0.0, max(ax.get_ylim()[1], 1.0))
+    if peak <= 0.0:
         ax.text(0.5, 0.5, "no limit acted in any scenario", transform=ax.transAxes,
                 ha="center", va="center", fontsize=9)
     ax.set_xticks(x, joints + ["any"])
