@@ -45,9 +45,8 @@ def traced(body: dict) -> dict:
 
 
 def _arr(v) -> np.ndarray:
-    return np.asarray([np.nan if u is None else u for u in v], float) if \
-        not isinstance(v, np.ndarray) and (not v or not isinstance(v[0], list)) else \
-        np.asarray([[np.nan if u is None else u for u in row] for row in v], float)
+    """A JSON list (nested or not; None for a missing value) as floats, None -> NaN."""
+    return np.asarray(v, dtype=float)
 
 
 def _band(ax, t, block: dict, color, label: str, joint: int | None = None) -> None:

@@ -34,7 +34,6 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from jaxvcs.model import drive_train
 from jaxvcs.model import orientation as so3
 from jaxvcs.model.smallmat import from_list, mmul, mtrans, snorm, vsub
 from jaxvcs.model.task_space import space_of
@@ -173,15 +172,12 @@ def has_current_limit(config: Config) -> bool:
 
 
 def current_limits(scenarios, n_joints: int):
-    """Each scenario's current limit per joint (A, NumPy (n, n_joints)), the Scenario
-    field ``current_limit`` broadcast."""
+    """Each scenario's current limit per joint (A, NumPy (n, n_joints)): the batch's
+    Scenario field ``current_limit``, (n,) or (n, n_joints), broadcast."""
     import numpy as np
 
-    v = np.asarray(getattr(scenarios, "current_limit", drive_train.NO_LIMIT), float)
-    if v.ndim == 0:
-        v = v[None]
-    return np.broadcast_to(v.reshape(v.shape[0], -1), (v.shape[0], n_joints)) \
-        if v.ndim <= 2 else v
+    v = np.asarray(scenarios.current_limit, float)
+    return np.broadcast_to(v[:, None] if v.ndim == 1 else v, (v.shape[0], n_joints))
 
 
 __all__ = ["PER_JOINT", "POSE_PARTS", "TRACE_POINTS", "current_limits", "has_current_limit",
