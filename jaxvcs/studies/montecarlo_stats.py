@@ -56,12 +56,16 @@ def _list(a):
     return clean(out)
 
 
-def bands(x: np.ndarray) -> dict:
-    """{p05, p50, p95} over axis 0 of x (scenarios first); None entries where x is empty."""
+def bands(x: np.ndarray, dtype=np.float64) -> dict:
+    """{p05, p50, p95} over axis 0 of x (scenarios first; a 3-D x's joints first in the
+    result), taken in float64 and written at the traces' own precision ``dtype`` (a
+    float32 run's quantiles as the shortest decimals of their float32: half the JSON);
+    None entries where x is empty."""
     if x.shape[0] == 0:
         return {k: None for k, _ in QUANTILES}
-    return {k: _list(np.moveaxis(np.percentile(x, q, axis=0), -1, 0) if x.ndim == 3
-                     else np.percentile(x, q, axis=0)) for k, q in QUANTILES}
+    x = np.asarray(x, float)
+    return {k: _list((np.moveaxis(np.percentile(x, q, axis=0), -1, 0) if x.ndim == 3
+                      else np.percentile(x, q, axis=0)).astype(dtype)) for k, q in QUANTILES}
 
 
 def _fraction_stats(frac: np.ndarray) -> dict:
@@ -94,6 +98,7 @@ def trace_statistics(traces: dict, metrics: dict, failed, reasons: dict, config,
     err_bound: the failure criterion (m); space: the task space.
     """
     idx = np.asarray(traces["scenario"], int)
+    dtype = np.asarray(traces["err"]).dtype   # the batch's precision
     failed = np.asarray(failed, bool)
     f_t = failed[idx]
     ok = ~f_t
@@ -103,20 +108,20 @@ def trace_statistics(traces: dict, metrics: dict, failed, reasons: dict, config,
     steps = float(config.steps_of_dt)
     pose = space == "pose"
     error = dict(norm=dict(unit="m, rad (||X~|| of a pose)" if pose else "m",
-                           **bands(err[ok])))
+                           **bands(err[ok], dtype)))
     if pose:
-        error["translational"] = dict(unit="m", **bands(np.asarray(traces["err_trans"])[ok]))
-        error["rotational"] = dict(unit="rad", **bands(np.asarray(traces["err_rot"])[ok]))
+        error["translational"] = dict(unit="m", **bands(np.asarray(traces["err_trans"])[ok], dtype))
+        error["rotational"] = dict(unit="rad", **bands(np.asarray(traces["err_rot"])[ok], dtype))
     vabs, iabs = np.asarray(traces["v_absmax"], float), np.asarray(traces["ia_absmax"], float)
-    worst = lambda a: _list(a[ok].max(axis=0).T) if ok.any() else None
+    worst = lambda a: _list(a[ok].max(axis=0).T.astype(dtype)) if ok.any() else None
     voltage = dict(unit="V", v_max=_list(np.broadcast_to(np.asarray(v_max, float), (n_j,))),
-                   **bands(v[ok]), worst=worst(vabs))
+                   **bands(v[ok], dtype), worst=worst(vabs))
     limit = None
     if current_limit is not None:
         lim = np.asarray(current_limit, float)[idx]
         limit = dict(min=_list(lim.min(axis=0)), p50=_list(np.median(lim, axis=0)),
                      max=_list(lim.max(axis=0))) if lim.size else None
-    current = dict(unit="A", limit=limit, **bands(ia[ok]), worst=worst(iabs))
+    current = dict(unit="A", limit=limit, **bands(ia[ok], dtype), worst=worst(iabs))
     vfrac = np.asarray(traces["vlim_steps"], float)[ok] / steps
     sat_any = np.asarray(metrics["saturated_fraction"], float)[idx][ok]
     limits = dict(voltage=dict(per_joint=_fraction_stats(vfrac),
@@ -144,7 +149,7 @@ def trace_statistics(traces: dict, metrics: dict, failed, reasons: dict, config,
                 e[t > when] = np.nan   # frozen past it: no samples
             shown.append(dict(scenario=i, fail_time=when, fail_time_from=source,
                               reasons=[r for r in names if np.asarray(reasons[r])[i]],
-                              err=_list(e)))
+                              err=_list(e.astype(dtype))))
     n_failed_all = int(failed.sum())
     out = dict(t=_list(t), points=int(len(t)), quantiles=QUANTILE_NOTE,
                n_scenarios=int(failed.size), n_traced=int(idx.size), n_ok=int(ok.sum()),
@@ -155,9 +160,9 @@ def trace_statistics(traces: dict, metrics: dict, failed, reasons: dict, config,
     if pose:
         out["cf_parts"] = dict(
             translational=dict(unit="m s", values=_list(np.where(
-                f_t, np.nan, np.asarray(traces["cf_trans"], float)))),
+                f_t, np.nan, np.asarray(traces["cf_trans"], float)).astype(dtype))),
             rotational=dict(unit="rad s", values=_list(np.where(
-                f_t, np.nan, np.asarray(traces["cf_rot"], float)))),
+                f_t, np.nan, np.asarray(traces["cf_rot"], float)).astype(dtype))),
             note="left Riemann sums of the step samples (dt each) of ||p_d - p|| and "
                  "|log(R_d R^T)|; failed scenarios None")
     return out
