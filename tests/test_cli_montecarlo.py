@@ -51,6 +51,7 @@ def one_line_error(capsys, argv, expect):
     (["--bogus"], "unrecognized arguments: --bogus"),
     (["--dtype", "float64", "--check-f64"], "use it with --dtype float32"),
     (["--check-step", "0"], "argument --check-step: 0 must be >= 1"),
+    (["--traces", "1"], "--traces 1: the per-step statistics need at least 2 samples"),
     (["--coordinator", "h:1"], "need --distributed"),
     (["--control-delay", "1"], "need --control-rate"),
     (["--encoder-counts", "512"], "need --control-rate"),

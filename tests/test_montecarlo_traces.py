@@ -153,3 +153,20 @@ def test_failure_time_of_an_error_bound_failure():
 def test_trace_points_are_checked_before_compiling():
     with pytest.raises(jaxvcs.core.errors.InputError, match="trace_points"):
         mc.run_batch(TEMPLATE, SCENARIOS, CFG, 4, trace_points=1)
+
+
+def test_limit_lines_say_how_often_each_limit_acted():
+    """The printed line per controller: a limit that never acts reads 0 %, a drive train
+    without a current limit says so."""
+    from jaxvcs.cli.montecarlo import limit_lines
+    block = lambda mean, worst, share: dict(any_joint=dict(mean=mean, max=worst,
+                                                           scenarios_active=share))
+    lines = limit_lines({
+        "a": dict(limits=dict(voltage=block(0.0, 0.0, 0.0), current=block(0.0012, 0.009,
+                                                                          0.25))),
+        "b": dict(limits=dict(voltage=block(0.5, 1.0, 1.0), current=None))})
+    assert lines[0] == ("[a] voltage limit 0 % of the time (worst scenario 0 %, acted in 0 % "
+                        "of scenarios); current limit 0.12 % of the time (worst scenario "
+                        "0.9 %, acted in 25 % of scenarios)")
+    assert lines[1] == ("[b] voltage limit 50 % of the time (worst scenario 100 %, acted in "
+                        "100 % of scenarios); no current limit in the drive train")

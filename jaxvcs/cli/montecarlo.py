@@ -279,6 +279,9 @@ def _prepare(args):
                    process_id=args.process_id)
     if any(v is not None for v in cluster.values()) and not args.distributed:
         raise ValueError("--coordinator / --num-processes / --process-id need --distributed")
+    if args.traces == 1:
+        raise ValueError("--traces 1: the per-step statistics need at least 2 samples over "
+                         "the horizon (or 0 for none)")
     if args.check_f64 and args.dtype == "float64":
         raise ValueError("--check-f64 compares float32 with float64: use it with --dtype "
                          "float32")
