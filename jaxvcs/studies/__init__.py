@@ -1,7 +1,11 @@
 """Studies: what is run over the closed loop, and the inputs that describe it.
 
 Batched Monte Carlo (:mod:`~jaxvcs.studies.montecarlo`, its figure and the paths of
-its re-run scenarios, :mod:`~jaxvcs.studies.montecarlo_paths`), uncertainty
+its re-run scenarios, :mod:`~jaxvcs.studies.montecarlo_paths`; its per-step traces
+and their statistics, :mod:`~jaxvcs.studies.montecarlo_traces` and
+:mod:`~jaxvcs.studies.montecarlo_stats`; the study figure and report.html,
+:mod:`~jaxvcs.studies.montecarlo_study_figure` and
+:mod:`~jaxvcs.studies.montecarlo_report`), uncertainty
 scenarios and their files (:mod:`~jaxvcs.studies.scenarios`), robot, task and plug-in
 files (:mod:`~jaxvcs.studies.loaders`), the physical limit by optimal control
 (:mod:`~jaxvcs.studies.optimal_control`), the paper's setup (:mod:`~jaxvcs.studies.paper`)
