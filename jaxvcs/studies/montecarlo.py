@@ -15,6 +15,11 @@ scenario's Cf is NaN) and a failure flag with its reasons:
 * ``singular_jacobian``: min |det J(q)| < ``FailureCriteria.det_threshold``,
 * ``error_bound``: max ||X~|| > ``FailureCriteria.err_bound``.
 
+With ``trace_points`` (``run_batch``), the batch also returns per-step traces of each
+scenario decimated in the batch (error, voltage, current, time at the limits:
+:mod:`jaxvcs.studies.montecarlo_traces`; the same rollout scanned in segments, the same
+metrics), kept in host memory, not in the resume file.
+
 Statistics (:func:`summarize`) are taken over the scenarios that did not fail, and are
 ``None`` (never NaN) when none is left; the failure rate is over all of them.
 
