@@ -59,3 +59,50 @@ def test_bound_refuses_an_unknown_controller_before_solving(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "no_such_law" in lines[0] and "jaxvcs bound: error" in lines[0]
     assert not os.path.exists(out)
+
+
+# [issue 30] What the bound does not model is refused in one line, before anything is
+# solved or written (before: the friction-free Cf* was printed, to 8 digits the same).
+def _refused(tmp_path, scenarios, *words):
+    out = str(tmp_path / "b.json")
+    proc = _bound(tmp_path, "--horizon", "0.1", "--scenarios", scenarios, "--no-compare",
+                  "--out", out)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jaxvcs bound: error: --scenarios"), lines
+    for w in words:
+        assert w in lines[0], lines[0]
+    assert not os.path.exists(out)
+
+
+def test_bound_refuses_the_friction_preset(tmp_path):
+    _refused(tmp_path, "friction", "does not model the drive train", "stribeck",
+             "current_limit", "fric_coulomb")
+
+
+def test_bound_refuses_a_drive_train_field_from_a_file(tmp_path):
+    # one effect alone (heating: thermal) is refused as the whole preset is
+    (tmp_path / "heat.toml").write_text("thermal_rth = 2.0\n")
+    _refused(tmp_path, str(tmp_path / "heat.toml"), "does not model the drive train",
+             "thermal (thermal_rth)")
+
+
+def test_bound_refuses_measurement_noise(tmp_path):
+    (tmp_path / "noise.toml").write_text("noise_x = 1e-4\nnoise_ia = 0.01\n")
+    _refused(tmp_path, str(tmp_path / "noise.toml"), "measurement noise",
+             "noise_x, noise_ia")
+
+
+def test_solve_bound_refuses_a_drive_train():
+    # the API refuses too: a scenario with friction, or Config.drive_train, is not bounded
+    import jax
+    from jaxvcs.core.errors import InputError
+    from jaxvcs.sim.params import Config
+    from jaxvcs.studies import optimal_control as oc
+    from jaxvcs.studies.paper import paper_params, paper_scenario
+    cfg = Config(controller="none", horizon=0.05)
+    sc = paper_scenario(4, 3)._replace(current_limit=jax.numpy.asarray(20.0))
+    with pytest.raises(InputError, match="does not model the drive train.*current_limit"):
+        oc.solve_bound(paper_params(cfg, scenario=sc), cfg)
+    with pytest.raises(InputError, match="does not model the drive train.*stribeck"):
+        oc.solve_bound(paper_params(cfg), cfg.replace(drive_train=("stribeck",)))

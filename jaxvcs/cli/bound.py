@@ -13,6 +13,10 @@ refinement check, ``--no-refine`` to skip), rolls out the controllers with the p
 gains on the same scenario (``--compare CONTROLLER ...`` for others, a plug-in too;
 ``--no-compare`` to skip) and writes the optimal voltages,
 the refinement and the comparison to ``--out`` (JSON) and a figure beside it.
+
+Refused in one line (docs/refusals.md): a scenario with drive-train effects (the bound's
+plant is the ideal motor) or measurement noise (the bound has no measurement; the compared
+rollouts run without it).
 """
 
 from __future__ import annotations
@@ -105,6 +109,32 @@ def scenario_params(source, index: int = 0, seed=None, config=None, plant=None):
         paper_params(scenario=one, **plant), dist, seed
 
 
+def refuse_unmodelled(source, scenario) -> None:
+    """ValueError (one line, naming --scenarios) if the scenario has what jaxvcs bound does
+    not model (docs/refusals.md): drive-train effects (the open-loop plant is the ideal
+    motor) or measurement noise (the bound has no measurement and its compared rollouts
+    run without noise). Silently dropped, either would give another problem's numbers."""
+    import numpy as np
+
+    from jaxvcs.model import drive_train
+    from jaxvcs.studies.optimal_control import DRIVE_TRAIN_REFUSAL
+    from jaxvcs.studies.scenarios import NOISE_FIELDS
+    effects = drive_train.effects_of(scenario)
+    if effects:
+        fields = [f for f in drive_train.FIELDS
+                  if np.any(np.asarray(getattr(scenario, f)) != drive_train.DEFAULTS[f])]
+        raise ValueError(f"--scenarios {source}: {DRIVE_TRAIN_REFUSAL}, and this scenario "
+                         f"has {', '.join(effects)} ({', '.join(fields)}): choose a "
+                         "distribution without them (e.g. --scenarios paper); jaxvcs "
+                         "montecarlo and jaxvcs tune model the drive train")
+    noisy = [f for f in NOISE_FIELDS if np.any(np.asarray(getattr(scenario, f)) != 0)]
+    if noisy:
+        raise ValueError(f"--scenarios {source}: measurement noise ({', '.join(noisy)}) is "
+                         "not modelled by jaxvcs bound (the open-loop bound has no "
+                         "measurement and its compared rollouts run without noise): drop the "
+                         "noise fields; jaxvcs montecarlo models noise")
+
+
 COMPARED_BUILTIN = ("conventional", "legendre", "none", "adaptive_jacobian")
 
 
@@ -155,6 +185,7 @@ def run(args) -> int:
                                              plant)
         from jaxvcs.sim.validation import validate
         validate(params, config)
+        refuse_unmodelled(args.scenarios, params.scenario)
         compared = compared_runs(args, plant)
     except ValueError as e:
         raise UsageError(f"jaxvcs bound: error: {e}") from None

@@ -13,6 +13,10 @@ paper's ``position`` task, that of the plane's two coordinates (m) for a ``plana
 and (p_d - p m, log(R_d R^T) rad) for a ``pose`` task
 (:func:`jaxvcs.model.task_space.task_error_sf`, the closed loop's running cost).
 
+The drive train (:mod:`jaxvcs.model.drive_train`: friction, current limit, cogging,
+heating) is not in this plant: :func:`solve_bound` refuses a scenario or config with it
+(:func:`check_modelled`) rather than bound the ideal motor instead.
+
 Any controller, run on the same scenario, produces one admissible voltage signal (its
 applied, saturated voltage), so its Cf is at least Cf*: the minimum bounds what *any*
 gains of *any* controller can reach. What this module computes is the best signal found
@@ -67,6 +71,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.control.controllers.common import jhat_inverse_apply_sf
+from jaxvcs.core.errors import InputError
+from jaxvcs.model.drive_train import effects_of
 from jaxvcs.sim.closed_loop import initial_state, true_plant
 from jaxvcs.model.dynamics import inertials_sf, mass_matrix_sf, rnea_sf
 from jaxvcs.sim.integrators import SCHEMES
@@ -466,6 +472,23 @@ def bound_objective(params: Params, config: Config, knot_dt: float = 0.005,
     return f
 
 
+DRIVE_TRAIN_REFUSAL = ("the optimal-control bound does not model the drive train (friction, "
+                       "current limit, cogging, heating): its open-loop plant is the paper's "
+                       "ideal motor")
+
+
+def check_modelled(params: Params, config: Config) -> None:
+    """InputError if the scenario or config asks for what the open-loop plant does not
+    model: a drive-train effect (Config.drive_train, or a scenario whose drive-train
+    fields are not the defaults, jaxvcs.model.drive_train.effects_of). The bound would
+    otherwise be that of the friction-free plant, silently."""
+    effects = tuple(config.drive_train) or effects_of(params.scenario)
+    if effects:
+        raise InputError(f"{DRIVE_TRAIN_REFUSAL}, and this scenario has {list(effects)}; "
+                         "drop those fields (or Config.drive_train) to bound the ideal "
+                         "motor")
+
+
 def solve_bound(params: Params, config: Config = Config(controller="none"), *,
                 knot_dt: float = 0.005, feedback_gain: float = 50.0,
                 smoothing: Sequence[float] = DEFAULT_SMOOTHING,
@@ -499,6 +522,7 @@ def solve_bound(params: Params, config: Config = Config(controller="none"), *,
       resistive_from: see :func:`policy_rollout` (set from ``window`` when it applies).
       progress: called with each history row.
     """
+    check_modelled(params, config)
     if not jax.config.jax_enable_x64:
         raise ValueError("solve_bound needs float64 (the optimum tracks to ~1e-9 m): call "
                          "jax.config.update('jax_enable_x64', True) first")
