@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.core.errors import InputError
-from jaxvcs.model.kinematics import inverse_kinematics
-from jaxvcs.model.task_space import check_joints, space_of, task_inverse_kinematics
+from jaxvcs.model.joint_limits import start_inside_limits
+from jaxvcs.model.task_space import check_joints, space_of
 from jaxvcs.model.motor import make_motors
 from jaxvcs.control import controllers
 from jaxvcs.core.named import leaf_names, replace_named
@@ -108,7 +108,9 @@ def paper_params(config: Config = Config(), *, p0=None, p0_seed: int = 0, dtype=
     :class:`~jaxvcs.control.reference.FromFunction`); None: the paper's circle. robot, motors:
     another robot (None: the SCARA, Table 3 motors). q0: initial joint position; None:
     inverse kinematics of the start point from q_guess (the paper's circle: its centre,
-    [choice] elbow branch theta2 > 0; another task: Xd(0)).
+    [choice] elbow branch theta2 > 0; another task: Xd(0)), inside the robot's joint
+    limits (:func:`jaxvcs.model.joint_limits.start_inside_limits`: InputError naming the
+    joint when no solution inside them is found).
     """
     robot = scara() if robot is None else robot
     motors = make_motors(robot.n_dof) if motors is None else motors
@@ -127,8 +129,9 @@ def paper_params(config: Config = Config(), *, p0=None, p0_seed: int = 0, dtype=
                                                       else np.zeros(robot.n_dof))
         space = space_of(task) if task is not None else "position"
         check_joints(space, robot.n_dof, robot.name)
-        q0 = (inverse_kinematics(robot, start, guess) if space == "position"
-              else task_inverse_kinematics(robot, space, start, guess))
+        # [issue 30] inside the robot's joint limits (unchanged where the plain solve
+        # already is): wrapped by whole turns, else searched inside, else refused
+        q0 = start_inside_limits(robot, space, start, guess)
     if p0 is None:
         p0 = random_p0(config.n_terms, p0_seed)
     p0 = np.asarray(p0, float)
