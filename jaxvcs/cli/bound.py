@@ -99,7 +99,8 @@ def scenario_params(source, index: int = 0, seed=None, config=None, plant=None):
     plant = plant or {}
     robot = plant.get("robot")
     dims = {} if robot is None else dict(n_links=robot.n_links, n_dof=robot.n_dof,
-                                         joint_types=robot.joint_types)
+                                         joint_types=robot.joint_types,
+                                         motors=plant.get("motors"))
     base = None if robot is None else paper_scenario(robot.n_links, robot.n_dof)
     dist = load_scenario_config(source, **dims)
     seed = int(dist.get("seed", 0)) if seed is None else seed

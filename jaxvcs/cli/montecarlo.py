@@ -237,7 +237,8 @@ def _prepare(args):
     plant = task_and_robot(args)
     robot = plant.get("robot")
     dims = {} if robot is None else dict(n_links=robot.n_links, n_dof=robot.n_dof,
-                                         joint_types=robot.joint_types)
+                                         joint_types=robot.joint_types,
+                                         motors=plant.get("motors"))   # sizes the presets
     base = None if robot is None else paper_scenario(robot.n_links, robot.n_dof)
     dist = load_scenario_config(args.scenarios, **dims)
     seed = args.seed if args.seed is not None else int(dist.get("seed", 0))

@@ -335,7 +335,8 @@ def _check_args(args):
                              f"(tuned: {list(space.names)})")
     robot = plant.get("robot")
     dist = load_scenario_config(args.scenarios, **({} if robot is None else dict(
-        n_links=robot.n_links, n_dof=robot.n_dof, joint_types=robot.joint_types)))
+        n_links=robot.n_links, n_dof=robot.n_dof, joint_types=robot.joint_types,
+        motors=plant.get("motors"))))   # the motors size the drive-train presets
     from jaxvcs.studies.scenarios import check_table_size
     for option, n in (("--train", args.train), ("--holdout", args.holdout)):
         try:

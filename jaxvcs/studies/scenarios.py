@@ -122,14 +122,66 @@ PRESETS: dict[str, dict] = {
 PER_JOINT = {"robustness": {"q0_offset": {"revolute": 0.005, "prismatic": 0.002}}}
 SCARA_JOINTS = ("revolute", "revolute", "prismatic")
 
+# [issue 30] The presets' drive-train torques and currents are sized from each robot's
+# motors: PRESETS write them for the SCARA's Table 3 motors (stall torque Km v_max / R =
+# 8.25 N m, stall current v_max / R = 31.7 A, motor side), and another robot's joint i
+# gets the SCARA's number times its own stall torque (fields in N m: friction, cogging) or
+# stall current (fields in A: the current limit) over the SCARA's. The fractions of the
+# stall values are thus the SCARA's (friction: Coulomb 0.6-3.0 %, static 3.0-4.0 % of the
+# stall torque; current limit 31-94 % of the stall current, below it on every joint), and
+# motors equal to Table 3 (the SCARA's, the DH Puma 560's) give PRESETS' numbers exactly
+# (the ratio is 1.0). Velocities (Stribeck, smoothing: rad/s) are kept as written.
+STALL_UNITS = ("N m", "A")
 
-def preset(name: str, n_dof: int = 3, joint_types=None) -> dict:
+
+def stall_values(motors, n_dof: int) -> dict:
+    """{"N m": stall torque Km v_max / R, "A": stall current v_max / R}, (n_dof,) float64
+    arrays, of a Motors (None: Table 3's, make_motors' defaults); float32 numbers are
+    widened through their shortest decimal (so Table 3 in float32 is Table 3)."""
+    import inspect
+
+    from jaxvcs.model.motor import make_motors
+    if motors is None:
+        defaults = inspect.signature(make_motors).parameters
+        get = lambda k: np.full(n_dof, float(defaults[k].default))
+    else:
+        get = lambda k: np.broadcast_to(_widen(np.asarray(getattr(motors, k))).ravel()
+                                        if np.ndim(getattr(motors, k)) else
+                                        _widen(np.asarray([getattr(motors, k)])), (n_dof,))
+    km, v_max, r = get("Km"), get("v_max"), get("R")
+    return {"N m": km * v_max / r, "A": v_max / r}
+
+
+def size_for_motors(cfg: dict, motors, n_dof: int) -> dict:
+    """cfg with its drive-train fields in N m / A scaled per joint by the robot's stall
+    torque / current over Table 3's (STALL_UNITS); unchanged where the ratios are all 1."""
+    ours, table3 = stall_values(motors, n_dof), stall_values(None, n_dof)
+    ratio = {u: ours[u] / table3[u] for u in STALL_UNITS}
+    fields = [f for f in cfg if drive_train.UNITS.get(f) in STALL_UNITS]
+    if not any(np.any(ratio[drive_train.UNITS[f]] != 1.0) for f in fields):
+        return cfg
+    for f in fields:
+        k = ratio[drive_train.UNITS[f]]
+        scale = lambda v: (float(v) * k).tolist()   # the presets' numbers are scalars
+        spec = cfg[f]
+        cfg[f] = ({kind: [scale(v) for v in pair] for kind, pair in spec.items()}
+                  if isinstance(spec, Mapping) else scale(spec))
+    cfg["description"] = cfg.get("description", "") + (
+        "; sized from this robot's motors: the fields in N m scaled by each joint's stall "
+        "torque Km v_max / R, those in A by its stall current v_max / R, over the SCARA's "
+        "(Table 3)")
+    return cfg
+
+
+def preset(name: str, n_dof: int = 3, joint_types=None, motors=None) -> dict:
     """A copy of the named preset distribution ("paper", "increased_uncertainty",
     "robustness", "paper_neighbourhood", "friction") for a robot with n_dof joints.
 
     joint_types: the robot's actuated joint types (``"revolute"`` / ``"prismatic"``,
     locked joints left out), which size the per-joint fields (PER_JOINT); default: the
-    SCARA's for 3 joints, all revolute otherwise. For the SCARA the result is PRESETS.
+    SCARA's for 3 joints, all revolute otherwise. motors: the robot's Motors, which size
+    the drive-train torques and currents (:func:`size_for_motors`; None: Table 3's, as
+    paper_params). For the SCARA the result is PRESETS.
     """
     if name not in PRESETS:
         raise InputError(f"scenario preset {name!r}: must be one of {sorted(PRESETS)}")
@@ -143,7 +195,7 @@ def preset(name: str, n_dof: int = 3, joint_types=None) -> dict:
     for field, amplitude in PER_JOINT.get(name, {}).items():
         a = [amplitude[j] for j in joint_types]
         cfg[field] = {"uniform": [[-v for v in a], a]}
-    return cfg
+    return size_for_motors(cfg, motors, n_dof)
 
 
 def preset_names() -> str:
@@ -152,17 +204,17 @@ def preset_names() -> str:
 
 
 def load_scenario_config(source: str | os.PathLike | Mapping, n_links: int = 4,
-                         n_dof: int = 3, joint_types=None) -> dict:
+                         n_dof: int = 3, joint_types=None, motors=None) -> dict:
     """A distribution from a preset name, a ``.json`` / ``.toml`` file or a mapping.
 
-    joint_types: the robot's actuated joint types, which size a preset's per-joint
-    fields (:func:`preset`). The result is validated (see the module docstring) but not
-    sampled.
+    joint_types, motors: the robot's actuated joint types and its Motors, which size a
+    preset's per-joint fields and drive-train torques / currents (:func:`preset`). The
+    result is validated (see the module docstring) but not sampled.
     """
     if isinstance(source, Mapping):
         cfg = copy.deepcopy(dict(source))
     elif str(source) in PRESETS:
-        cfg = preset(str(source), n_dof, joint_types)
+        cfg = preset(str(source), n_dof, joint_types, motors)
     else:
         path = os.fspath(source)
         if not os.path.isfile(path):
@@ -350,7 +402,8 @@ def check_table_size(n: int, n_links: int = 4, n_dof: int = 3) -> None:
 
 
 def sample_scenarios(config: Mapping | str, n: int, seed: int | None = None,
-                     base: Scenario | None = None, joint_types=None) -> Scenario:
+                     base: Scenario | None = None, joint_types=None,
+                     motors=None) -> Scenario:
     """Draw n scenarios from a distribution.
 
     Args:
@@ -362,6 +415,8 @@ def sample_scenarios(config: Mapping | str, n: int, seed: int | None = None,
         ``link_scale`` and ``q0_offset``.
       joint_types: the robot's actuated joint types, for a preset's per-joint fields
         (:func:`preset`; default: the SCARA's for 3 joints, else all revolute).
+      motors: the robot's Motors, for a preset's drive-train torques and currents
+        (:func:`size_for_motors`; default: Table 3's, the SCARA's).
 
     Returns:
       A :class:`~jaxvcs.sim.params.Scenario` whose leaves are NumPy arrays with a leading
@@ -375,7 +430,7 @@ def sample_scenarios(config: Mapping | str, n: int, seed: int | None = None,
     """
     n_links = 4 if base is None else int(np.shape(base.link_scale)[-1])
     n_dof = 3 if base is None else int(np.shape(base.q0_offset)[-1])
-    cfg = load_scenario_config(config, n_links, n_dof, joint_types)
+    cfg = load_scenario_config(config, n_links, n_dof, joint_types, motors)
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise InputError(f"number of scenarios n = {n!r}: must be an int >= 1")
     check_table_size(n, n_links, n_dof)
@@ -453,4 +508,4 @@ def describe(cfg: Mapping) -> str:
 
 __all__ = ["FIELDS", "PRESETS", "SCALE_FIELDS", "batch_size", "check_table_size", "describe",
            "has_noise", "load_scenario_config", "load_table", "preset", "preset_names",
-           "sample_scenarios", "stack", "take", "to_columns", "validate_config"]
+           "sample_scenarios", "size_for_motors", "stall_values", "stack", "take", "to_columns", "validate_config"]
