@@ -186,10 +186,12 @@ def start_inside_limits(robot: Robot, space: str, xd, q_guess, tol: float | None
                          f"solution inside the joint limits (from q_guess and {starts} starts "
                          f"inside them; without limits: {failure}); move the task's start "
                          "into the workspace or give q0") from None
-    wrapped = wrap_into_limits(first, lower, upper, revolute)
-    bad = outside(wrapped, lower, upper)
+    bad = outside(wrap_into_limits(first, lower, upper, revolute), lower, upper)
+    # a revolute angle also as its equivalent in (-pi, pi], the one a reader compares
+    turn = lambda a: (a + math.pi) % TWO_PI - math.pi
     where = "; ".join(f"joint {names[i]!r} at {first[i]:.4g} {_unit(revolute[i])}"
-                      + (f" (wrapped {wrapped[i]:.4g})" if wrapped[i] != first[i] else "")
+                      + (f" ({turn(first[i]):.4g} rad modulo 2 pi)"
+                         if revolute[i] and abs(turn(first[i]) - first[i]) > 1e-12 else "")
                       + f" outside its limits [{lower[i]:.4g}, {upper[i]:.4g}]"
                       for i in bad)
     raise InputError(f"inverse kinematics of the start Xd(0) = {xd.round(6).tolist()}: the "
