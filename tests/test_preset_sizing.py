@@ -10,7 +10,6 @@ import os
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 import jaxvcs
 from jaxvcs.model.drive_train import effects_of

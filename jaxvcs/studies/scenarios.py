@@ -145,9 +145,8 @@ def stall_values(motors, n_dof: int) -> dict:
         defaults = inspect.signature(make_motors).parameters
         get = lambda k: np.full(n_dof, float(defaults[k].default))
     else:
-        get = lambda k: np.broadcast_to(_widen(np.asarray(getattr(motors, k))).ravel()
-                                        if np.ndim(getattr(motors, k)) else
-                                        _widen(np.asarray([getattr(motors, k)])), (n_dof,))
+        get = lambda k: np.broadcast_to(_widen(np.atleast_1d(np.asarray(getattr(motors, k)))),
+                                        (n_dof,))
     km, v_max, r = get("Km"), get("v_max"), get("R")
     return {"N m": km * v_max / r, "A": v_max / r}
 
@@ -508,4 +507,5 @@ def describe(cfg: Mapping) -> str:
 
 __all__ = ["FIELDS", "PRESETS", "SCALE_FIELDS", "batch_size", "check_table_size", "describe",
            "has_noise", "load_scenario_config", "load_table", "preset", "preset_names",
-           "sample_scenarios", "size_for_motors", "stall_values", "stack", "take", "to_columns", "validate_config"]
+           "sample_scenarios", "size_for_motors", "stack", "stall_values", "take", "to_columns",
+           "validate_config"]
