@@ -15,7 +15,7 @@ def _num(v):
 
 
 def tune_figure(history: list, baseline: dict | None, names, v_limit: float, batch: int,
-                validation: dict | None = None):
+                validation: dict | None = None, joint_limits=None):
     """Three panels against scenario rollouts: (1) the training Cf risk of the gradient
     tuner's iterates and of the baseline's evaluations with its best feasible so far, and
     on the right-hand axis the held-out mean Cf of each gain set; (2) the training peak
@@ -23,7 +23,9 @@ def tune_figure(history: list, baseline: dict | None, names, v_limit: float, bat
 
     history: the tuner's rows; baseline: the baseline's dict (method, history) or None;
     names: the tuned gains; batch: training scenarios per evaluation; validation:
-    {gain set: {"summary": {"cf": {"mean": ...}}}}.
+    {gain set: {"summary": {"cf": {"mean": ...}}}}. v_limit: the robot's v_max, V (the
+    line of the middle panel); joint_limits: the per-joint v_max where they differ (then
+    v_limit is the tightest and the panel's voltages are scaled to it).
     """
     fig, (ax_cf, ax_v, ax_g) = new_figure(figsize=(13, 5.0), ncols=3)
     blue, orange, green, pink = OKABE_ITO[:4]
@@ -85,8 +87,15 @@ def tune_figure(history: list, baseline: dict | None, names, v_limit: float, bat
               label="max |v_cmd| (hard)")
     ax_v.plot(x, [_num(h.get("aux_soft_constraint")) for h in acc], ".--", ms=3,
               color=pink, label="soft peak (log-sum-exp)")
-    ax_v.axhline(v_limit, color="k", lw=1, label=f"limit v_max = {v_limit:g} V")
-    ax_v.set(xlabel="scenario rollouts", ylabel="training peak commanded voltage (V)",
+    if joint_limits is None:
+        ax_v.axhline(v_limit, color="k", lw=1, label=f"limit v_max = {v_limit:g} V")
+        ylabel = "training peak commanded voltage (V)"
+    else:
+        ax_v.axhline(v_limit, color="k", lw=1,
+                     label=f"limit: tightest v_max = {v_limit:g} V (of "
+                           f"{', '.join(format(v, 'g') for v in joint_limits)} V)")
+        ylabel = f"training peak |v_cmd,j| {v_limit:g} / v_max,j (V)"
+    ax_v.set(xlabel="scenario rollouts", ylabel=ylabel,
              title="Voltage constraint (gradient tuner)")
     ax_v.legend(fontsize=7)
     if acc:
@@ -104,10 +113,13 @@ def tune_figure_from_results(body: dict):
     """:func:`tune_figure` from a ``jaxvcs tune`` results file (its JSON as a dict)."""
     return tune_figure(body["tuner"]["history"], body.get("baseline"),
                        body["gain_space"]["names"], body["objective"]["v_limit"],
-                       body["options"]["train"], body.get("validation"))
+                       body["options"]["train"], body.get("validation"),
+                       body["objective"].get("joint_limits"))
 
 
 def convergence_figure(path: str, history: list, baseline: dict | None, space,
-                       v_limit: float, batch: int, validation: dict | None = None) -> None:
+                       v_limit: float, batch: int, validation: dict | None = None,
+                       joint_limits=None) -> None:
     """Draw :func:`tune_figure` and save it at path (and a .pdf beside a .png)."""
-    save(tune_figure(history, baseline, space.names, v_limit, batch, validation), path)
+    save(tune_figure(history, baseline, space.names, v_limit, batch, validation,
+                     joint_limits), path)

@@ -19,6 +19,9 @@ motor does not have. The commanded voltage keeps its full derivative.
 
     loss = risk(Cf_b) / cf_scale + penalty * sum_b relu(v_soft_b - v_target)^2
 
+The limit is the robot's own (its motors' v_max; ``jaxvcs tune`` reads it from the
+motors, :attr:`ObjectiveSpec.joint_limits` where the joints' limits differ).
+
 ``risk`` is the batch mean, the CVaR at ``cvar_level`` (mean of the worst
 ceil((1 - level) B) values) or the worst case. A scenario that fails (non-finite, near a
 singular Jacobian, or an error beyond ``err_bound``: the Monte-Carlo criteria) enters with
@@ -56,6 +59,14 @@ class ObjectiveSpec:
       risk: ``mean`` | ``cvar`` | ``worst`` of Cf over the batch.
       cvar_level: level of the CVaR (0.9: mean of the worst 10 %).
       v_limit: the motors' limit v_max, V: the constraint reported (hard peak <= v_limit).
+        Where the joints' limits differ, the tightest one, min_j v_max_j, and the
+        voltages enter scaled (``joint_limits``).
+      joint_limits: None when every motor has the limit v_limit, else (v_max_1, ...,
+        v_max_n), V, per joint. The constraint is then the peak of the *scaled* voltage
+        v_limit |v_cmd,j| / v_max_j, i.e. max_j peak(|v_cmd,j| / v_max_j) <= 1 written in
+        volts of the tightest motor: one scalar constraint (one soft peak, one hinge,
+        one margin) that holds exactly when |v_cmd,j| <= v_max_j for every joint, and
+        that is the plain peak |v_cmd| when the limits are equal.
       v_target: where the penalty on the soft peak starts, V (a margin below v_limit
         for scenarios the tuner does not see).
       sharpness: kappa of the soft peak, 1/V.
@@ -73,6 +84,7 @@ class ObjectiveSpec:
     cvar_level: float = 0.9
     v_limit: float = 40.0
     v_target: float = 38.0
+    joint_limits: tuple | None = None
     sharpness: float = 4.0
     penalty: float = 0.05
     cf_scale: float = 0.04
@@ -92,6 +104,15 @@ class ObjectiveSpec:
                 raise InputError(f"ObjectiveSpec.{name} = {v}: must be finite and > 0")
         if not (math.isfinite(self.penalty) and self.penalty >= 0):
             raise InputError(f"ObjectiveSpec.penalty = {self.penalty}: must be finite, >= 0")
+        if self.joint_limits is not None:
+            lims = tuple(float(v) for v in self.joint_limits)
+            if not lims or not all(math.isfinite(v) and v > 0 for v in lims):
+                raise InputError(f"ObjectiveSpec.joint_limits = {self.joint_limits}: must be "
+                                 "finite voltages > 0, one per joint")
+            if min(lims) != self.v_limit:
+                raise InputError(f"ObjectiveSpec.joint_limits = {lims}: v_limit = "
+                                 f"{self.v_limit} must be their minimum (the tightest motor)")
+            object.__setattr__(self, "joint_limits", lims)
         if self.v_target > self.v_limit:
             raise InputError(f"ObjectiveSpec.v_target = {self.v_target} V is above v_limit "
                              f"= {self.v_limit} V")
@@ -106,6 +127,8 @@ class Metrics(NamedTuple):
     cf: jax.Array                   # m s
     v_soft: jax.Array               # soft peak of |v_cmd|, V (>= v_cmd_peak)
     v_cmd_peak: jax.Array           # max |v_cmd|, V
+    v_limit_peak: jax.Array         # max v_limit |v_cmd_j| / v_max_j, V (= v_cmd_peak
+                                    # when the joints share one limit)
     v_peak: jax.Array               # max |v| applied, V
     saturated_fraction: jax.Array   # steps with a motor saturated / steps
     final_error: jax.Array          # ||X~(horizon)||, m
@@ -114,12 +137,23 @@ class Metrics(NamedTuple):
     non_finite: jax.Array           # 1 if the core froze a non-finite step
 
 
+def voltage_weights(joint_limits: tuple | None, v_limit: float):
+    """The per-joint factors v_limit / v_max_j of the scaled voltage (host floats), or
+    None when the joints share one limit (then nothing is scaled: the program is the
+    one of the plain peak)."""
+    if joint_limits is None or all(v == v_limit for v in joint_limits):
+        return None
+    return tuple(v_limit / v for v in joint_limits)
+
+
 def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
-                     remat: bool = False) -> Metrics:
+                     remat: bool = False, weights: tuple | None = None) -> Metrics:
     """Roll out one scenario and return its :class:`Metrics` (traceable, not jitted).
 
     The scan is the one of :func:`jaxvcs.sim.closed_loop.rollout` (scalar-form state, the
-    same step), plus the running log-sum-exp of |v_cmd|.
+    same step), plus the running log-sum-exp of |v_cmd| (of w_j |v_cmd,j| with weights
+    w_j = v_limit / v_max_j where the joints' limits differ, :func:`voltage_weights`;
+    then also their running max, the hard peak of the scaled voltage).
     remat: for reverse mode, two-level (sqrt N) checkpointing of the scan
       (:func:`jaxvcs.sim.closed_loop.checkpoint_segment`): the backward pass stores about
       2 sqrt(n_steps) carries and recomputes the steps.
@@ -130,33 +164,43 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
     prep = prepare(params)
 
     def body(carry, k):
-        state, m, s = carry
+        state, m, s, h = carry
         t, step = grid_step(config, k, dtype)
         state, out = step_scalar(config, params, prep, state, t, step)
-        a = [kappa * jnp.abs(v) for v in out["v_cmd"]]
+        if weights is None:
+            a = [kappa * jnp.abs(v) for v in out["v_cmd"]]
+        else:
+            scaled = [w * jnp.abs(v) for w, v in zip(weights, out["v_cmd"])]
+            h = functools.reduce(jnp.maximum, scaled, h)
+            a = [kappa * x for x in scaled]
         m_new = functools.reduce(jnp.maximum, a, m)
         s = s * jnp.exp(m - m_new) + functools.reduce(jnp.add, [jnp.exp(x - m_new) for x in a])
-        return (state, m_new, s), None
+        return (state, m_new, s, h), None
 
     zero = jnp.zeros((), dtype)
+    # h, the scaled hard peak, is carried only where the limits differ (() is no leaf)
+    h0 = () if weights is None else zero
     segment = checkpoint_segment(config.n_steps) if remat else None
-    carry, _ = scan_steps(body, (scalar_state(state0), zero, zero), config.n_steps, segment)
-    final, m, s = carry
+    carry, _ = scan_steps(body, (scalar_state(state0), zero, zero, h0), config.n_steps,
+                          segment)
+    final, m, s, h = carry
     final = array_state(final, state0)
     st = final.stats
     return Metrics(cf=final.cf, v_soft=(m + jnp.log(s)) / kappa, v_cmd_peak=st.v_cmd_peak,
+                   v_limit_peak=st.v_cmd_peak if weights is None else h,
                    v_peak=st.v_peak, saturated_fraction=st.saturated_steps / config.steps_of_dt,
                    final_error=final_error(params, config, final), err_peak=st.err_peak,
                    det_min=st.det_min, non_finite=st.failed)
 
 
 def batch_metrics(z, space: GainSpace, template: Params, scenarios: Scenario,
-                  config: Config, sharpness: float = 4.0, remat: bool = False) -> Metrics:
+                  config: Config, sharpness: float = 4.0, remat: bool = False,
+                  weights: tuple | None = None) -> Metrics:
     """:class:`Metrics` of every scenario (leading axis B) with the gains decode(z)."""
     params = space.apply(z, template)
     config = batched(config)   # the RK4 stage layout that is fast under vmap
     return jax.vmap(lambda sc: scenario_metrics(params._replace(scenario=sc), config,
-                                                sharpness, remat))(scenarios)
+                                                sharpness, remat, weights))(scenarios)
 
 
 def failed_mask(m: Metrics, spec: ObjectiveSpec) -> jax.Array:
@@ -192,7 +236,7 @@ def loss_from_metrics(m: Metrics, spec: ObjectiveSpec):
     loss = risk_cf / spec.cf_scale + penalty
     neg = jnp.asarray(-jnp.inf, dtype)
     aux = dict(risk_cf=risk_cf, mean_cf=jnp.mean(cf), penalty=penalty,
-               constraint=jnp.max(jnp.where(ok, m.v_cmd_peak, neg)),
+               constraint=jnp.max(jnp.where(ok, m.v_limit_peak, neg)),
                soft_constraint=jnp.max(jnp.where(ok, m.v_soft, neg)),
                n_failed=jnp.sum(failed.astype(jnp.int32)),
                violations=jnp.sum((excess > 0).astype(jnp.int32)))
@@ -202,7 +246,8 @@ def loss_from_metrics(m: Metrics, spec: ObjectiveSpec):
 def objective(z, space: GainSpace, template: Params, scenarios: Scenario, config: Config,
               spec: ObjectiveSpec, remat: bool = False):
     """(loss, aux) at z: traceable; compose with jit / jacfwd / grad."""
-    m = batch_metrics(z, space, template, scenarios, config, spec.sharpness, remat)
+    m = batch_metrics(z, space, template, scenarios, config, spec.sharpness, remat,
+                      voltage_weights(spec.joint_limits, spec.v_limit))
     return loss_from_metrics(m, spec)
 
 
@@ -241,7 +286,8 @@ def make_evaluator(space: GainSpace, template: Params, config: Config, spec: Obj
 
     @jax.jit
     def ev(z, scenarios):
-        m = batch_metrics(z, space, template, scenarios, config, spec.sharpness)
+        m = batch_metrics(z, space, template, scenarios, config, spec.sharpness,
+                          weights=voltage_weights(spec.joint_limits, spec.v_limit))
         loss, aux = loss_from_metrics(m, spec)
         return loss, aux, m
     return ev
@@ -249,4 +295,4 @@ def make_evaluator(space: GainSpace, template: Params, config: Config, spec: Obj
 
 __all__ = ["GRAD_MODES", "Metrics", "ObjectiveSpec", "RISKS", "batch_metrics", "failed_mask",
            "loss_from_metrics", "make_evaluator", "make_value_and_grad", "objective",
-           "risk_measure", "scenario_metrics"]
+           "risk_measure", "scenario_metrics", "voltage_weights"]

@@ -14,11 +14,15 @@ where ``s`` is a step scale (1 unless a rejection lowered it, see below). Bookke
 * **Early stop** when the best feasible loss has not improved by ``min_delta``
   (relative) for ``patience`` iterations.
 * **Non-finite gradient or loss**: the step is *rejected*, reported (history row with
-  ``rejected: true`` and the reason, a progress line) and never applied: z and the Adam
-  state are not touched by it. Since re-evaluating the same z would give the same
-  non-finite value, the last accepted step is retaken at ``backoff`` times its length
-  from the iterate it started from (z_{k-1} + backoff s u_{k-1}). After
-  ``max_rejections`` rejections in a row the run stops with status ``non_finite``.
+  ``rejected: true``, the reason naming the iteration and, for a gradient, the tuned
+  parameters whose components are not finite (``non_finite_gains``), a progress line)
+  and never applied: z and the Adam state are not touched by it. Since re-evaluating
+  the same z would give the same non-finite value, the last accepted step is retaken at
+  ``backoff`` times its length from the iterate it started from (z_{k-1} + backoff s
+  u_{k-1}): the fall-back. With no earlier step to retake (the first iteration), or
+  after ``max_rejections`` rejections in a row, the run *stops* with status
+  ``non_finite`` and :attr:`TuneResult.stop_reason` says why: a numerical failure of
+  the gradient, never a verdict on the gains' feasibility.
 * **Checkpoint / resume.** Every ``checkpoint_every`` iterations the whole state
   (z, Adam state, step scale, last step, best, history, counters) is written atomically
   to a JSON file with a fingerprint of the inputs; :func:`tune` with the same
@@ -123,6 +127,8 @@ class TuneResult(NamedTuple):
     status: ``early_stop`` | ``max_steps`` | ``non_finite``. iterations: done.
     rejected: number of rejected steps. resumed_from: iteration the run resumed at (0).
     wall_s: time of the iterations computed in this call.
+    stop_reason: with status ``non_finite``, the reason of the last rejected row (which
+      iteration, which quantity, which parameters, why it stopped); else None.
     """
 
     z_best: np.ndarray
@@ -137,6 +143,7 @@ class TuneResult(NamedTuple):
     rejected: int
     resumed_from: int
     wall_s: float
+    stop_reason: str | None = None
 
 
 class CheckpointMismatch(ValueError):
@@ -302,11 +309,15 @@ def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
             it_b = accepted[-1]["iteration"] if accepted else None
             loss_b = accepted[-1]["loss"] if accepted else None
             feas = False
+        stop = None
+        if status == "non_finite" and st["history"] and st["history"][-1]["rejected"]:
+            stop = st["history"][-1]["reason"]
         return TuneResult(z_best=zb, gains_best=space.as_dict(zb), best_iteration=it_b,
                           best_loss=loss_b, best_feasible=feas, z_last=np.asarray(z, float),
                           history=list(st["history"]), status=status,
                           iterations=st["iteration"], rejected=st["rejected"],
-                          resumed_from=resumed_from, wall_s=time.perf_counter() - t_start)
+                          resumed_from=resumed_from, wall_s=time.perf_counter() - t_start,
+                          stop_reason=stop)
 
     def checkpoint():
         if checkpoint_path:
@@ -338,16 +349,26 @@ def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
                    step_scale=st["step_scale"], rejected=not finite, reason=None,
                    feasible=None, seconds=None, **{f"aux_{k}": v for k, v in aux.items()})
         if not finite:
-            what = "loss" if not math.isfinite(loss_f) else "gradient"
-            row["reason"] = f"non-finite {what}: step rejected, not applied"
+            if not math.isfinite(loss_f):
+                row["reason"] = (f"non-finite loss ({loss_f}) at iteration {it + 1}: step "
+                                 "rejected, not applied")
+            else:
+                bad = [n for n, g in zip(space.names, grad_np) if not math.isfinite(g)]
+                row["non_finite_gains"] = bad
+                row["reason"] = (f"non-finite gradient at iteration {it + 1} (d loss / d "
+                                 f"log {', '.join(bad)}; the loss {loss_f:.6g} is finite): "
+                                 "step rejected, not applied")
             st["rejected"] += 1
             st["consecutive_rejections"] += 1
             if st["prev_z"] is None or st["consecutive_rejections"] > settings.max_rejections:
                 row["reason"] += "; no earlier step to retake: stopping" \
-                    if st["prev_z"] is None else "; too many in a row: stopping"
+                    if st["prev_z"] is None else \
+                    f"; {st['consecutive_rejections']} in a row: stopping"
                 st["status"] = "non_finite"
             else:
                 # retake the last accepted step, shorter, from where it started
+                row["reason"] += (f"; falling back: the last accepted step retaken at "
+                                  f"{st['step_scale'] * settings.backoff:g} of its length")
                 st["step_scale"] *= settings.backoff
                 z = jnp.asarray(space.project(np.asarray(st["prev_z"], float)
                                               + st["step_scale"]

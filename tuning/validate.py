@@ -50,12 +50,26 @@ def feasible_candidates(history: list, k: int) -> list:
     return out
 
 
+def within_limits(summary: dict, v_limit: float, per_joint: bool = False) -> bool:
+    """A held-out summary keeps the motors' limit: peak |v_cmd| <= v_limit when every
+    joint has that limit; where the joints' limits differ (per_joint), no step of any
+    scenario has a joint saturated, |v_cmd,j| > v_max_j (the closed loop counts that per
+    joint against the motors' own v_max: Stats.saturated_steps), since the peak is a max
+    over the joints and cannot tell which one it was."""
+    if per_joint:
+        sat = summary["saturation"]["max_fraction"]
+        return sat is not None and sat == 0
+    peak = summary["v_cmd_peak"]["max"]
+    return peak is not None and peak <= v_limit
+
+
 def first_feasible_on_holdout(template: Params, scenarios: Scenario, config: Config,
                               candidates: list, *, v_limit: float = 40.0,
-                              chunk_size: int = 256,
+                              per_joint: bool = False, chunk_size: int = 256,
                               criteria: FailureCriteria = FailureCriteria()) -> dict:
     """Check candidates (label, Gains, history row) in order on the held-out scenarios
-    and stop at the first with peak |v_cmd| <= v_limit and no failure.
+    and stop at the first with peak |v_cmd| <= v_limit and no failure (per_joint: the
+    joints' limits differ, v_limit is the tightest; the rule is :func:`within_limits`).
 
     The held-out set only *gates* (a yes / no on the voltage limit and failures, in the
     order the training loss gave); it never ranks the candidates by their held-out Cf.
@@ -75,10 +89,12 @@ def first_feasible_on_holdout(template: Params, scenarios: Scenario, config: Con
         first = first or r
         s = r["summary"]
         peak = s["v_cmd_peak"]["max"]
-        ok = peak is not None and peak <= v_limit and s["n_failed"] == 0
+        ok = within_limits(s, v_limit, per_joint) and s["n_failed"] == 0
         checks.append(dict(label=label, peak_v_cmd=peak, n_failed=s["n_failed"],
                            feasible=bool(ok), training_loss=row.get("loss"),
-                           miss_v=None if peak is None else max(0.0, peak - v_limit)))
+                           saturated_fraction=s["saturation"]["mean_fraction"],
+                           miss_v=None if peak is None or per_joint
+                           else max(0.0, peak - v_limit)))
         if ok:
             return dict(chosen=len(checks) - 1, gains=dict(row["gains"]), result=r,
                         checks=checks, why=None)
@@ -88,10 +104,17 @@ def first_feasible_on_holdout(template: Params, scenarios: Scenario, config: Con
     else:
         best = min(checks, key=lambda c: (c["n_failed"], c["miss_v"] if c["miss_v"]
                                           is not None else float("inf")))
-        why = (f"none of the {len(checks)} best training-feasible iterates meets the "
-               f"{v_limit:g} V limit with no failure on the held-out scenarios; the closest, "
-               f"{best['label']}, peaks at {_fmt(best['peak_v_cmd'])} V ("
-               f"{_fmt(best['miss_v'])} V over) with {best['n_failed']} failed")
+        if per_joint:
+            why = (f"none of the {len(checks)} best training-feasible iterates keeps every "
+                   f"joint within its own v_max with no failure on the held-out scenarios; "
+                   f"the closest, {best['label']}, saturates "
+                   f"{_fmt(best['saturated_fraction'])} of the time with "
+                   f"{best['n_failed']} failed")
+        else:
+            why = (f"none of the {len(checks)} best training-feasible iterates meets the "
+                   f"{v_limit:g} V limit with no failure on the held-out scenarios; the "
+                   f"closest, {best['label']}, peaks at {_fmt(best['peak_v_cmd'])} V ("
+                   f"{_fmt(best['miss_v'])} V over) with {best['n_failed']} failed")
     return dict(chosen=None, gains=None, result=first, checks=checks, why=why)
 
 
@@ -100,17 +123,20 @@ def _fmt(x):
 
 
 def verdict(results: Mapping[str, dict], reference: str = "paper", candidate: str = "tuned",
-            v_limit: float = 40.0, min_reduction: float = 0.25) -> dict:
-    """Pass / fail of the target: mean Cf reduction vs reference and the voltage limit."""
+            v_limit: float = 40.0, min_reduction: float = 0.25,
+            per_joint: bool = False) -> dict:
+    """Pass / fail of the target: mean Cf reduction vs reference and the voltage limit
+    (:func:`within_limits`)."""
     ref = results[reference]["summary"]
     cand = results[candidate]["summary"]
     ref_cf, cand_cf = ref["cf"]["mean"], cand["cf"]["mean"]
     reduction = None if ref_cf is None or cand_cf is None else 1.0 - cand_cf / ref_cf
     peak = cand["v_cmd_peak"]["max"]
-    ok = (reduction is not None and reduction >= min_reduction and peak is not None
-          and peak <= v_limit and cand["n_failed"] == 0)
+    ok = (reduction is not None and reduction >= min_reduction
+          and within_limits(cand, v_limit, per_joint) and cand["n_failed"] == 0)
     return dict(reference=reference, candidate=candidate, mean_cf_reduction=reduction,
                 min_reduction=min_reduction, peak_v_cmd=peak, v_limit=v_limit,
+                saturated_fraction=cand["saturation"]["mean_fraction"],
                 n_failed=cand["n_failed"], passed=bool(ok))
 
 
@@ -144,4 +170,4 @@ def gains_from_dict(base, values: Mapping[str, float]):
 
 
 __all__ = ["evaluate_gain_sets", "feasible_candidates", "first_feasible_on_holdout",
-           "gains_from_dict", "table", "verdict"]
+           "gains_from_dict", "table", "verdict", "within_limits"]

@@ -30,8 +30,8 @@ from jaxvcs.cli.common import EXIT_FAILURE, EXIT_USAGE, Parser, UsageError
 # not pay for them); --help lists them by a one-line stand-in.
 COMMANDS = {"montecarlo": "jaxvcs.cli.montecarlo", "tune": "jaxvcs.cli.tune",
             "bound": "jaxvcs.cli.bound"}
-LAZY = {"tune": "gradient gain tuning under the 40 V limit, compared with CMA-ES and the "
-                "starting gains"}
+LAZY = {"tune": "gradient gain tuning under the motors' voltage limit, compared with "
+                "CMA-ES and the starting gains"}
 
 
 def command_module(name: str):

@@ -256,6 +256,7 @@ def gains_overrides(path, controller, run_controllers=(), label=None):
     # gains: the schedule's knots and the nominal cap (read by schedule_options)
     out.pop("kp_spline", None)
     out.pop("nominal_cap", None)
+    out.pop("v_max", None)   # the motors' limit the gains were tuned under: a record
     for key, value in out.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"gains file {path!r}: {key} = {value!r} must be a number")

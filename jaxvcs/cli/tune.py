@@ -36,9 +36,24 @@ BASELINES = ("auto", "cmaes", "random", "none")
 # (k0, k1, T among its tunable gains) and no --tuned list is given; else paper
 AUTO_SCHEDULE = "spline:6"
 SMOOTHSTEP = ("k0", "k1", "T")
+# The voltages of the tuner are the robot's own: its motors' v_max (the tightest joint's
+# where they differ; tuning.objective.ObjectiveSpec.joint_limits). The defaults below are
+# written for the paper's SCARA, whose motors have v_max = 40 V, and scale with the
+# limit (v_limit * x / 40), so the SCARA's tuning is exactly as before:
+SCARA_LIMIT = 40.0
+# --v-target: the penalty on the soft peak starts 2 V below 40 V
+DEFAULT_V_TARGET = 38.0
+# --v-margin: a training iterate must peak this far below the limit
+DEFAULT_V_MARGIN = 2.0
 # --nominal-cap auto with a spline schedule, V: the training limit (40 - --v-margin 2 =
 # 38 V) less 3 V for the robust term u_r, which adds to the capped nominal voltage
 AUTO_NOMINAL_CAP = 35.0
+
+
+def scaled_to_limit(volts: float, v_limit: float) -> float:
+    """A default written for the SCARA's 40 V, at the limit v_limit (V): volts * v_limit /
+    40 (exactly volts at 40 V)."""
+    return volts if v_limit == SCARA_LIMIT else volts * v_limit / SCARA_LIMIT
 
 
 def _nominal_cap(text):
@@ -63,11 +78,12 @@ def resolved_schedule(schedule: str, controller: str, gains) -> str:
     return schedule
 
 
-def resolved_nominal_cap(nominal_cap, schedule: str):
+def resolved_nominal_cap(nominal_cap, schedule: str, v_limit: float = SCARA_LIMIT):
     """The nominal cap in V (or None: off) of --nominal-cap and --schedule: auto is
-    AUTO_NOMINAL_CAP with a spline schedule and off with the paper's."""
+    AUTO_NOMINAL_CAP at the robot's limit v_limit (35 V at the SCARA's 40 V, 7 V at 8 V)
+    with a spline schedule and off with the paper's."""
     if nominal_cap == "auto":
-        return None if schedule == "paper" else AUTO_NOMINAL_CAP
+        return None if schedule == "paper" else scaled_to_limit(AUTO_NOMINAL_CAP, v_limit)
     return None if nominal_cap == "none" else float(nominal_cap)
 
 
@@ -76,7 +92,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "tune", help="gradient gain tuning under the voltage limit",
         description="Tune the controller gains by gradient descent (optax Adam, exact "
                     "forward-mode gradients of Cf through the rollout) on sampled "
-                    "scenarios under the 40 V limit on the commanded voltage; compare with "
+                    "scenarios under the motors' voltage limit v_max (the robot's own, "
+                    "per joint; 40 V on the paper's SCARA) on the commanded voltage; "
+                    "compare with "
                     "a gradient-free tuner and the starting gains (the paper's, a law's "
                     "default gains, or --init FILE) on held-out scenarios.",
         formatter_class=HelpFormatter)
@@ -135,14 +153,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--cvar-level", type=_type(float, 0, strict=True), default=0.9,
                    help="with --risk cvar: the level, in (0, 1) (0.9: the mean of the worst "
                         "10 %%)")
-    p.add_argument("--v-target", type=_type(float, 0, strict=True), default=38.0,
-                   help="the penalty on the soft peak commanded voltage starts here, V")
-    p.add_argument("--v-margin", type=_type(float, 0), default=2.0,
+    p.add_argument("--v-target", type=_type(float, 0, strict=True), default=None,
+                   help="the penalty on the soft peak commanded voltage starts here, V "
+                        "(default: 95 %% of the robot's v_max: 38 V at the SCARA's 40 V; "
+                        "where the joints' limits differ, voltages are scaled to the "
+                        "tightest joint's v_max)")
+    p.add_argument("--v-margin", type=_type(float, 0), default=None,
                    help="an iterate is feasible on the training batch only if its peak "
                         "commanded voltage over all training scenarios (the max) stays this "
-                        "far below the 40 V limit, V: a margin for unseen scenarios")
+                        "far below the robot's v_max, V: a margin for unseen scenarios "
+                        "(default: 5 %% of v_max: 2 V at the SCARA's 40 V)")
     p.add_argument("--holdout-candidates", type=_type(int, 1), default=5, metavar="K",
-                   help="the answer must also meet the 40 V limit with no failure on the "
+                   help="the answer must also meet the robot's v_max with no failure on the "
                         "held-out scenarios: the K best training-feasible iterates are "
                         "checked in order of training loss and the first that passes is "
                         "returned (none passes: the run says so and returns no gains)")
@@ -150,7 +172,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="PERCENT",
                    help="print a verdict: held-out mean Cf at least PERCENT %% below the "
                         "starting gains (the paper's, the law's default or --init's) at <= "
-                        "40 V with no failure; PERCENT in (0, 100) (default: no verdict)")
+                        "v_max with no failure; PERCENT in (0, 100) (default: no verdict)")
     p.add_argument("--schedule", default="auto", metavar="auto|paper|spline:M[:axis]",
                    help="Kp(t) searched by the tuner. spline:M: a monotone spline with M "
                         "intervals (jaxvcs.control.schedules.MonotoneSpline; tuning kp.k0, "
@@ -169,10 +191,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    metavar="V|auto|none",
                    help="saturation-aware nominal term, a documented extension of the "
                         "paper's controller: scale Kp X~ so the nominal voltage stays within "
-                        f"V volts (Config.nominal_cap). auto: {AUTO_NOMINAL_CAP:g} V with a "
-                        "spline schedule (3 V left below the training limit 38 V for the "
-                        "robust term), none with --schedule paper (the paper's controller); "
-                        "none: off")
+                        f"V volts (Config.nominal_cap). auto: {AUTO_NOMINAL_CAP:g} / "
+                        f"{SCARA_LIMIT:g} of the robot's (tightest) v_max with a spline "
+                        f"schedule ({AUTO_NOMINAL_CAP:g} V at the SCARA's {SCARA_LIMIT:g} V: "
+                        "3 V left below the training limit 38 V for the robust term), none "
+                        "with --schedule paper (the paper's controller); none: off")
     p.add_argument("--bound", default="auto", metavar="FILE|auto|none",
                    help="Cf* of the nominal scenario for the ratios: a 'jaxvcs bound' JSON, "
                         "auto (the committed results/bound.json when its horizon matches) "
@@ -230,6 +253,9 @@ def result_line(res, v_limit: float) -> str:
     """The line after the gradient tuner: its best training-feasible iterate, or, when no
     iterate was feasible, that (and the last accepted one), never the two at once."""
     head = f"tune: {res.status} after {res.iterations} iterations ({res.rejected} rejected)"
+    if getattr(res, "stop_reason", None):
+        # a numerical failure of the gradient, said as such (never as infeasibility)
+        head += f"; stopped on a numerical failure, not on the gains: {res.stop_reason}"
     rule = f"peak v_cmd <= {v_limit:g} V on every training scenario"
     if res.best_feasible:
         return (f"{head}, best training-feasible iterate {res.best_iteration} ({rule}): "
@@ -289,7 +315,6 @@ def _check_args(args):
     from jaxvcs.cli.common import task_and_robot
     plant = task_and_robot(args)
     args.schedule = resolved_schedule(args.schedule, args.controller, args.tuned)
-    args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule)
     schedule = None
     default = default_tuned(args.controller)
     if args.schedule != "paper":
@@ -342,13 +367,28 @@ def _check_args(args):
             check_table_size(n, *((4, 3) if robot is None else (robot.n_links, robot.n_dof)))
         except ValueError as e:
             raise ValueError(f"{option} {n}: {e}") from None
-    configs = {}
-    for key, dt in (("train", args.dt), ("val", args.val_dt)):
-        configs[key] = sampling_config(args, Config(controller=args.controller, dt=dt,
-                                                    horizon=args.horizon, record="summary",
-                                                    nominal_cap=args.nominal_cap))
-    spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level, v_target=args.v_target,
-                         penalty=args.penalty, sharpness=args.sharpness)
+    study = _study(args, plant, dist, start, schedule)
+    limits = study["joint_limits"]
+    v_limit = min(limits)
+    # the defaults written for the SCARA's 40 V, at this robot's limit (tightest joint)
+    if args.v_target is None:
+        args.v_target = scaled_to_limit(DEFAULT_V_TARGET, v_limit)
+    if args.v_margin is None:
+        args.v_margin = scaled_to_limit(DEFAULT_V_MARGIN, v_limit)
+    args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule, v_limit)
+    configs = {k: c.replace(nominal_cap=args.nominal_cap)
+               for k, c in study["configs"].items()}
+    from jaxvcs.sim.validation import validate
+    for key in ("train", "val"):   # tables, gains, path, step: before any compilation
+        validate(study["template"], configs[key], check_path=key == "train")
+    try:
+        spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level,
+                             v_limit=v_limit, v_target=args.v_target,
+                             joint_limits=None if len(set(limits)) == 1 else limits,
+                             penalty=args.penalty, sharpness=args.sharpness)
+    except ValueError as e:
+        raise ValueError(f"{e} (the robot's motors' v_max; --v-target must not exceed "
+                         "it)") from None
     if not args.v_margin < spec.v_limit:
         raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
     # the bound is read now, so a bad file ends the run before it starts, not after it
@@ -374,7 +414,82 @@ def _check_args(args):
                              "use --baseline random")
     return dict(space=space, dist=dist, configs=configs, spec=spec, settings=settings,
                 figure=figure, bounds=bounds, plant=plant, start=start,
-                schedule=schedule, bound=bound, reference=reference)
+                schedule=schedule, bound=bound, reference=reference,
+                train=study["train"], holdout=study["holdout"],
+                template=study["template"], dtype=study["dtype"], notes=study["notes"])
+
+
+def _study(args, plant, dist, start, schedule) -> dict:
+    """The run's scenarios, grids and template, built as ``jaxvcs montecarlo`` builds
+    them (and then checked, by the caller, by the same
+    :func:`jaxvcs.sim.validation.validate`), so what
+    montecarlo refuses in one line (a pose task on a 3-joint arm, an unreachable path,
+    the drive train with --control-rate, a schedule that does not fit the task, ...)
+    ``tune`` refuses in the same line, before anything is compiled (ValueError).
+
+    Returns dict(train, holdout, configs={train, val} (without the nominal cap),
+    template (the training grid's), dtype, joint_limits: the motors' v_max per joint, V).
+    """
+    import jax
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxvcs.cli.common import sampling_config, with_encoder_counts
+    from jaxvcs.model.drive_train import check_effects, effects_of
+    from jaxvcs.sim.params import Config, tree_astype
+    from jaxvcs.studies.paper import paper_params
+    from jaxvcs.studies.scenarios import sample_scenarios
+    base = _plant_kwargs(plant).get("scenario")
+    train = with_encoder_counts(args, sample_scenarios(dist, args.train,
+                                                       seed=args.train_seed, base=base))
+    holdout = with_encoder_counts(args, sample_scenarios(dist, args.holdout,
+                                                         seed=args.holdout_seed, base=base))
+    # [issue 23] the drive-train effects the scenarios need (friction, current limit, ...),
+    # in the Config from the start, as montecarlo's: its rules speak in the options' words
+    drive = check_effects(effects_of(train) + effects_of(holdout))
+    def grid(dt):
+        return sampling_config(args, Config(controller=args.controller, dt=dt,
+                                            horizon=args.horizon, record="summary",
+                                            drive_train=drive))
+    options = dict(train=("--dt", args.dt), val=("--val-dt", args.val_dt))
+    configs = {key: grid(dt) for key, (_, dt) in options.items()}
+    dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
+    template = paper_params(configs["train"], dtype=dtype, gains=start,
+                            p0_seed=args.p0_seed, **_plant_kwargs(plant))
+    if schedule is not None:
+        template = template._replace(kp=tree_astype(schedule, dtype))
+    notes = []
+    if "stribeck" in drive:
+        # the smoothed friction's own fast mode (jaxvcs.sim.stability.friction_step_limit):
+        # past its step limit the rollout chatters and its gradient overflows (NaN)
+        from jaxvcs.sim.stability import FRICTION_STABILITY_LIMIT, friction_step_limit
+        worst = min((friction_step_limit(template, sc) for sc in (train, holdout)),
+                    key=lambda w: w["tau"])
+        for key, (option, dt) in options.items():
+            scheme = configs[key].integrator
+            limit = FRICTION_STABILITY_LIMIT[scheme] * worst["tau"]
+            if configs[key].dt < limit:
+                continue
+            why = (f"the smoothed Stribeck friction's mode (slope fric_static / fric_smooth "
+                   f"on a motor-side inertia Jm + r^2 D_jj, joint {worst['joint'] + 1}) "
+                   f"limits {scheme}'s step to {limit:.3g} s (jaxvcs.sim.stability."
+                   "friction_step_limit): past it the rollout chatters and its gradient "
+                   "overflows")
+            if dt is not None:
+                raise ValueError(f"{option} {dt:g}: {why}; give {option} below "
+                                 f"{limit:.3g}, or a larger fric_smooth in the scenarios")
+            own = configs[key].dt
+            k = int(np.floor(own / limit)) + 1   # own / k < limit
+            configs[key] = grid(own / k)
+            notes.append(f"tune: {why}: {option} {configs[key].dt:.4g} s (the "
+                         f"controller's step / {k}) instead of the controller's {own:g} s")
+    n = template.robot.n_dof
+    limits = tuple(float(v) for v in np.broadcast_to(
+        np.asarray(template.motors.v_max, float), (n,)))
+    return dict(train=train, holdout=holdout, configs=configs, template=template,
+                dtype=dtype, joint_limits=limits, notes=notes)
 
 
 check_args = _check_args   # public name of the check phase (tests, callers)
@@ -452,8 +567,6 @@ def _show_row(args, live, row, line):
 
 def _run(args, setup, t_start) -> int:
     import jax
-    if args.dtype == "float64":
-        jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
     import numpy as np
 
@@ -461,47 +574,28 @@ def _run(args, setup, t_start) -> int:
     from jaxvcs.jobs.io import atomic_write_json, provenance
     from jaxvcs.studies.paper import paper_params
     from jaxvcs.sim.params import tree_astype
-    from jaxvcs.studies.scenarios import sample_scenarios
     from tuning import baseline as bl
     from tuning.objective import make_evaluator, make_value_and_grad
     from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
     from tuning.validate import (evaluate_gain_sets, feasible_candidates,
                                  first_feasible_on_holdout, table)
     from jaxvcs.jobs.run_folder import continue_hint
-    from jaxvcs.sim.validation import validate
     from jaxvcs.jobs.compile_cache import first_call_reported
 
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
+    per_joint = spec.joint_limits is not None   # the joints' limits differ
     dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    from jaxvcs.cli.common import sampling_text, with_encoder_counts
-    base = _plant_kwargs(setup["plant"]).get("scenario")
-    train = with_encoder_counts(args, sample_scenarios(setup["dist"], args.train,
-                                                       seed=args.train_seed, base=base))
-    holdout = with_encoder_counts(args, sample_scenarios(setup["dist"], args.holdout,
-                                                         seed=args.holdout_seed, base=base))
-    # [issue 23] the drive-train effects the scenarios need (friction, current limit, ...)
-    from jaxvcs.model.drive_train import check_effects, effects_of
-    drive = check_effects(effects_of(train) + effects_of(holdout))
-    if drive:
-        cfg_train = cfg_train.replace(drive_train=drive)
-        cfg_val = cfg_val.replace(drive_train=drive)
+    from jaxvcs.cli.common import sampling_text
+    # built and validated in the check phase (_study), as montecarlo's
+    train, holdout, template = setup["train"], setup["holdout"], setup["template"]
     plant = setup["plant"]
     base_gains = setup["start"]
-    template = paper_params(cfg_train, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed,
-                            **_plant_kwargs(plant))
     schedule = setup["schedule"]
-    if schedule is not None:
-        template = template._replace(kp=tree_astype(schedule, dtype))
-    try:
-        validate(template, cfg_train)  # tables, gains, path, step: before any compilation
-    except ValueError as e:
-        print(f"jaxvcs tune: error: {e}", file=sys.stderr)
-        from jaxvcs.jobs.run_folder import remove_if_empty
-        remove_if_empty(getattr(args, "_run_folder", None))
-        return 2
     from jaxvcs.jobs.run_folder import announce
     announce(args)
+    for note in setup["notes"]:
+        _log(args, note)
     z0 = space.encode(base_gains, schedule)
     train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
     vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
@@ -518,6 +612,9 @@ def _run(args, setup, t_start) -> int:
                f"{cfg_train.dt:g} s{sampling_text(cfg_train, args)}, horizon {cfg_train.horizon:g} s, "
                f"{args.grad_mode}-mode "
                "gradients; compiling ...")
+    _log(args, f"tune: {limit_line(spec)}; penalty from {spec.v_target:.4g} V, training "
+               f"iterates within {settings.v_limit:.4g} V (margin {args.v_margin:.4g} V), "
+               f"nominal cap {'off' if args.nominal_cap is None else format(args.nominal_cap, '.4g') + ' V'}")
 
     options = {k: v for k, v in vars(args).items()
                if k != "command" and not k.startswith("_")}
@@ -534,6 +631,8 @@ def _run(args, setup, t_start) -> int:
                 config_train=dataclasses.asdict(cfg_train),
                 config_validation=dataclasses.asdict(cfg_val),
                 reference=setup["reference"],
+                v_max=list(spec.joint_limits or (spec.v_limit,) * template.robot.n_dof),
+                v_limit=spec.v_limit, v_target=spec.v_target, nominal_cap=args.nominal_cap,
                 start_gains={f: np.asarray(v).tolist()
                              for f, v in jaxvcs.named_leaves(base_gains).items()})
 
@@ -616,15 +715,21 @@ def _run(args, setup, t_start) -> int:
         cands = [(f"{key} {h[key]}", space.apply(jnp.asarray(h["z"]), val_template), h)
                  for h in feasible_candidates(history, args.holdout_candidates)]
         gate = first_feasible_on_holdout(val_template, holdout, cfg_val, cands,
-                                         v_limit=spec.v_limit, chunk_size=args.chunk)
+                                         v_limit=spec.v_limit, per_joint=per_joint,
+                                         chunk_size=args.chunk)
+        if name == "tuned" and not gate["checks"] and res.stop_reason:
+            gate["why"] = non_finite_why(res)
+            gate["stopped"] = res.stop_reason
         gates[name] = gate
         for c in gate["checks"]:
             _log(args, f"held-out check [{name}] {c['label']}: peak v_cmd "
-                       f"{_num(c['peak_v_cmd'], '.4g')} V, failed {c['n_failed']}: "
+                       f"{_num(c['peak_v_cmd'], '.4g')} V, saturated "
+                       f"{_percent(c['saturated_fraction'])} of the time, failed "
+                       f"{c['n_failed']}: "
                        f"{'FEASIBLE' if c['feasible'] else 'infeasible'}")
         if gate["result"] is not None:
             val[name if gate["chosen"] is not None else f"{name} (infeasible)"] = gate["result"]
-    ver = _verdicts(val, gates, spec.v_limit, args.target, ref)
+    ver = _verdicts(val, gates, spec.v_limit, args.target, ref, per_joint)
     nominal = None
     if args.bound != "none":
         nominal = nominal_comparison(args, setup["bound"], template, cfg_val, dtype,
@@ -634,20 +739,27 @@ def _run(args, setup, t_start) -> int:
     print(f"held-out: {args.holdout} scenarios ({args.scenarios}, seed {args.holdout_seed}), "
           f"{args.dtype}, dt = {cfg_val.dt:g} s; Cf in m s, voltages in V")
     print(table(val, reference=ref))
+    print(limit_line(spec) + "; held-out saturation (fraction of time any joint is at its "
+          "v_max, mean over scenarios): " + ", ".join(
+              f"{k} {_percent(v['summary']['saturation']['mean_fraction'])}"
+              for k, v in val.items()))
     for name, gate in gates.items():
         if gate["chosen"] is not None:
             c = gate["checks"][gate["chosen"]]
             print(f"{name} gains ({c['label']}, held-out peak v_cmd {c['peak_v_cmd']:.4g} V): "
                   + ", ".join(f"{k} = {v:.5g}" for k, v in gate["gains"].items()))
         else:
-            print(f"{name}: NO FEASIBLE GAINS: " + gate["why"])
+            print(f"{name}: {'NO TUNED GAINS' if gate.get('stopped') else 'NO FEASIBLE GAINS'}"
+                  f": " + gate["why"])
     if fallback:
         print(f"baseline: {method} ({fallback})")
     if args.target is not None:
         v = ver["tuned"]
         red = v["mean_cf_reduction"]
-        print(f"target (held-out mean Cf -{args.target:g} % vs {ref} gains, peak v_cmd <= "
-              f"{spec.v_limit:g} V, no failure): {'PASSED' if v['passed'] else 'NOT MET'}: "
+        rule = ("every joint within its v_max" if per_joint
+                else f"peak v_cmd <= {spec.v_limit:g} V")
+        print(f"target (held-out mean Cf -{args.target:g} % vs {ref} gains, {rule}, no "
+              f"failure): {'PASSED' if v['passed'] else 'NOT MET'}: "
               f"mean Cf {'n/a' if red is None else format(-100 * red, '+.1f') + ' %'}, peak "
               f"v_cmd {_num(v['peak_v_cmd'], '.4g')} V, failed {v['n_failed']}")
     if nominal is not None:
@@ -661,29 +773,36 @@ def _run(args, setup, t_start) -> int:
     answer = gates["tuned"]
     body = dict(meta, status=res.status, tuner=_tuner_json(res),
                 baseline=base_res, baseline_method=method, baseline_fallback=fallback,
-                answer=dict(feasible=answer["chosen"] is not None, gains=answer["gains"],
+                # feasible None: not judged (the gradient tuner stopped on a non-finite value)
+                answer=dict(feasible=None if answer.get("stopped")
+                            else answer["chosen"] is not None, gains=answer["gains"],
+                            stopped=answer.get("stopped"),
                             candidate=None if answer["chosen"] is None
                             else answer["checks"][answer["chosen"]]["label"],
                             why=answer["why"],
                             gains_file=gains_path if answer["chosen"] is not None else None),
-                holdout_gate={k: dict(chosen=g["chosen"], checks=g["checks"], why=g["why"])
+                holdout_gate={k: dict(chosen=g["chosen"], checks=g["checks"], why=g["why"],
+                                      stopped=g.get("stopped"))
                               for k, g in gates.items()},
                 v_margin=args.v_margin,
                 validation={
                     k: dict(summary=v["summary"], timing=v["timing"],
                             cf=v["metrics"]["cf"], v_cmd_peak=v["metrics"]["v_cmd_peak"],
+                            saturated_fraction=v["metrics"]["saturated_fraction"],
                             failed=v["failed"]) for k, v in val.items()},
+                holdout_saturation={k: v["summary"]["saturation"] for k, v in val.items()},
                 verdict=ver, nominal=nominal, wall_s=wall)
     # figure and gains file first, results file last (the JSON is the record of the run)
     try:
         if answer["chosen"] is not None:
             # read directly by `jaxvcs montecarlo --gains` (a table per controller)
             atomic_write_json(gains_path, gains_file_body(args, answer["gains"], space,
-                                                          template))
+                                                          template, spec))
         if setup["figure"]:
             from tuning.figure import convergence_figure
             convergence_figure(setup["figure"], res.history, base_res, space,
-                               spec.v_limit, args.train, val)
+                               spec.v_limit, args.train, val,
+                               joint_limits=spec.joint_limits)
         atomic_write_json(args.out, body)
     except OSError as e:
         kept = f"; the tuner's state is kept in {ckpt}" if ckpt and os.path.exists(ckpt) \
@@ -698,10 +817,11 @@ def _run(args, setup, t_start) -> int:
     return 0
 
 
-def gains_file_body(args, gains: dict, space, template) -> dict:
+def gains_file_body(args, gains: dict, space, template, spec=None) -> dict:
     """The answer as a gains file that ``jaxvcs montecarlo --gains`` reads: a table for
-    the controller with its gains, the schedule's knots (``kp_spline``) and the
-    nominal cap when used."""
+    the controller with its gains, the schedule's knots (``kp_spline``), the
+    nominal cap when used and the motors' limit the gains were tuned under (``v_max``,
+    V, per joint; a record: montecarlo takes the limit from the robot's motors)."""
     import jax.numpy as jnp
     import numpy as np
     table = {k: v for k, v in gains.items() if "." not in k}
@@ -711,6 +831,8 @@ def gains_file_body(args, gains: dict, space, template) -> dict:
                                   T=float(np.asarray(p.kp.T)))
     if args.nominal_cap is not None:
         table["nominal_cap"] = args.nominal_cap
+    if spec is not None:
+        table["v_max"] = list(spec.joint_limits or (spec.v_limit,) * template.robot.n_dof)
     # the table is named by the controller's run name (jaxvcs/studies/run_names.py), which
     # montecarlo matches however the plug-in's path is spelled there
     from jaxvcs.studies.run_names import controller_name
@@ -721,7 +843,20 @@ def _num(x, spec):
     return "n/a" if x is None else format(x, spec)
 
 
-def _verdicts(val, gates, v_limit, target, reference="paper"):
+def _percent(x):
+    return "n/a" if x is None else f"{100 * x:.3g} %"
+
+
+def limit_line(spec) -> str:
+    """The voltage limit of the run in words: the robot's v_max (per joint where the
+    joints differ), the penalty's target and the training margin."""
+    if spec.joint_limits is None:
+        return f"voltage limit: v_max = {spec.v_limit:g} V (the robot's motors)"
+    return (f"voltage limit: v_max = {list(spec.joint_limits)} V per joint (the robot's "
+            f"motors; voltages scaled to the tightest, {spec.v_limit:g} V)")
+
+
+def _verdicts(val, gates, v_limit, target, reference="paper", per_joint=False):
     """Held-out numbers of each tuner's answer against the starting gains (``reference``:
     paper, default or initial); ``passed`` only when a target was asked for."""
     from tuning.validate import verdict
@@ -729,11 +864,13 @@ def _verdicts(val, gates, v_limit, target, reference="paper"):
     for name, gate in gates.items():
         key = name if gate["chosen"] is not None else f"{name} (infeasible)"
         if key not in val:
-            out[name] = dict(candidate=name, feasible=False, mean_cf_reduction=None,
+            out[name] = dict(candidate=name, feasible=None if gate.get("stopped") else False,
+                             stopped=gate.get("stopped"), mean_cf_reduction=None,
                              peak_v_cmd=None, n_failed=None, passed=False if target else None)
             continue
         v = verdict(val, reference=reference, candidate=key, v_limit=v_limit,
-                    min_reduction=0.0 if target is None else target / 100.0)
+                    min_reduction=0.0 if target is None else target / 100.0,
+                    per_joint=per_joint)
         v["feasible"] = gate["chosen"] is not None
         v["passed"] = bool(v["passed"] and v["feasible"]) if target is not None else None
         if target is None:
@@ -854,9 +991,24 @@ def nominal_comparison(args, bound, template, cfg, dtype, base_gains, gates, spa
                 gains=rows)
 
 
+def non_finite_why(res) -> str:
+    """Why a run whose gradient tuner stopped on a non-finite value has no tuned gains:
+    the failure, the iteration and the parameters (from :attr:`TuneResult.stop_reason`)
+    and the training numbers of the iterate it was evaluated at, which are finite: it is
+    not a verdict on the gains' feasibility."""
+    last = res.history[-1] if res.history else {}
+    peak, failed = last.get("aux_constraint"), last.get("aux_n_failed")
+    at = ("" if not isinstance(peak, (int, float)) else
+          f"; at that iterate the training peak v_cmd is {peak:.4g} V with {failed} "
+          "failed")
+    return (f"the gradient tuner stopped before any training-feasible accepted iterate: "
+            f"{res.stop_reason}{at}. A numerical failure of the gradient, not an "
+            "infeasibility of the gains: no tuned gains are returned")
+
+
 def _tuner_json(res) -> dict:
     return dict(status=res.status, iterations=res.iterations, rejected=res.rejected,
                 resumed_from=res.resumed_from, best_iteration=res.best_iteration,
                 best_loss=res.best_loss, best_feasible=res.best_feasible,
                 gains_best=res.gains_best, z_best=res.z_best, history=res.history,
-                wall_s=res.wall_s)
+                wall_s=res.wall_s, stop_reason=res.stop_reason)

@@ -69,4 +69,49 @@ def describe_unstable(motors, scenarios, config) -> str | None:
             f"failed; --dt below {dt_all:.3g} s would run them all")
 
 
-__all__ = ["STABILITY_LIMIT", "describe_unstable", "step_limits", "unstable_scenarios"]
+# The real-axis limits for the smoothed friction's mode (below): the exponential scheme
+# solves only the electrical (and LuGre bristle) modes exactly; for this one it is the
+# explicit RK4 underneath
+FRICTION_STABILITY_LIMIT = dict(STABILITY_LIMIT, etdrk4=STABILITY_LIMIT["rk4"])
+
+
+def friction_step_limit(params, scenarios) -> dict:
+    """The largest stable step of the smoothed Stribeck friction's mode, per unit of the
+    scheme's limit (s), and where it is reached.
+
+    Near zero speed tau = g(omega) tanh(omega / eps) is a viscous term of slope Fs / eps
+    (N m s/rad, motor side; jaxvcs.model.friction.stribeck_torque), so the motor speed
+    has the mode -Fs / (eps J), J = Jm + r^2 D_jj the motor-side inertia (kg m^2). An
+    explicit step past limit * eps J / Fs makes the primal chatter about omega = 0
+    (bounded by the tanh, so it does not diverge: Cf is silently off) while its
+    derivative, the linearization along that chatter, grows by a factor > 1 every step
+    and overflows: the NaN gradient of ``jaxvcs tune`` with friction on the URDF arms,
+    whose small motors (Jm ~ 1e-6 kg m^2, r ~ 0.01) put the limit near 0.1 ms, against
+    the SCARA's ~10 ms. D_jj is taken at the start pose q0 of the nominal robot (a
+    joint's inertia changes along the path: the rule is necessary, not sufficient).
+
+    Returns dict(tau, joint, scenario): tau = min over scenarios and joints of
+    eps J / Fs (s; inf where no scenario has static friction), the joint (0-based) and
+    the scenario index where it is smallest.
+    """
+    import jax.numpy as jnp
+
+    from jaxvcs.model.dynamics import mass_matrix
+    n = params.robot.n_dof
+    d = np.diag(np.asarray(mass_matrix(params.robot, jnp.asarray(params.q0)), float))
+    jm = np.broadcast_to(np.asarray(params.motors.Jm, float), (n,))
+    r = np.broadcast_to(np.asarray(params.motors.r, float), (n,))
+    inertia = jm + r * r * d
+    fs = np.asarray(scenarios.fric_static, float)
+    eps = np.asarray(scenarios.fric_smooth, float)
+    b = fs.shape[0] if fs.ndim else 1
+    fs = np.broadcast_to(fs.reshape(b, -1) if fs.ndim else fs, (b, n))
+    eps = np.broadcast_to(eps.reshape(eps.shape[0], -1) if eps.ndim else eps, (b, n))
+    with np.errstate(divide="ignore"):
+        tau = np.where(fs > 0, eps * inertia / np.where(fs > 0, fs, 1.0), np.inf)
+    k = int(np.argmin(tau))
+    return dict(tau=float(tau.flat[k]), scenario=k // n, joint=k % n)
+
+
+__all__ = ["FRICTION_STABILITY_LIMIT", "STABILITY_LIMIT", "describe_unstable",
+           "friction_step_limit", "step_limits", "unstable_scenarios"]
