@@ -326,6 +326,14 @@ def _check_args(args):
                              "or spline:M:axis (M >= 1 intervals)")
         from jaxvcs.control.schedules import MonotoneSpline
         from tuning.params import schedule_names
+        if per_axis and plant.get("task") is not None:
+            from jaxvcs.model.task_space import dimension, space_of
+            space_name = space_of(plant["task"])
+            if dimension(space_name) != 3:
+                raise ValueError(f"--schedule {args.schedule}: one spline per task axis is "
+                                 f"written for the 3 axes x, y, z (kp.k0.x, ...); the "
+                                 f"{space_name} task has {dimension(space_name)}: use "
+                                 f"--schedule spline:{m} (one curve for every axis)")
         schedule = MonotoneSpline.paper_like(int(m), per_axis=per_axis)
         start_spline, _ = schedule_options(args.init, args.controller)
         if start_spline is not None:   # a previous spline run's answer as the start

@@ -28,8 +28,8 @@ import numpy as np
 
 from jaxvcs.core.errors import InputError
 from jaxvcs.model.kinematics import inverse_kinematics, jacobian
-from jaxvcs.model.task_space import (check_joints, space_of, task_inverse_kinematics,
-                                     task_jacobian)
+from jaxvcs.model.task_space import (check_joints, dimension, space_of,
+                                     task_inverse_kinematics, task_jacobian)
 from jaxvcs.control import controllers
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.sim.pieces import check_controller, check_gains_leaves, check_trajectory, piece_label
@@ -213,6 +213,14 @@ def validate(params: Params, config: Config = Config(), check_path: bool = True)
                  f"position task only, not a {space} task: its regressors are the SCARA's "
                  "closed forms for the 3-D tip position (docs/adaptive_jacobian.md); use "
                  "legendre, conventional or none for this task")
+    if params.kp is not None:
+        # a Kp(t) schedule in Params.kp (a spline the tuner searches, a gains file's
+        # kp_spline) gives one gain for every task axis or one per axis of *this* task
+        m = dimension(space)
+        shape = tuple(np.shape(np.asarray(params.kp.evaluate(jnp.asarray(0.0)))))
+        _require(shape in ((), (m,)), "Params.kp", f"Kp(t) of shape {shape}",
+                 f"a {space} task has {m} axes: the schedule must give a scalar (one gain "
+                 f"for every axis) or ({m},) (one per axis of this task)")
     # the user's pieces once on concrete values at t = 0 (jaxvcs.sim.pieces)
     check_controller(params, config)
     limit = stable_step(params, config)
