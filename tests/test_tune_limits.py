@@ -268,3 +268,27 @@ def test_a_per_axis_spline_on_a_planar_task_is_refused_in_one_line(tmp_path, cap
     mc = _one_line(capsys, ["montecarlo", *PLANAR, "--gains", str(gains), "--n", "2",
                             *common])
     assert mc.startswith("Params.kp = Kp(t) of shape (3,): a planar_xz task has 2 axes")
+
+
+def test_the_friction_step_rule_spares_the_scara_and_catches_the_urdf_arm(tmp_path):
+    """The SCARA with friction keeps the controller's 1 ms (its limit is far above);
+    the URDF arm's is below 1 ms: tune takes a whole fraction of 1 ms below it, a given
+    --dt above it is refused in one line, and montecarlo's warning names it."""
+    from jaxvcs.sim.stability import describe_friction_step
+    _, s = check(["--scenarios", "friction", "--schedule", "paper", "--horizon", "0.1"],
+                 tmp_path)
+    cfg = s["configs"]["train"]
+    assert "stribeck" in cfg.drive_train and cfg.dt == 1e-3 and not s["notes"]
+    assert describe_friction_step(s["template"], s["train"], cfg) is None
+    _, s = check([*PLANAR, "--scenarios", "friction", "--schedule", "paper",
+                  "--horizon", "0.1"], tmp_path)
+    cfg = s["configs"]["train"]
+    k = round(1e-3 / cfg.dt)
+    assert k > 1 and cfg.dt == 1e-3 / k
+    assert describe_friction_step(s["template"], s["train"], cfg) is None
+    line = describe_friction_step(s["template"], s["train"], cfg.replace(dt=1e-3))
+    assert line and "smoothed Stribeck friction" in line
+    with pytest.raises(ValueError, match=r"--dt 0.001: the smoothed Stribeck friction's "
+                                         r"mode .* give --dt below"):
+        check([*PLANAR, "--scenarios", "friction", "--schedule", "paper", "--horizon",
+               "0.1", "--dt", "0.001"], tmp_path)

@@ -1,7 +1,7 @@
 """`jaxvcs tune` on a planar task (issue 22): the 2-link arm of examples/robots/planar2.urdf
 on its x-z circle, as a user runs it. The held-out table it prints is what `jaxvcs
 montecarlo` measures with the gains file it writes (same scenarios, per scenario, to the
-last bit), the answer keeps the 40 V limit on the held-out set, and the gradient steps
+last bit), the answer keeps the arm's own 48 V limit (its motors' v_max) on the held-out set, and the gradient steps
 lower the training loss. (The pose task on the Panda is the benchmark's section
 tune_panda: a compile of minutes is no test.)"""
 
@@ -33,7 +33,8 @@ def test_tune_on_a_planar_task_and_its_gains_in_montecarlo(tmp_path, capsys):
     for name in ("paper", "tuned"):
         assert val[name]["summary"]["n_failed"] == 0
         assert np.all(np.isfinite(val[name]["cf"]))
-    assert body["answer"]["feasible"] and max(val["tuned"]["v_cmd_peak"]) <= 40.0
+    assert body["objective"]["v_limit"] == 48.0 and body["v_max"] == [48.0, 48.0]
+    assert body["answer"]["feasible"] and max(val["tuned"]["v_cmd_peak"]) <= 48.0
     hist = [h["loss"] for h in body["tuner"]["history"] if isinstance(h.get("loss"), float)]
     assert len(hist) == 2 and hist[1] < hist[0]
 

@@ -283,7 +283,7 @@ def run(args) -> int:
 
     from jaxvcs.jobs.run_folder import continue_hint
     from jaxvcs.jobs.run_guard import RunRefused, guarded_run, interrupted_code, kept_line
-    from jaxvcs.sim.stability import describe_unstable
+    from jaxvcs.sim.stability import describe_friction_step, describe_unstable
 
     prog = "jaxvcs montecarlo"
     lead = jax.process_index() == 0
@@ -294,6 +294,9 @@ def run(args) -> int:
         for name in setup["controllers"]:
             run = setup["runs"][name]
             line = describe_unstable(run["template"].motors, setup["scenarios"], run["config"])
+            if line:
+                print(f"{prog}: warning: [{name}] {line}", file=sys.stderr, flush=True)
+            line = describe_friction_step(run["template"], setup["scenarios"], run["config"])
             if line:
                 print(f"{prog}: warning: [{name}] {line}", file=sys.stderr, flush=True)
     try:

@@ -113,5 +113,22 @@ def friction_step_limit(params, scenarios) -> dict:
     return dict(tau=float(tau.flat[k]), scenario=k // n, joint=k % n)
 
 
-__all__ = ["FRICTION_STABILITY_LIMIT", "STABILITY_LIMIT", "describe_unstable",
-           "friction_step_limit", "step_limits", "unstable_scenarios"]
+def describe_friction_step(params, scenarios, config) -> str | None:
+    """One line when config's step is past the smoothed Stribeck friction's step limit
+    (:func:`friction_step_limit`; only with the ``stribeck`` effect on), or None."""
+    if "stribeck" not in config.drive_train:
+        return None
+    worst = friction_step_limit(params, scenarios)
+    scheme, dt = _worst_part(config)
+    limit = FRICTION_STABILITY_LIMIT[scheme] * worst["tau"]
+    if dt < limit:
+        return None
+    return (f"dt = {dt:g} s is past the {scheme} step limit {limit:.3g} s of the smoothed "
+            f"Stribeck friction's mode (fric_static / fric_smooth on the motor-side "
+            f"inertia Jm + r^2 D_jj; joint {worst['joint'] + 1}, scenario "
+            f"{worst['scenario']}): the rollout chatters about zero speed and its Cf is "
+            f"off; --dt below {limit:.3g} s, or a larger fric_smooth")
+
+
+__all__ = ["FRICTION_STABILITY_LIMIT", "STABILITY_LIMIT", "describe_friction_step",
+           "describe_unstable", "friction_step_limit", "step_limits", "unstable_scenarios"]
