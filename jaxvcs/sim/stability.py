@@ -119,7 +119,8 @@ def describe_friction_step(params, scenarios, config) -> str | None:
     if "stribeck" not in config.drive_train:
         return None
     worst = friction_step_limit(params, scenarios)
-    scheme, dt = _worst_part(config)
+    # the part of the grid closest to *this* mode's limit (etdrk4 does not solve it)
+    scheme, dt = max(_parts(config), key=lambda p: p[1] / FRICTION_STABILITY_LIMIT[p[0]])
     limit = FRICTION_STABILITY_LIMIT[scheme] * worst["tau"]
     if dt < limit:
         return None
