@@ -292,3 +292,15 @@ def test_the_friction_step_rule_spares_the_scara_and_catches_the_urdf_arm(tmp_pa
                                          r"mode .* give --dt below"):
         check([*PLANAR, "--scenarios", "friction", "--schedule", "paper", "--horizon",
                "0.1", "--dt", "0.001"], tmp_path)
+
+
+def test_the_held_out_rule_is_the_peak_or_with_per_joint_limits_no_saturation():
+    from tuning.validate import within_limits
+    summary = lambda peak, sat: dict(v_cmd_peak=dict(max=peak),
+                                     saturation=dict(max_fraction=sat, mean_fraction=sat))
+    assert within_limits(summary(8.0, 0.0), 8.0) and not within_limits(summary(8.01, 0.0), 8.0)
+    # per joint (v_max 8 and 16 V): a 12 V peak on the 16 V joint with no saturation keeps
+    # the limits; any saturated step does not, whatever the peak
+    assert within_limits(summary(12.0, 0.0), 8.0, per_joint=True)
+    assert not within_limits(summary(7.0, 0.001), 8.0, per_joint=True)
+    assert not within_limits(summary(None, None), 8.0, per_joint=True)
