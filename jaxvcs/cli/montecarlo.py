@@ -83,6 +83,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "(one more compile per controller, ~5 s on 2 CPU cores); 0: none "
                         "(the figure is then the Cf distribution alone) (default: 300 when "
                         "a figure is drawn, 0 with --no-figure)")
+    from jaxvcs.cli import montecarlo_sensitivity
+    montecarlo_sensitivity.add_option(p)
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="keep finished chunks in OUT_STEM.NAME.resume.json (NAME: the "
                         "controller's name, a plug-in's class name if it has none) and "
@@ -242,6 +244,8 @@ def _prepare(args):
     dist = load_scenario_config(args.scenarios, **dims)
     seed = args.seed if args.seed is not None else int(dist.get("seed", 0))
     scenarios = with_encoder_counts(args, sample_scenarios(dist, args.n, seed=seed, base=base))
+    from jaxvcs.cli import montecarlo_sensitivity
+    montecarlo_sensitivity.check(args, scenarios)
     noise = has_noise(scenarios)
     from jaxvcs.model.drive_train import effects_of   # [issue 23] friction, current limit, ...
     drive = effects_of(scenarios)
@@ -297,10 +301,14 @@ def run(args) -> int:
             if line:
                 print(f"{prog}: warning: [{name}] {line}", file=sys.stderr, flush=True)
     try:
-        companions = [setup["figure"]] + [f"{stem}.{name}.resume.json"
-                                          for name in setup["controllers"]]
-        if setup["figure"] and setup["figure"].lower().endswith(".png"):
-            companions.append(setup["figure"][:-4] + ".pdf")   # figure_style.save's twin
+        from jaxvcs.cli.montecarlo_sensitivity import figure_path
+        figures = [setup["figure"]] + ([figure_path(setup["figure"])]
+                                       if args.sensitivity is not None else [])
+        companions = figures + [f"{stem}.{name}.resume.json"
+                                for name in setup["controllers"]]
+        for fig in figures:
+            if fig and fig.lower().endswith(".png"):
+                companions.append(fig[:-4] + ".pdf")   # figure_style.save's twin
         with guarded_run(prog, args.out, companions,
                          ["jaxvcs"] + list(getattr(args, "_argv", [])), lead=lead):
             try:
@@ -368,6 +376,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
                                               coarse_result=coarse)
     if len(results) < len(setup["controllers"]):
         return EXIT_OK
+    from jaxvcs.cli import montecarlo_sensitivity as ms
+    sensitivity = ms.run(args, setup, results, args.chunk or mc.default_chunk_size())
 
     summaries = {name: r.summary for name, r in results.items()}
     wall = time.perf_counter() - t_start
@@ -415,6 +425,9 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
         precision_check=checks or None, step_check=step_checks or None)
     if paths is not None:
         body["paths"] = paths
+    if sensitivity is not None:
+        body.update(sensitivity=sensitivity["sensitivity"],
+                    sensitivity_info=sensitivity["sensitivity_info"])
     replaced = earlier_run(args.out)
     body = mc.to_jsonable(body)
     # figure first, results file last: the JSON is the record, and a stop between the
@@ -422,6 +435,9 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     writes = []
     if setup["figure"]:
         writes.append((setup["figure"], lambda: draw_figure(setup["figure"], body)))
+        if sensitivity is not None:
+            sens_fig = ms.figure_path(setup["figure"])
+            writes.append((sens_fig, lambda: ms.draw(sens_fig, body)))
     writes.append((args.out, lambda: mc.atomic_write_text(
         args.out, dumps(body))))
     kept = [p for p in resumes.values() if p and os.path.exists(p)]
@@ -437,6 +453,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     _print_summary(header, summaries, results, checks, wall, step_checks)
     if paths is not None:
         print(paths_line(paths, paths_s))
+    if sensitivity is not None:
+        print("\n".join(ms.lines(sensitivity)))
     print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else "")
           + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
     return EXIT_OK
