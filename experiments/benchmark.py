@@ -50,7 +50,8 @@ MEMORY_GROWTH_LIMIT = 1.10      # "independent of the horizon": < 10 % more at 2
 SECTIONS = ("stiff", "cli", "tune_compile", "conventional",   # issue 13 (--sections)
             "dof", "tune_panda",                                # issue 22
             "plugin_speed",                                     # issue 21
-            "drive_train")                                      # issue 23
+            "drive_train",                                      # issue 23
+            "sensitivity")                                      # issue 31
 TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
                grad_ratio=4.0, compile_forward_s=10.0, compile_grad_s=20.0)
 
@@ -294,6 +295,56 @@ class _Bench:
                      f"{rows[k]['ratio_vs_off']:.2f} x off, compile "
                      f"{compile_s[k]['wall']:.1f} s, Cf mean {rows[k]['cf_mean']:.5f}")
         self.results["drive_train"] = dict(rows=rows, goal_ratio=1.3)
+
+    def sensitivity(self):
+        """Issue 31: the cost of ``jaxvcs montecarlo --sensitivity``. The paper's
+        robustness preset (the default scenarios), B = 256 float32, Legendre controller on
+        its montecarlo grid at 1 s, every device: the plain study (run_batch) and the same
+        scenarios' dCf/dtheta for every drawn parameter (run_sensitivity, forward and
+        reverse mode), best of the repeats, interleaved. The command with --sensitivity
+        runs both, so its cost is (plain + sensitivity) / plain. Goal: <= 3x."""
+        import jax
+        import jax.numpy as jnp
+        import numpy as np
+        import jaxvcs
+        from jaxvcs.studies import montecarlo as mc
+        from jaxvcs.studies import sensitivity as sens
+        from jaxvcs.studies.scenarios import sample_scenarios
+
+        B, horizon = 256, 1.0
+        self.log(f"sensitivity: B = {B} robustness, {horizon:g} s, float32, plain study vs "
+                 "+ dCf/dtheta")
+        n_dev = len(jax.devices())
+        sc = sample_scenarios("robustness", B, seed=0)
+        cfg = jaxvcs.Config(controller="legendre", horizon=horizon, record="summary",
+                            **mc.auto_grid("legendre", horizon))
+        tpl = jaxvcs.paper_params(cfg, dtype=jnp.float32)
+        runs = {"plain": lambda: mc.run_batch(tpl, sc, cfg, B)}
+        for mode in sens.MODES:
+            runs[mode] = lambda mode=mode: sens.run_sensitivity(tpl, sc, cfg, B, mode=mode)
+        compile_s, walls, out = {}, {k: [] for k in runs}, {}
+        for k, fn in runs.items():       # first call: compiles (timed apart)
+            out[k] = fn()
+            compile_s[k] = out[k].timing["compile_s"]
+        for _ in range(self.repeat):      # interleaved: the machine's load hits all alike
+            for k, fn in runs.items():
+                walls[k].append(fn().timing["run_s"])
+        best = {k: min(v) for k, v in walls.items()}
+        rows = {}
+        for k in runs:
+            rows[k] = dict(batch=B, horizon=horizon, devices=n_dev, compile_s=compile_s[k],
+                           run_s=best[k], walls=walls[k],
+                           study_ratio=(best[k] + (best["plain"] if k != "plain" else 0))
+                           / best["plain"])
+            self.log(f"  {k:8s} run {best[k]:.3f} s, compile {compile_s[k]:.1f} s, study "
+                     f"with it {rows[k]['study_ratio']:.2f} x plain")
+        a, b = out["forward"].dcf, out["reverse"].dcf
+        agree = float(np.nanmax(np.abs(a - b)) / np.nanmax(np.abs(a)))
+        self.log(f"  forward vs reverse dCf/dtheta: max difference {agree:.1e} of the "
+                 "largest")
+        self.results["sensitivity"] = dict(
+            rows=rows, goal_ratio=3.0, modes_agree=agree,
+            parameters=[p.name for p in out["forward"].parameters])
 
     def _command(self, argv, env):
         """Wall time of a jaxvcs command in a fresh process, and its stderr."""

@@ -101,6 +101,18 @@ def test_derivative_matches_central_finite_differences(study, finite_differences
     assert err.max() < 1e-5, (err.max(axis=0), res.dcf, fd)
 
 
+@pytest.mark.slow
+def test_reverse_mode_equals_forward_mode(study, finite_differences):
+    template, scenarios, res = study
+    rev = sens.run_sensitivity(template, scenarios, CONFIG, N, mode="reverse")
+    assert rev.parameters == res.parameters and rev.timing["mode"] == "reverse"
+    np.testing.assert_allclose(rev.metrics["cf"], res.metrics["cf"], rtol=1e-12)
+    scale = np.max(np.abs(res.dcf), axis=0)
+    assert np.max(np.abs(rev.dcf - res.dcf) / scale) < 1e-10
+    with pytest.raises(InputError, match="sensitivity mode 'sideways'"):
+        sens.run_sensitivity(template, scenarios, CONFIG, N, mode="sideways")
+
+
 def test_ranking_order_is_the_finite_differences_order(study, finite_differences):
     _, _, res = study
     _, fd = finite_differences
@@ -164,7 +176,7 @@ def test_command_writes_the_sensitivity_key_and_figure(capsys, tmp_path, study):
     info = body["sensitivity_info"]["legendre"]
     assert info["not_differentiated"] == {"dist_onset": sens.NOT_DIFFERENTIABLE["dist_onset"]}
     assert info["cf_max_rel_diff_vs_study"] < 1e-12
-    assert "sensitivity on 3 scenarios (8 tangents" in printed
+    assert "sensitivity on 3 scenarios (8 parameters, forward mode" in printed
     assert "not differentiated: dist_onset" in printed
     figure = str(tmp_path / "mc.sensitivity.png")
     assert os.path.getsize(figure) > 0 and os.path.exists(figure[:-4] + ".pdf")

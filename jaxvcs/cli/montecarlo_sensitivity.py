@@ -12,20 +12,27 @@ from jaxvcs.cli.common import fmt, positive_int
 
 ALL = -1   # --sensitivity without N: every scenario
 PRINTED_ROWS = 10
+DEFAULT_MODE = "forward"
 
 
 def add_option(p) -> None:
     p.add_argument("--sensitivity", type=positive_int, nargs="?", const=ALL, default=None,
                    metavar="N",
-                   help="after the batch, roll the scenarios out once more in forward mode "
-                        "with one tangent per drawn parameter of the distribution (each "
-                        "element of link_scale, q0_offset, a per-joint friction ...), and "
+                   help="after the batch, roll the scenarios out once more and "
+                        "differentiate each one's Cf with respect to every drawn parameter "
+                        "of the distribution (each drawn element of link_scale, q0_offset, "
+                        "a per-joint friction ...; --sensitivity-mode), and "
                         "rank the parameters by effect = mean |dCf/dtheta| x std(theta) (m "
                         "s) per controller: printed, in the results file (keys "
                         "'sensitivity', 'sensitivity_info') and in a figure "
                         "OUT_STEM.sensitivity.png (jaxvcs.studies.sensitivity). N: only "
                         "the first N scenarios (default: all). One more compile per "
                         "controller")
+    p.add_argument("--sensitivity-mode", choices=("forward", "reverse"), default=DEFAULT_MODE,
+                   help="how --sensitivity differentiates: forward, one tangent per "
+                        "parameter (its cost grows with their number), or reverse, one "
+                        "backward pass with two-level checkpointing whatever their number; "
+                        "the same derivatives")
 
 
 def check(args, scenarios) -> None:
@@ -70,7 +77,8 @@ def run(args, setup, results, chunk) -> dict | None:
     for name, r in results.items():
         run_ = setup["runs"][name]
         res = sens.run_sensitivity(run_["template"], scenarios, run_["config"],
-                                   min(chunk, k), criteria=setup["criteria"])
+                                   min(chunk, k), criteria=setup["criteria"],
+                                   mode=args.sensitivity_mode)
         failed = np.asarray(r.failed[:k], bool)
         rows = sens.result_ranking(res, failed)
         cf = np.asarray(r.metrics["cf"][:k], float)
@@ -92,7 +100,8 @@ def lines(out: dict) -> list[str]:
     for name, rows in out["sensitivity"].items():
         i = out["sensitivity_info"][name]
         t = i["timing"]
-        text.append(f"[{name}] sensitivity on {i['n']} scenarios ({i['tangents']} tangents, "
+        text.append(f"[{name}] sensitivity on {i['n']} scenarios ({i['n_parameters']} "
+                    f"parameters, {t['mode']} mode, "
                     f"compile {t['compile_s']:.1f} s, run {t['run_s']:.1f} s): effect = "
                     "mean |dCf/dtheta| x std(theta), m s; first-order std of Cf "
                     f"{fmt(i['linear_cf_std'], '.3g')} m s (study {fmt(i['cf_std'], '.3g')})")

@@ -161,11 +161,14 @@ class ResumeWriteWarning(UserWarning):
 
 # ----------------------------------------------------------------------------- kernel
 
-def pair_metrics(template: Params, gains, scenario: Scenario, config: Config) -> dict:
+def pair_metrics(template: Params, gains, scenario: Scenario, config: Config,
+                 checkpoint_segment: int | None = None) -> dict:
     """The per-scenario metrics (METRICS) of one rollout of template with gains and
-    scenario replaced: the kernel every batch vmaps (public for benchmarks)."""
+    scenario replaced: the kernel every batch vmaps (public for benchmarks).
+    checkpoint_segment: for reverse mode (:data:`jaxvcs.sim.closed_loop.rollout`)."""
     # batched(): the RK4 stage layout that is fast under vmap (same numbers)
-    r = rollout(template._replace(gains=gains, scenario=scenario), batched(config))
+    r = rollout(template._replace(gains=gains, scenario=scenario), batched(config),
+                checkpoint_segment)
     st = r.stats
     return dict(cf=r.cf, v_cmd_peak=st.v_cmd_peak, v_peak=st.v_peak,
                 saturated_fraction=st.saturated_steps / config.steps_of_dt,

@@ -5,13 +5,20 @@ A scenario batch (:func:`jaxvcs.studies.scenarios.sample_scenarios`) draws some 
 constants, Jacobian and gain knowledge, friction, current limit, noise levels ...) and
 holds the rest fixed. :func:`drawn_parameters` finds the drawn ones from the batch itself
 (an element whose values are not all equal), one scalar parameter per element
-(``link_scale[2]``, ``current_limit[0]``); :func:`run_sensitivity` rolls out every
-scenario once in forward mode with one tangent per drawn parameter
-(:func:`jaxvcs.core.autodiff.value_and_jacfwd` on the flat vector theta of the drawn
-elements, mapped back into the Scenario), vmapped and chunked like the plain study
+(``link_scale[2]``, ``current_limit[0]``); :func:`run_sensitivity` differentiates every
+scenario's Cf with respect to the flat vector theta of the drawn elements (mapped back
+into the Scenario), vmapped and chunked like the plain study
 (:func:`jaxvcs.studies.montecarlo.run_batch`; one compiled program, sharded over the
 devices), and returns the metrics of the same rollouts with dCf / dtheta (m s per unit of
-the parameter).
+the parameter). Two modes, the same derivatives (to rounding):
+
+* ``forward``: one rollout carrying k tangents (:func:`jaxvcs.core.autodiff.value_and_jacfwd`;
+  all k in one pass by default): nothing stored along the horizon, a cost that grows
+  with k;
+* ``reverse``: one rollout and one backward pass per scenario (``jax.value_and_grad``)
+  with checkpointing (``segment``: two-level, about sqrt(n_steps) steps, by default),
+  whatever k: cheaper than forward mode from a few parameters on (experiments/
+  benchmark.py, section ``sensitivity``).
 
 :func:`ranking` turns that into one table per controller, sorted by
 
@@ -47,6 +54,7 @@ from jaxvcs.control import controllers
 from jaxvcs.core.autodiff import value_and_jacfwd
 from jaxvcs.core.errors import InputError
 from jaxvcs.jobs import compile_cache
+from jaxvcs.sim.closed_loop import checkpoint_segment
 from jaxvcs.sim.params import Config, Params, Scenario, tree_astype
 from jaxvcs.studies import montecarlo as mc
 from jaxvcs.studies.scenarios import FIELDS, batch_size, has_noise
@@ -81,7 +89,8 @@ class SensitivityResult(NamedTuple):
     :data:`jaxvcs.studies.montecarlo.METRICS` from the same rollouts. failed: (n,) bool.
     not_drawn: names of the fields (or elements) held fixed over the batch.
     not_differentiated: {name: reason} of drawn elements left out (NOT_DIFFERENTIABLE).
-    timing: compile_s, run_s, chunk_size, n_chunks, n_devices, group."""
+    timing: compile_s, run_s, chunk_size, n_chunks, n_devices, mode, group (forward
+    mode's tangents per pass), n_parameters."""
 
     parameters: tuple
     theta: np.ndarray
@@ -149,11 +158,34 @@ def cf_and_dcf(template: Params, gains, scenario: Scenario, config: Config,
 _COMPILED: dict = {}   # key -> compiled chunk program (one per config and shapes)
 
 
-def _program(config, mesh, parameters, group, args):
+def cf_and_grad(template: Params, gains, scenario: Scenario, config: Config,
+                parameters: tuple, segment: int):
+    """(metrics, dCf / dtheta (k,)) of one scenario by reverse mode: one rollout and
+    one backward pass with two-level checkpointing (``segment`` steps, see
+    :data:`jaxvcs.sim.closed_loop.rollout`), whatever k."""
+    def cf(t):
+        m = mc.pair_metrics(template, gains, _with_theta(scenario, parameters, t), config,
+                            segment)
+        return m["cf"], m
+
+    (_, metrics), dcf = jax.value_and_grad(cf, has_aux=True)(theta_of(scenario, parameters))
+    return metrics, dcf
+
+
+MODES = ("forward", "reverse")
+
+
+def _kernel(config, parameters, mode, group, segment=None):
+    if mode == "reverse":
+        segment = segment or checkpoint_segment(config.n_steps)
+        return lambda p, g, s: cf_and_grad(p, g, s, config, parameters, segment)
+    return lambda p, g, s: cf_and_dcf(p, g, s, config, parameters, group)
+
+
+def _program(config, mesh, parameters, group, args, mode="forward", segment=None):
     """The compiled (template, gains chunk, scenario chunk) -> (metrics, dcf) program,
     cached in this process."""
-    fn = jax.vmap(lambda p, g, s: cf_and_dcf(p, g, s, config, parameters, group),
-                  in_axes=(None, 0, 0))
+    fn = jax.vmap(_kernel(config, parameters, mode, group, segment), in_axes=(None, 0, 0))
     if mesh is not None:
         fn = jax.shard_map(fn, mesh=mesh,
                            in_specs=(PartitionSpec(), PartitionSpec(mc.AXIS),
@@ -161,15 +193,15 @@ def _program(config, mesh, parameters, group, args):
                            out_specs=PartitionSpec(mc.AXIS), check_vma=False)
     leaves, tree = jax.tree_util.tree_flatten(args)
     mesh_key = None if mesh is None else tuple(d.id for d in mesh.devices.flat)
-    key = ("sensitivity", config, mesh_key, parameters, group, tree,
+    key = ("sensitivity", mode, segment, config, mesh_key, parameters, group, tree,
            tuple((x.shape, str(x.dtype)) for x in leaves))
     if key in _COMPILED:
         return _COMPILED[key], 0.0
     chunk = jax.tree_util.tree_leaves(args[2])[0].shape[0]
     t0 = time.perf_counter()
     compiled = compile_cache.compile_traced(
-        fn, args, repr(key), f"{config.controller}, dCf/dtheta ({len(parameters)} "
-        f"tangents), chunk {chunk}", code=(controllers.get(config.controller),))
+        fn, args, repr(key), f"{config.controller}, dCf/dtheta ({mode} mode, "
+        f"{len(parameters)} parameters), chunk {chunk}", code=(controllers.get(config.controller),))
     _COMPILED[key] = compiled
     return compiled, time.perf_counter() - t0
 
@@ -177,18 +209,23 @@ def _program(config, mesh, parameters, group, args):
 def run_sensitivity(params_template: Params, scenarios: Scenario, config: Config,
                     chunk_size: int = 256, *, gains=None,
                     criteria: mc.FailureCriteria = mc.FailureCriteria(),
-                    group: int | None = None, devices=None) -> SensitivityResult:
+                    group: int | None = None, mode: str = "forward",
+                    segment: int | None = None, devices=None) -> SensitivityResult:
     """Metrics and dCf / dtheta of every scenario, for every drawn parameter.
 
     Args: as :func:`jaxvcs.studies.montecarlo.run_batch` (template, scenarios with a
       leading batch axis n, config with ``record`` forced to "summary", chunk_size,
-      gains, criteria, devices); group: tangents per forward pass (None: all k in one;
-      a smaller group recomputes the primal once per group, see
-      :mod:`jaxvcs.core.autodiff`).
+      gains, criteria, devices); mode: ``forward`` or ``reverse`` (module docs);
+      group: forward mode's tangents per pass (None: all k in one; a smaller group
+      recomputes the primal once per group, see :mod:`jaxvcs.core.autodiff`); segment:
+      reverse mode's checkpoint segment in steps (None: about sqrt(n_steps), two-level;
+      >= n_steps: every step checkpointed, one level, the carry of every step stored).
 
     Raises InputError where the batch draws nothing that can be differentiated.
     """
     config = config.replace(record="summary")
+    if mode not in MODES:
+        raise InputError(f"sensitivity mode {mode!r}: must be one of {MODES}")
     if has_noise(scenarios) and not config.noise:
         raise InputError("scenarios have non-zero noise levels but Config.noise is False: "
                          "pass config.replace(noise=True)")
@@ -224,7 +261,8 @@ def run_sensitivity(params_template: Params, scenarios: Scenario, config: Config
                 mc._put(take(g), mesh, PartitionSpec(mc.AXIS)),
                 mc._put(take(sc), mesh, PartitionSpec(mc.AXIS)))
         if i == 0:
-            program, compile_s = _program(config, mesh, parameters, group, args)
+            program, compile_s = _program(config, mesh, parameters, group, args, mode,
+                                          segment)
         t0 = time.perf_counter()
         m, d = mc._fetch(program(*args))
         run_s += time.perf_counter() - t0
@@ -237,8 +275,9 @@ def run_sensitivity(params_template: Params, scenarios: Scenario, config: Config
                       else np.asarray(getattr(scenarios, p.field), float)[:, p.index]
                       for p in parameters], axis=1)
     timing = dict(compile_s=compile_s, run_s=run_s, chunk_size=chunk, n_chunks=n_chunks,
-                  n_devices=n_dev, group=group or len(parameters),
-                  tangents=len(parameters))
+                  n_devices=n_dev, mode=mode,
+                  group=(group or len(parameters)) if mode == "forward" else None,
+                  n_parameters=len(parameters))
     return SensitivityResult(parameters=parameters, theta=theta,
                              dcf=np.concatenate(dcf_parts).astype(float), metrics=metrics,
                              failed=failed, not_drawn=not_drawn,
@@ -297,7 +336,7 @@ def result_ranking(res: SensitivityResult, failed: np.ndarray | None = None) -> 
 
 def info(res: SensitivityResult, rows: list[dict], cf_std: float | None = None) -> dict:
     """The results file's ``sensitivity_info`` entry of one controller."""
-    return dict(measure=MEASURE, n=int(len(res.failed)), tangents=len(res.parameters),
+    return dict(measure=MEASURE, n=int(len(res.failed)), n_parameters=len(res.parameters),
                 not_drawn=list(res.not_drawn), not_differentiated=dict(res.not_differentiated),
                 linear_cf_std=linear_cf_std(rows), cf_std=cf_std,
                 timing=dict(res.timing))
