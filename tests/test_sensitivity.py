@@ -5,8 +5,9 @@ user runs it writing the results file's `sensitivity` key and figure.
 
 One distribution (DIST: Jacobian and gain knowledge, payload, inductance, initial
 offsets, disturbance amplitude and onset), float64, Euler 1 ms over 0.2 s, N = 3
-scenarios in chunks of 3: the command's programs are the fixture's (same Config and
-shapes), so each is compiled once in this module.
+scenarios in chunks of 3: the command's programs (the plain study, reverse mode) are the
+fixture's and the reverse-mode test's (same Config and shapes), so each is compiled once
+in this module.
 """
 
 import json
@@ -153,6 +154,7 @@ def test_nothing_drawn_is_refused_before_compiling():
         sens.run_sensitivity(template, sample_scenarios("paper", 4), CONFIG, 4)
 
 
+@pytest.mark.slow
 def test_command_writes_the_sensitivity_key_and_figure(capsys, tmp_path, study):
     _, _, res = study
     dist = tmp_path / "dist.json"
@@ -168,15 +170,15 @@ def test_command_writes_the_sensitivity_key_and_figure(capsys, tmp_path, study):
     rows = body["sensitivity"]["legendre"]
     assert rows == sorted(rows, key=lambda r: r["effect"], reverse=True)
     assert {"parameter", "spread", "mean_dcf", "effect"} <= set(rows[0])
-    # the command's table is the library's on the same scenarios
+    # the command's table (reverse mode, its default) is the library's forward-mode one
     want = sens.result_ranking(res)
     assert [r["parameter"] for r in rows] == [r["parameter"] for r in want]
     np.testing.assert_allclose([r["effect"] for r in rows], [r["effect"] for r in want],
-                               rtol=1e-9)
+                               rtol=1e-10)
     info = body["sensitivity_info"]["legendre"]
     assert info["not_differentiated"] == {"dist_onset": sens.NOT_DIFFERENTIABLE["dist_onset"]}
     assert info["cf_max_rel_diff_vs_study"] < 1e-12
-    assert "sensitivity on 3 scenarios (8 parameters, forward mode" in printed
+    assert "sensitivity on 3 scenarios (8 parameters, reverse mode" in printed
     assert "not differentiated: dist_onset" in printed
     figure = str(tmp_path / "mc.sensitivity.png")
     assert os.path.getsize(figure) > 0 and os.path.exists(figure[:-4] + ".pdf")

@@ -455,7 +455,8 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
         print(paths_line(paths, paths_s))
     if sensitivity is not None:
         print("\n".join(ms.lines(sensitivity)))
-    print(f"wrote {args.out}" + (f" and {setup['figure']}" if setup["figure"] else "")
+    figures = [setup["figure"]] + ([ms.figure_path(setup["figure"])] if sensitivity else [])
+    print(f"wrote {args.out}" + "".join(f" and {f}" for f in figures if f)
           + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
     return EXIT_OK
 

@@ -12,7 +12,10 @@ from jaxvcs.cli.common import fmt, positive_int
 
 ALL = -1   # --sensitivity without N: every scenario
 PRINTED_ROWS = 10
-DEFAULT_MODE = "forward"
+# reverse: measured 3x faster than forward mode for the robustness preset's 14
+# parameters (B = 64, 1 s, float32: 4.2-5.3 s against 13.6-18.9 s forward in groups of 6,
+# plain study 0.42-0.53 s; experiments/benchmark.py --sections sensitivity)
+DEFAULT_MODE = "reverse"
 
 
 def add_option(p) -> None:

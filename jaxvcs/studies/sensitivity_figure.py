@@ -51,6 +51,9 @@ def sensitivity_figure(results: dict, max_bars: int = MAX_BARS):
                 color=[RAISES if s > 0 else LOWERS for s in signs])
         ax.set_yticks(range(len(shown)), labels)
         ax.set_xlabel("effect on Cf: mean |dCf/dθ| × std(θ), m s")
+        from matplotlib.ticker import MaxNLocator
+        ax.xaxis.set_major_locator(MaxNLocator(4))    # small values: keep labels apart
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
         ax.grid(axis="y", visible=False)
         title = name
         i = info.get(name) or {}
