@@ -127,6 +127,47 @@ def test_ranking_order_is_the_finite_differences_order(study, finite_differences
     assert effects == sorted(effects, reverse=True)
 
 
+# The drive train and noise: Coulomb friction, a driver current limit that acts (the
+# approach draws more than 3-8 A) and position noise (its derivative along the fixed
+# noise sequence of each scenario's key).
+DRIVE = {"seed": 2,
+         "fric_coulomb": {"uniform": [0.05, 0.25]}, "fric_static": 0.3,
+         "current_limit": {"uniform": [3.0, 8.0]},
+         "noise_x": {"uniform": [0.0, 1e-4]}}
+DRIVE_CONFIG = CONFIG.replace(drive_train=("stribeck", "current_limit"), noise=True)
+
+
+@pytest.mark.slow
+def test_drive_train_and_noise_derivatives_match_finite_differences():
+    template = paper_params(DRIVE_CONFIG, dtype=jnp.float64)
+    scenarios = sample_scenarios(DRIVE, N)
+    res = sens.run_sensitivity(template, scenarios, DRIVE_CONFIG, N)
+    names = [p.name for p in res.parameters]
+    assert names == ["noise_x"] + [f"{f}[{i}]" for f in ("fric_coulomb", "current_limit")
+                                   for i in range(3)]
+    assert "fric_static" in res.not_drawn and not res.failed.any()
+    steps = FD_STEP * res.theta.std(axis=0, ddof=1)
+    cols = {f: np.asarray(getattr(scenarios, f)) for f in scenarios._fields}
+    blocks = []
+    for j, p in enumerate(res.parameters):
+        for sign in (1.0, -1.0):
+            v = cols[p.field].copy()
+            if p.index is None:
+                v = v + sign * steps[j]
+            else:
+                v[:, p.index] += sign * steps[j]
+            blocks.append(scenarios._replace(**{p.field: v}))
+    batch = scenarios._replace(**{f: np.concatenate([np.asarray(getattr(b, f)) for b in blocks])
+                                  for f in scenarios._fields})
+    cf = np.asarray(mc.run_batch(template, batch, DRIVE_CONFIG, N).metrics["cf"], float)
+    cf = cf.reshape(len(names), 2, N)
+    fd = ((cf[:, 0] - cf[:, 1]) / (2 * steps[:, None])).T
+    scale = np.max(np.abs(fd), axis=0)
+    assert np.all(scale > 0), dict(zip(names, scale))   # the current limit acts
+    err = np.abs(res.dcf - fd) / scale
+    assert err.max() < 1e-5, (dict(zip(names, err.max(axis=0))), res.dcf, fd)
+
+
 def test_ranking_arithmetic_against_a_hand_computation():
     theta = np.array([[1.0, 10.0], [2.0, 10.5], [4.0, 9.0], [3.0, 0.0]])
     dcf = np.array([[0.1, -2.0], [-0.3, -1.0], [0.2, -3.0], [np.nan, 99.0]])
