@@ -92,6 +92,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "controller, jaxvcs.studies.montecarlo_stats) for the study figure "
                         "and report.html; 0: none (default: 200 when a figure is drawn, 0 "
                         "with --no-figure)")
+    from jaxvcs.cli import montecarlo_sensitivity
+    montecarlo_sensitivity.add_option(p)
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="keep finished chunks in OUT_STEM.NAME.resume.json (NAME: the "
                         "controller's name, a plug-in's class name if it has none) and "
@@ -183,7 +185,7 @@ def write_report(path: str, body: dict, figure: str, timing: dict) -> None:
         figures = {"study figure": buf.getvalue()}
     if body.get("sensitivity"):
         try:   # the sensitivity study's own figure, where that module provides one
-            from jaxvcs.studies.sensitivity import sensitivity_figure
+            from jaxvcs.studies.sensitivity_figure import sensitivity_figure
         except ImportError:
             sensitivity_figure = None
         if sensitivity_figure is not None:
@@ -316,6 +318,8 @@ def _prepare(args):
     dist = load_scenario_config(args.scenarios, **dims)
     seed = args.seed if args.seed is not None else int(dist.get("seed", 0))
     scenarios = with_encoder_counts(args, sample_scenarios(dist, args.n, seed=seed, base=base))
+    from jaxvcs.cli import montecarlo_sensitivity
+    montecarlo_sensitivity.check(args, scenarios)
     noise = has_noise(scenarios)
     from jaxvcs.model.drive_train import effects_of   # [issue 23] friction, current limit, ...
     drive = effects_of(scenarios)
@@ -387,10 +391,14 @@ def run(args) -> int:
             if line:
                 print(f"{prog}: warning: [{name}] {line}", file=sys.stderr, flush=True)
     try:
-        companions = [setup["figure"]] + [f"{stem}.{name}.resume.json"
-                                          for name in setup["controllers"]]
-        if setup["figure"] and setup["figure"].lower().endswith(".png"):
-            companions.append(setup["figure"][:-4] + ".pdf")   # figure_style.save's twin
+        from jaxvcs.cli.montecarlo_sensitivity import figure_path
+        figures = [setup["figure"]] + ([figure_path(setup["figure"])]
+                                       if args.sensitivity is not None else [])
+        companions = figures + [f"{stem}.{name}.resume.json"
+                                for name in setup["controllers"]]
+        for fig in figures:
+            if fig and fig.lower().endswith(".png"):
+                companions.append(fig[:-4] + ".pdf")   # figure_style.save's twin
         if setup["figure"]:
             companions.append(report_path(args, setup["figure"]))
         with guarded_run(prog, args.out, companions,
@@ -470,6 +478,11 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
             phases[f"checks {name}"] = time.perf_counter() - t_phase
     if len(results) < len(setup["controllers"]):
         return EXIT_OK
+    from jaxvcs.cli import montecarlo_sensitivity as ms
+    t_phase = time.perf_counter()
+    sensitivity = ms.run(args, setup, results, args.chunk or mc.default_chunk_size())
+    if sensitivity is not None:
+        phases["sensitivity"] = time.perf_counter() - t_phase
 
     summaries = {name: r.summary for name, r in results.items()}
     wall = time.perf_counter() - t_start
@@ -523,6 +536,9 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
         precision_check=checks or None, step_check=step_checks or None)
     if paths is not None:
         body["paths"] = paths
+    if sensitivity is not None:
+        body.update(sensitivity=sensitivity["sensitivity"],
+                    sensitivity_info=sensitivity["sensitivity_info"])
     replaced = earlier_run(args.out)
     body = mc.to_jsonable(body)
     # figure first, results file last: the JSON is the record, and a stop between the
@@ -539,6 +555,10 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     if setup["figure"]:
         writes.append((setup["figure"], timed("figure", lambda: draw_figure(setup["figure"],
                                                                             body))))
+        if sensitivity is not None:
+            sens_fig = ms.figure_path(setup["figure"])
+            writes.append((sens_fig, timed("sensitivity figure",
+                                           lambda: ms.draw(sens_fig, body))))
         writes.append((report, timed("report", lambda: write_report(
             report, body, setup["figure"], dict(phases)))))
 
@@ -563,8 +583,11 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
         print(paths_line(paths, paths_s))
     for line in limit_lines(traces):
         print(line)
-    print(f"wrote {args.out}" + (f", {setup['figure']} and {report}" if setup["figure"]
-                                 else "")
+    if sensitivity is not None:
+        print("\n".join(ms.lines(sensitivity)))
+    figures = [setup["figure"]] + ([ms.figure_path(setup["figure"])] if sensitivity else [])
+    print(f"wrote {args.out}" + "".join(f", {f}" for f in figures if f)
+          + (f" and {report}" if setup["figure"] else "")
           + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
     wall = time.perf_counter() - t_start
     print(f"wall time {wall:.1f} s, the whole command (" + ", ".join(
