@@ -39,15 +39,29 @@ def add_task_robot_options(p) -> None:
 
 def task_and_robot(args) -> dict:
     """paper_params keywords for --task / --robot (ValueError on a bad file)."""
-    from jaxvcs.studies.loaders import load_robot, load_task
+    from jaxvcs.studies.loaders import load_robot_with_source, load_task
     out = {}
     motors = getattr(args, "motors", None)
+    args._motors_source = dict(kind="paper", path=None, rule_fields=[])
     if args.robot or motors:
-        out["robot"], out["motors"], out["q_guess"] = load_robot(args.robot or "scara",
-                                                                 motors)
+        out["robot"], out["motors"], out["q_guess"], args._motors_source = \
+            load_robot_with_source(args.robot or "scara", motors)
     if args.task:
         out["task"] = load_task(args.task)
     return out
+
+
+def motors_note(args) -> str | None:
+    """The line saying the sizing rule gave motor constants (None when it gave none):
+    printed once the input is checked, so that a rule (not data) is never silent."""
+    source = getattr(args, "_motors_source", None) or {}
+    fields = source.get("rule_fields") or []
+    if not fields:
+        return None
+    table = f" (the rest from {source['path']})" if source.get("path") else ""
+    return (f"jaxvcs {args.command}: note: motors of {args.robot}: the sizing rule of "
+            f"jaxvcs.studies.urdf_motors gave {', '.join(fields)}{table}; it is a rule, "
+            "not data: give --motors FILE for the real drives")
 
 
 def check_controllers(names) -> None:

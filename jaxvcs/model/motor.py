@@ -56,6 +56,13 @@ class Motors(NamedTuple):
 POSITIVE_FIELDS = ("R", "L", "Km", "Kb", "r", "v_max")
 
 
+def has_text(value) -> bool:
+    """A bool, a string or None anywhere in a (nested) list: not a number."""
+    if isinstance(value, (list, tuple)):
+        return any(has_text(v) for v in value)
+    return isinstance(value, (bool, str)) or value is None
+
+
 def make_motors(n: int, R=1.26, L=0.001, Km=0.26, Kb=0.26, Jm=0.0002, Bm=0.001, r=0.01,
                 v_max=40.0, dtype=None) -> Motors:
     """n identical (or per-motor, if arrays are given) motors; defaults are Table 3.
@@ -69,7 +76,7 @@ def make_motors(n: int, R=1.26, L=0.001, Km=0.26, Kb=0.26, Jm=0.0002, Bm=0.001, 
     out = {}
     for name, value in values.items():
         try:
-            if isinstance(value, (bool, str)):
+            if has_text(value):   # np.asarray would turn "2.0" into 2.0 silently
                 raise TypeError
             np.asarray(value, float)
         except (TypeError, ValueError):

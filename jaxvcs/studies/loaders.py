@@ -292,18 +292,30 @@ def load_robot(spec: str, motors: str | None = None):
     """(robot, motors, q_guess) for a robot name (scara, puma560) or a robot file
     (.toml / .json tables, or .urdf). motors: a motors table file (TOML / JSON, see
     :mod:`jaxvcs.studies.urdf_motors`) replacing the robot's motors, for any robot."""
+    robot, mot, q_guess, _ = load_robot_with_source(spec, motors)
+    return robot, mot, q_guess
+
+
+def load_robot_with_source(spec: str, motors: str | None = None):
+    """:func:`load_robot` and where the motors came from: a dict ``kind`` (``"paper"``:
+    Table 3 of the paper, ``"robot file"``: the robot file's [motors], ``"table"``: a
+    motors table, ``"sizing rule"``: :mod:`jaxvcs.studies.urdf_motors`' rule), ``path``
+    (the file, None for the paper's and the rule's) and ``rule_fields`` (the constants the
+    sizing rule gave: [] when none)."""
     from jaxvcs.model.motor import make_motors
     spec = str(spec)
     if os.path.splitext(spec)[1].lower() == ".urdf":
         from jaxvcs.studies.urdf import robot_from_urdf
         from jaxvcs.studies.urdf_motors import motors_for
         robot, info = robot_from_urdf(spec)
-        mot, q_guess, _ = motors_for(robot, info, spec, motors)
+        mot, q_guess, source = motors_for(robot, info, spec, motors, with_detail=True)
         if q_guess is None:   # the middle of the joint ranges (0 where unlimited)
             lo, hi = np.asarray(robot.limits.lower), np.asarray(robot.limits.upper)
             q_guess = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
-        return robot, mot, q_guess
+        return robot, mot, q_guess, source
     robot, mot, q_guess = _load_robot_tables(spec)
+    source = dict(kind="paper" if spec in ROBOT_NAMES else "robot file",
+                  path=None if spec in ROBOT_NAMES else spec, rule_fields=[])
     if motors is not None:
         from jaxvcs.studies.urdf_motors import read_table
         names = robot.joint_names or tuple(f"joint{i + 1}" for i in range(robot.n_dof))
@@ -312,6 +324,8 @@ def load_robot(spec: str, motors: str | None = None):
         guess = table.pop("q_guess", None)
         table.pop("joints", None)
         table.pop("description", None)
+        from jaxvcs.studies.urdf_motors import check_numbers
+        check_numbers(table, robot.n_dof, where)
         try:
             mot = make_motors(robot.n_dof, **{**{k: np.asarray(v) for k, v in
                                                  mot._asdict().items()}, **table})
@@ -319,7 +333,8 @@ def load_robot(spec: str, motors: str | None = None):
             raise ValueError(f"{where}: {e}") from None
         if guess is not None:
             q_guess = _vec(dict(q_guess=guess), "q_guess", where, (robot.n_dof,))
-    return robot, mot, q_guess
+        source = dict(kind="table", path=str(motors), rule_fields=[])
+    return robot, mot, q_guess, source
 
 
 def _load_robot_tables(spec: str):

@@ -112,10 +112,26 @@ def read_table(path: str, joint_names) -> dict:
     return {"where": where, **data}
 
 
-def motors_for(robot, info, urdf_path: str, motors_path=None, dtype=None):
+def check_numbers(table: dict, n: int, where: str) -> None:
+    """Each motor constant a table gives, checked as the user wrote it (before the sizing
+    rule derives others from it, so an error names the field written, e.g. ``r``, and
+    not a derived ``Km``): a number or n numbers, finite, in range (make_motors' rules)."""
+    from jaxvcs.model.motor import make_motors
+    for key in FIELDS:
+        if key in table:
+            try:
+                make_motors(n, **{key: table[key]})
+            except (TypeError, ValueError) as e:
+                raise InputError(f"{where}: {e}") from None
+
+
+def motors_for(robot, info, urdf_path: str, motors_path=None, dtype=None,
+               with_detail: bool = False):
     """(Motors, q_guess or None, source) for a URDF robot: the table, the transmission
     and the sizing rule combined as the module docstring says. source names what was
-    used (for the run's description)."""
+    used (for the run's description); with_detail: source is a dict kind (``"table"`` or
+    ``"sizing rule"``), path (the table or None), rule_fields (the constants the rule
+    gave)."""
     from jaxvcs.model.motor import make_motors
     n = robot.n_dof
     path = motors_path if motors_path is not None else (
@@ -125,6 +141,12 @@ def motors_for(robot, info, urdf_path: str, motors_path=None, dtype=None):
     q_guess = table.pop("q_guess", None)
     table.pop("joints", None)
     table.pop("description", None)
+    check_numbers(table, n, where)
+    if q_guess is not None:
+        from jaxvcs.model.motor import has_text
+        if has_text(q_guess) or np.ndim(q_guess) != 1:
+            raise InputError(f"{where}: q_guess = {q_guess!r} must be a list of {n} numbers "
+                             "(rad or m, one per joint)")
     values = dict(table)
     missing = [k for k in FIELDS if k not in values]
     if "r" in missing and np.all(np.isfinite(info.reductions)):
@@ -147,6 +169,10 @@ def motors_for(robot, info, urdf_path: str, motors_path=None, dtype=None):
         q_guess = np.asarray(q_guess, float)
         if q_guess.shape != (n,) or not np.all(np.isfinite(q_guess)):
             raise InputError(f"{where}: q_guess must be {n} finite numbers (one per joint)")
+    if with_detail:
+        return motors, q_guess, dict(kind="table" if path is not None else "sizing rule",
+                                     path=None if path is None else str(path),
+                                     rule_fields=list(missing))
     source = ("table " + str(path)) if path is not None else "sizing rule"
     if path is not None and missing:
         source += f" (+ sizing rule for {missing})"
