@@ -12,19 +12,17 @@ import json
 
 from jaxvcs.cli.common import UsageError
 
+
+
 # what may be given beside --from: where the results go, never what is computed
-ALLOWED = ("--from", "--out", "--publish", "--figure", "--no-figure", "--quiet")
+ALLOWED_DESTS = ("from_results", "out", "publish", "figure", "no_figure", "quiet", "command")
 
 
-def _given_options(argv) -> list:
-    """The option names given in argv (``--name`` or ``--name=value``)."""
-    return [tok.split("=", 1)[0] for tok in argv if tok.startswith("--")]
-
-
-def _full_name(name: str) -> str | None:
-    """An allowed option that name spells or abbreviates (argparse allows prefixes)."""
-    hits = [a for a in ALLOWED if a.startswith(name)]
-    return hits[0] if len(hits) == 1 or name in hits else None
+def _given_options(args, parser) -> list:
+    """The options of args that differ from the command's defaults (as --name)."""
+    defaults = vars(parser.parse_args([args.command]))
+    return [f"--{k.replace('_', '-')}" for k, v in vars(args).items()
+            if not k.startswith("_") and k not in ALLOWED_DESTS and v != defaults.get(k)]
 
 
 def rerun_args(args):
@@ -34,7 +32,9 @@ def rerun_args(args):
     path = args.from_results
     where = f"--from {path!r}"
     argv = list(getattr(args, "_argv", []))
-    others = [n for n in _given_options(argv) if _full_name(n) is None]
+    from jaxvcs.cli import build_parser
+    parser, _ = build_parser(asked=args.command)
+    others = _given_options(args, parser)
     if others:
         raise UsageError(f"{prog}: error: {where}: {others[0]} cannot be given with --from "
                          "(the recorded run's options are used; only --out, --publish, "
@@ -53,9 +53,7 @@ def rerun_args(args):
     except ValueError as e:
         raise UsageError(f"{prog}: error: {e}") from None
     recorded = provenance.rerun_argv(block)
-    outputs = _output_tokens(argv)
-    from jaxvcs.cli import build_parser
-    parser, _ = build_parser(asked=args.command)
+    outputs = _output_tokens(args)
     again = parser.parse_args([args.command] + recorded + outputs)
     again._argv = [args.command] + recorded + outputs
     again._provenance = block
@@ -63,17 +61,10 @@ def rerun_args(args):
     return again
 
 
-def _output_tokens(argv) -> list:
-    """This invocation's output options (argv without --from and its value)."""
-    out, i = [], 0
-    argv = [a for a in argv if a != "montecarlo"]
-    while i < len(argv):
-        tok = argv[i]
-        name = _full_name(tok.split("=", 1)[0]) if tok.startswith("--") else None
-        flag = name in ("--publish", "--no-figure", "--quiet")
-        step = 1 if ("=" in tok or flag) else 2
-        if name not in (None, "--from"):
-            out += [name] + ([tok.split("=", 1)[1]] if "=" in tok else
-                             argv[i + 1:i + step])
-        i += step
-    return out
+def _output_tokens(args) -> list:
+    """This invocation's output options as command-line tokens."""
+    out = [] if args.out is None else ["--out", args.out]
+    out += [] if args.figure is None else ["--figure", args.figure]
+    return out + [flag for flag, on in (("--publish", args.publish),
+                                        ("--no-figure", args.no_figure),
+                                        ("--quiet", args.quiet)) if on]

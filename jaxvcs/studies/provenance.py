@@ -10,7 +10,7 @@ records, in plain JSON:
   ``--gains``) given a file, its absolute path and SHA-256, and for a URDF without
   ``--motors`` the motors table found beside it;
 * ``robot``: name, joint count and file (path + SHA-256, or the built-in name);
-* ``motors``: every constant per joint (R ohm, L H, Km N m/A, Kb V s/rad, Jm kg m^2,
+* ``motors``: every constant per joint as simulated (in the run's dtype; R ohm, L H, Km N m/A, Kb V s/rad, Jm kg m^2,
   Bm N m s/rad, r, v_max V) and where they came from (``kind``: paper, robot file, table,
   sizing rule; ``path`` + ``sha256`` of a file; ``rule_fields``: the constants the sizing
   rule of :mod:`jaxvcs.studies.urdf_motors` gave);
