@@ -97,8 +97,12 @@ def _dispatch(argv, use_host_devices) -> int:
     parser, module = build_parser(asked=_first_positional(argv))
     args = parser.parse_args(argv)
     args._argv = list(argv)
+    from jaxvcs.core.errors import InputError
     try:
-        return _run_command(args, module, use_host_devices)
+        try:
+            return _run_command(args, module, use_host_devices)
+        except InputError as e:   # bad input a command did not word itself: one line too
+            raise UsageError(f"jaxvcs {args.command}: error: {e}") from None
     except UsageError as e:   # the run folder it made (if any) goes with the error
         e.run_folder = getattr(args, "_run_folder", None)
         raise

@@ -64,16 +64,19 @@ USES = dict(stribeck=("fric_coulomb", "fric_static", "fric_stribeck", "fric_smoo
 NO_LIMIT = DEFAULTS["current_limit"]
 
 
-def check_effects(effects) -> tuple:
-    """Config.drive_train as a tuple in EFFECTS' order, or InputError."""
+def check_effects(effects, where: str = "Config.drive_train") -> tuple:
+    """effects (Config.drive_train, or a helper's ``effects`` argument, named by where)
+    as a tuple in EFFECTS' order, or InputError. A string is refused: ``"lugre" in
+    "lugre_x"`` would be a substring match, not a choice of effect."""
     if isinstance(effects, str) or not isinstance(effects, (tuple, list)):
-        raise InputError(f"Config.drive_train = {effects!r}: must be a tuple of effects "
-                         f"from {EFFECTS} (() for the paper's ideal motor)")
+        raise InputError(f"{where} = {effects!r}: must be a tuple of effects "
+                         f"from {EFFECTS} (() for the paper's ideal motor)"
+                         + (f", e.g. ({effects!r},)" if isinstance(effects, str) else ""))
     bad = [e for e in effects if e not in EFFECTS]
     if bad:
-        raise InputError(f"Config.drive_train: unknown effect(s) {bad}: choose from {EFFECTS}")
+        raise InputError(f"{where}: unknown effect(s) {bad}: choose from {EFFECTS}")
     if "stribeck" in effects and "lugre" in effects:
-        raise InputError("Config.drive_train: 'stribeck' and 'lugre' are two models of the "
+        raise InputError(f"{where}: 'stribeck' and 'lugre' are two models of the "
                          "same friction; choose one")
     return tuple(e for e in EFFECTS if e in effects)
 
@@ -103,6 +106,7 @@ def check_values(get, prefix: str = "scenario") -> None:
 def check_scenario(sc, effects: tuple = (), prefix: str = "scenario") -> None:
     """check_values on a Scenario, and that an enabled LuGre has a bristle stiffness
     where there is friction (static level > 0)."""
+    effects = check_effects(effects, where="jaxvcs.drive_train.check_scenario: effects")
     check_values(lambda name: getattr(sc, name), prefix)
     s0, fs = np.broadcast_arrays(np.asarray(sc.lugre_stiffness, float),
                                  np.asarray(sc.fric_static, float))
@@ -141,6 +145,10 @@ class DriveState(NamedTuple):
 def initial(effects: tuple, n: int, dtype):
     """The drive state at rest (z = 0, dT = 0) as (n,) arrays; () when nothing is
     stateful (the paper's model carries no extra state)."""
+    effects = check_effects(effects, where="jaxvcs.drive_train.initial: effects")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError(f"jaxvcs.drive_train.initial: n = {n!r} must be the joint count, "
+                         "an integer >= 1")
     if "lugre" not in effects and "thermal" not in effects:
         return ()
     zero = jnp.zeros(n, dtype)
@@ -166,6 +174,7 @@ class Terms(NamedTuple):
 
 def terms_sf(effects: tuple, sc, m: dict, q: list, qd: list, ia: list, drive) -> Terms:
     """The drive train's terms at (q, qd, ia, drive); m the true motors' lists."""
+    effects = check_effects(effects, where="jaxvcs.drive_train.terms_sf: effects")
     n = len(qd)
     val = lambda name: joint_values(sc, name, n)
     omega = [qd[i] / m["r"][i] for i in range(n)]
@@ -201,6 +210,7 @@ def terms_sf(effects: tuple, sc, m: dict, q: list, qd: list, ia: list, drive) ->
 def driver_sf(effects: tuple, sc, m: dict, v: list, qd: list, phi: list) -> list:
     """The bridge voltage for the (clipped) command v: the current-limited window where
     ``current_limit`` is on (jaxvcs.model.driver), v itself otherwise."""
+    effects = check_effects(effects, where="jaxvcs.drive_train.driver_sf: effects")
     if "current_limit" not in effects:
         return v
     i_max = joint_values(sc, "current_limit", len(v))
@@ -218,6 +228,7 @@ def stiff_rates(effects: tuple, sc, m: dict, qd: list, drive):
     exactly for the drive state, frozen at the step's start: -sigma0 |omega| / g(omega)
     of the LuGre bristle (dz/dt is linear in z with that rate, stiff at speed); 0 (RK4's
     formulas) for the winding temperature (tau_th is seconds). None when stateless."""
+    effects = check_effects(effects, where="jaxvcs.drive_train.stiff_rates: effects")
     if drive == ():
         return None
     n = len(qd)

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxvcs.core.errors import InputError
 from jaxvcs.model.robot import LOCKED, PRISMATIC, REVOLUTE, Robot
 from jaxvcs.model.smallmat import (from_list, mcol, mmul, mtrans, mvec, sadd, smul, ssub,
                                    to_list, vadd, vcross, vsub)
@@ -165,10 +166,24 @@ def frames_to_lists(frames: Frames):
             [to_list(frames.origin[i]) for i in range(nf)])
 
 
+def joint_list(robot: Robot, q, fn: str) -> list:
+    """q as a list of n_dof scalars, or InputError naming fn, q's shape and the one
+    expected (a static check: it holds under jit and vmap)."""
+    q = jnp.asarray(q)
+    if q.shape != (robot.n_dof,):
+        raise InputError(f"jaxvcs.{fn}: q has shape {q.shape}; it must have shape "
+                         f"({robot.n_dof},), one coordinate per joint of robot "
+                         f"{robot.name!r} (rad or m)")
+    if not jnp.issubdtype(q.dtype, jnp.floating) and not jnp.issubdtype(q.dtype,
+                                                                        jnp.integer):
+        raise InputError(f"jaxvcs.{fn}: q has dtype {q.dtype}; it must be real numbers")
+    return to_list(q)
+
+
 def link_frames(robot: Robot, q: jax.Array) -> Frames:
     """Compose the transforms ``T_i = Rz(theta) Tz(d) F_i`` (DH: ``F_i = Tx(a) Rx(alpha)``)."""
     dtype = robot.dh.dtype
-    rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
+    rots, origins = frames_sf(robot, joint_list(robot, q, "link_frames"))
     return Frames(jnp.stack([from_list(r, dtype) for r in rots]),
                   jnp.stack([from_list(o, dtype) for o in origins]))
 
@@ -177,14 +192,14 @@ def forward_kinematics(robot: Robot, q: jax.Array) -> jax.Array:
     """Task position X (3,), m: origin of the last frame in the base frame."""
     dtype = robot.dh.dtype
     table = dh_table(robot)
-    trig = joint_trig(robot.joint_types, table, to_list(jnp.asarray(q)))
+    trig = joint_trig(robot.joint_types, table, joint_list(robot, q, "forward_kinematics"))
     return from_list(origins_sf(table, trig, rotations_sf(table, trig))[-1], dtype)
 
 
 def jacobian(robot: Robot, q: jax.Array) -> jax.Array:
     """Task Jacobian J(q) (3, n_dof) with Xdot = J(q) qdot."""
     dtype = robot.dh.dtype
-    rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
+    rots, origins = frames_sf(robot, joint_list(robot, q, "jacobian"))
     return from_list(jacobian_sf(robot.joint_types, rots, origins), dtype)
 
 
@@ -193,7 +208,7 @@ def geometric_jacobian(robot: Robot, q: jax.Array) -> jax.Array:
     point (= :func:`jacobian`), rows 3-5 the angular velocity of the last frame, both in
     base-frame coordinates (Pinocchio's LOCAL_WORLD_ALIGNED)."""
     dtype = robot.dh.dtype
-    rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
+    rots, origins = frames_sf(robot, joint_list(robot, q, "geometric_jacobian"))
     lin = jacobian_sf(robot.joint_types, rots, origins)
     cols = [mcol(rots[i], 2) if jt == REVOLUTE else [0.0, 0.0, 0.0]
             for i, jt in enumerate(robot.joint_types) if jt != LOCKED]
@@ -202,7 +217,7 @@ def geometric_jacobian(robot: Robot, q: jax.Array) -> jax.Array:
 
 def tip_rotation(robot: Robot, q: jax.Array) -> jax.Array:
     """Rotation (3, 3) of the last frame (the tip's) in the base frame."""
-    rots, _ = frames_sf(robot, to_list(jnp.asarray(q)))
+    rots, _ = frames_sf(robot, joint_list(robot, q, "tip_rotation"))
     return from_list(rots[-1], robot.dh.dtype)
 
 

@@ -33,8 +33,18 @@ from jaxvcs.model.smallmat import (as_scalar, from_list, mmul, mtrans, mvec, sad
                                    snorm_from_gram3, to_list)
 
 
+def _real(x, name: str, what: str):
+    """x as an array, InputError if it is complex (the functions are for real matrices:
+    a conjugate transpose is never taken)."""
+    x = jnp.asarray(x)
+    if jnp.iscomplexobj(x):
+        raise InputError(f"jaxvcs.model.linalg.{what}: {name} has dtype {x.dtype}: must be "
+                         "real (float32 / float64); complex matrices are not supported")
+    return x
+
+
 def _square(a, what: str):
-    a = jnp.asarray(a)
+    a = _real(a, "a", what)
     if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
         raise InputError(f"jaxvcs.model.linalg.{what}: a has shape {a.shape}: must be a square "
                          "(n, n) matrix, n >= 1")
@@ -45,7 +55,7 @@ def _square(a, what: str):
 
 def _matrix(a, what: str):
     """a as a floating (m, n) array, m, n >= 1; InputError naming the function otherwise."""
-    a = jnp.asarray(a)
+    a = _real(a, "a", what)
     if a.ndim != 2 or 0 in a.shape:
         raise InputError(f"jaxvcs.model.linalg.{what}: a has shape {a.shape}: must be an "
                          "(m, n) matrix")
@@ -123,7 +133,7 @@ def solve_lists(a: list, b: list) -> list:
 
 
 def _columns(b, n: int, dtype):
-    b = jnp.asarray(b, dtype)
+    b = jnp.asarray(_real(b, "b", "solve"), dtype)
     if b.ndim not in (1, 2) or b.shape[0] != n:
         raise InputError(f"jaxvcs.model.linalg.solve: b has shape {b.shape}: must be ({n},) or "
                          f"({n}, k) for a of shape ({n}, {n})")
@@ -178,6 +188,10 @@ def dpinv(a, damping=0.0) -> jax.Array:
     a = _matrix(a, "dpinv")
     m, n = a.shape
     al = to_list(a)
+    damping = _real(damping, "damping", "dpinv")
+    if damping.shape != ():
+        raise InputError(f"jaxvcs.model.linalg.dpinv: damping has shape {damping.shape}: "
+                         "must be a scalar (shape ()), in the units of a's entries")
     rho2 = jnp.asarray(damping, a.dtype) ** 2
     wide = m <= n
     gram = mmul(al, mtrans(al)) if wide else mmul(mtrans(al), al)

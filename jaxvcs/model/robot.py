@@ -241,10 +241,16 @@ def as_joint_frames(robot: Robot) -> Robot:
     """A DH robot written with general joint frames: ``F_i = (Rx(alpha_i), (a_i, 0, 0))``
     and frame 0 at the base. The same frames, so the same kinematics and dynamics (to
     rounding: tested to 1e-12); a robot with general frames is returned as it is."""
+    if not isinstance(robot, Robot):
+        raise InputError(f"as_joint_frames: robot is a {type(robot).__name__}: it must be a "
+                         "jaxvcs.Robot (jaxvcs.make_robot)")
+    dh = np.asarray(robot.dh, float)
+    nl = len(robot.joint_types)
+    if dh.shape != (nl, 4):
+        raise InputError(f"as_joint_frames: robot.dh has shape {dh.shape}; it must have shape "
+                         f"({nl}, 4), one row (theta, d, a, alpha) per joint")
     if not robot.is_dh:
         return robot
-    dh = np.asarray(robot.dh, float)
-    nl = robot.n_links
     rows = np.zeros((nl, 4))
     rows[:, :2] = dh[:, :2]
     return make_robot(rows, robot.mass, robot.com, robot.inertia, robot.joint_types,

@@ -250,11 +250,14 @@ def _list(x):
     return to_list(jnp.asarray(x))
 
 
-def check_shapes(fn: str, params: Params, plant_state, v) -> None:
+def check_shapes(fn: str, params: Params, plant_state, v, effects=()) -> None:
     """InputError unless q, qdot, Ia and the voltage v all have shape (n,), n the
-    robot's joint count (shapes are static, so this also holds under jit and vmap)."""
+    robot's joint count, and plant_state.drive is the drive state the effects need
+    (jaxvcs.model.drive_train.initial's structure: () or a DriveState of (n,) arrays).
+    Shapes are static, so this also holds under jit and vmap."""
     from jaxvcs.core.errors import InputError
     n = params.robot.n_dof
+    check_drive_state(fn, plant_state, effects, n)
     named = [(f"plant_state.{k}", getattr(plant_state, k, None)) for k in ("q", "qd", "ia")]
     for name, x in named + [("v", v)]:
         if x is None:
@@ -265,6 +268,46 @@ def check_shapes(fn: str, params: Params, plant_state, v) -> None:
             what = "one voltage per joint, V" if name == "v" else "one entry per joint"
             raise InputError(f"{fn}: {name} has shape {shape}; it must have shape ({n},) "
                              f"({what}, for the robot's {n} joints)")
+
+
+def check_drive_state(fn: str, plant_state, effects, n: int) -> None:
+    """InputError unless plant_state.drive matches the drive train's effects: () when
+    none is stateful, else a DriveState with z (lugre) / temp (thermal) of shape (n,)."""
+    from jaxvcs.core.errors import InputError
+    from jaxvcs.model.drive_train import DriveState, check_effects
+    effects = check_effects(effects, where=f"{fn}: effects")
+    drive = getattr(plant_state, "drive", ())
+    wanted = {"z": "lugre" in effects, "temp": "thermal" in effects}
+    hint = ("jaxvcs.drive_train.initial(effects, n, dtype) gives it at rest")
+    empty = lambda x: isinstance(x, tuple) and not isinstance(x, DriveState) and len(x) == 0
+    if not any(wanted.values()):
+        if not (empty(drive) or (isinstance(drive, DriveState)
+                                 and empty(drive.z) and empty(drive.temp))):
+            raise InputError(f"{fn}: plant_state.drive is a {type(drive).__name__}: the "
+                             f"drive train {effects} has no state, so it must be ()")
+        return
+    if not isinstance(drive, DriveState):
+        what = "()" if empty(drive) else f"a {type(drive).__name__} {quoted_shape(drive)}"
+        raise InputError(f"{fn}: plant_state.drive is {what}: the drive train {effects} needs a "
+                         f"jaxvcs.drive_train.DriveState of ({n},) arrays ({hint})")
+    for field, need in wanted.items():
+        value = getattr(drive, field)
+        shape = None if empty(value) else jnp.shape(value)
+        if need and shape != (n,):
+            raise InputError(f"{fn}: plant_state.drive.{field} has shape "
+                             f"{'()' if shape is None else shape}: the drive train "
+                             f"{effects} needs shape ({n},), one per joint ({hint})")
+        if not need and shape is not None:
+            raise InputError(f"{fn}: plant_state.drive.{field} is set but the drive train "
+                             f"{effects} does not model it: it must be ()")
+
+
+def quoted_shape(x) -> str:
+    """'of shape (k,)' for an array, '' otherwise (for messages)."""
+    try:
+        return f"of shape {jnp.shape(x)}"
+    except (TypeError, ValueError):
+        return ""
 
 
 def _drive_lists(drive):
@@ -282,7 +325,7 @@ def plant_derivatives(params: Params, plant_state: PlantState, v, t, phi=None,
     (clipped to +-v_max), at time t (s). phi: disturbance (n,), V; by default phi(t).
     prep: ``jaxvcs.sim.prepare.prepare(params)`` to reuse (built if None).
     effects: the drive-train effects (Config.drive_train; jaxvcs.model.drive_train)."""
-    check_shapes("plant_derivatives", params, plant_state, v)
+    check_shapes("plant_derivatives", params, plant_state, v, effects)
     prep = _prepare(params, prep)
     q = jnp.asarray(plant_state.q)
     n = q.shape[0]
@@ -321,7 +364,7 @@ def plant_step(params: Params, plant_state: PlantState, v, t, config: Config = C
     as the closed loop's own batched step. InputError if v or a state vector is not of
     shape (n,).
     """
-    check_shapes("plant_step", params, plant_state, v)
+    check_shapes("plant_step", params, plant_state, v, config.drive_train)
     prep = _prepare(params, prep)
     carry = config.stage_carry
     if config.integrator != "rk4" or carry != "auto":
@@ -364,7 +407,7 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
     closed loop draws at that step. InputError if v or a state
     vector is not of shape (n,).
     """
-    check_shapes("measure", params, plant_state, v)
+    check_shapes("measure", params, plant_state, v, config.drive_train)
     prep = _prepare(params, prep)
     q = jnp.asarray(plant_state.q)
     n = q.shape[0]

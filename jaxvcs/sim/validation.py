@@ -100,8 +100,30 @@ def validate_task(task, horizon: float):
     check_trajectory(task, horizon)
 
 
-def validate_scenario(sc, prefix="scenario", effects: tuple = ()):
+def scenario_shapes(name: str, n_links: int, n_dof: int) -> tuple:
+    """The shapes a (single) Scenario field may have: key (2,); link_scale a scalar or
+    (n_links,); q0_offset (n_dof,) or a scalar; every other field a scalar or one value
+    per joint (n_dof,), broadcast."""
+    if name == "key":
+        return ((2,),)
+    if name == "link_scale":
+        return ((), (n_links,))
+    return ((), (n_dof,))
+
+
+def validate_scenario(sc, prefix="scenario", effects: tuple = (), n_links=None, n_dof=None):
+    """Each field finite and in range; with n_links and n_dof, of a shape
+    :func:`scenario_shapes` allows (a (5,) vector on a 3-joint arm is refused, not
+    broadcast or cut)."""
     for name in sc._fields:
+        if n_dof is not None:
+            shape = np.shape(getattr(sc, name))
+            allowed = scenario_shapes(name, n_links, n_dof)
+            _require(shape in allowed, f"{prefix}.{name}", f"shape {shape}",
+                     "must have shape " + " or ".join(map(str, allowed))
+                     + f" (a scalar or one value per {'link' if name == 'link_scale' else 'joint'}"
+                     f", for the robot's {n_links if name == 'link_scale' else n_dof})"
+                     if name != "key" else "must have shape (2,) (PRNG key data)")
         if name == "key":
             continue
         value = _values(getattr(sc, name))
@@ -193,7 +215,8 @@ def validate(params: Params, config: Config = Config(), check_path: bool = True)
     validate_motors(params.motors, n)
     validate_task(params.task, config.horizon)
     validate_gains(params, config)
-    validate_scenario(params.scenario, effects=config.drive_train)
+    validate_scenario(params.scenario, effects=config.drive_train,
+                      n_links=params.robot.n_links, n_dof=n)
     counts = _values(params.scenario.encoder_counts)
     _require(config.control_period > 0 or not np.any(counts > 0),
              "scenario.encoder_counts", counts,

@@ -118,6 +118,7 @@ def task_from_table(data: dict, where: str = "task"):
     amplitude, frequency, times >= 0 (times increasing)."""
     from jaxvcs.control import task_paths
     data = dict(data)
+    _check_task_keys(data, where)
     space = data.pop("space", "position")
     orientation = data.pop("orientation", None)
     plane = data.pop("plane", None)
@@ -142,6 +143,32 @@ def task_from_table(data: dict, where: str = "task"):
         return task_paths.Pose(path, orientation_from_table(orientation,
                                                             f"{where} [orientation]"))
     return path
+
+
+TASK_TABLE_KEYS = ("space", "plane", "orientation", "kind", "description")
+KIND_KEYS = dict(circle=("center", "radius", "rate"),
+                 line=("start", "end", "duration", "start_time"),
+                 polyline=("points", "times"), spline=("points", "times"),
+                 lissajous=("center", "amplitude", "frequency", "phase"),
+                 figure_eight=("center", "width", "period", "height"))
+
+
+def _check_task_keys(data: dict, where: str) -> None:
+    """A task table's keys: a missing kind or an unknown (misspelled) key is named, with
+    the keys that are allowed (those of the kind, when it is known, and the table's)."""
+    kind = data.get("kind")
+    if kind is None:
+        every = sorted(set().union(*map(set, KIND_KEYS.values())) | set(TASK_TABLE_KEYS))
+        unknown = sorted(set(data) - set(every))
+        raise ValueError(f"{where}: no kind (one of {list(TASK_KINDS)})"
+                         + (f"; unknown keys {unknown}, the keys are {every}"
+                            if unknown else ""))
+    if kind in KIND_KEYS:
+        allowed = sorted(set(KIND_KEYS[kind]) | set(TASK_TABLE_KEYS))
+        unknown = sorted(set(data) - set(allowed))
+        if unknown:
+            raise ValueError(f"{where}: unknown keys {unknown} for kind {kind!r}; the keys "
+                             f"are {allowed}")
 
 
 def orientation_from_table(data: dict, where: str):
@@ -224,7 +251,11 @@ def load_task(spec: str):
     t -> xd)."""
     from jaxvcs.control.reference import as_trajectory
     spec = str(spec)
-    if os.path.splitext(spec)[1].lower() in (".toml", ".json"):
+    ext = os.path.splitext(spec)[1].lower()
+    if ext not in ("", ".toml", ".json", ".py") and ":" not in spec:
+        raise ValueError(f"task file {spec!r}: extension {ext!r} is not read: a task is a "
+                         ".toml / .json file or a plug-in 'module:Name' / 'FILE.py:Name'")
+    if ext in (".toml", ".json"):
         from jaxvcs.studies.scenarios import load_table
         return task_from_table(load_table(spec, what="task"), where=f"task file {spec!r}")
     obj = load_object(spec, what="task")
@@ -258,6 +289,8 @@ def robot_from_table(data: dict, where: str = "robot"):
         raise ValueError(f"{where}: joint_types must be a list of 'revolute' | 'prismatic' | "
                          "'locked'")
     nl = len(jt)
+    if nl == 0:
+        raise ValueError(f"{where}: joint_types = []: a robot needs at least one joint")
     from jaxvcs.model.robot import MAX_LINKS
     if nl > MAX_LINKS:
         raise ValueError(f"{where}: joint_types has {nl} joints; a robot may have at most "
@@ -273,8 +306,8 @@ def robot_from_table(data: dict, where: str = "robot"):
                            gravity=tuple(_vec(data, "gravity", where, (3,)))
                            if "gravity" in data else (0.0, 0.0, -9.81),
                            name=str(data.get("name", "robot")))
-    except ValueError as e:
-        raise ValueError(f"{where}: {e}") from None
+    except ValueError as e:   # _vec's errors name the file already
+        raise ValueError(str(e) if str(e).startswith(where) else f"{where}: {e}") from None
     motors_tab = data.get("motors", {})
     if not isinstance(motors_tab, dict):
         raise ValueError(f"{where}: [motors] must be a table")
@@ -346,5 +379,7 @@ def _load_robot_tables(spec: str):
     if os.path.splitext(spec)[1].lower() in (".toml", ".json"):
         from jaxvcs.studies.scenarios import load_table
         return robot_from_table(load_table(spec, what="robot"), where=f"robot file {spec!r}")
-    raise ValueError(f"robot {spec!r}: a name {list(ROBOT_NAMES)}, a .toml / .json robot "
-                     "file or a .urdf file")
+    ext = os.path.splitext(spec)[1]
+    raise ValueError(f"robot {spec!r}: " + (f"extension {ext!r} is not read; " if ext else "")
+                     + f"a robot is a name {list(ROBOT_NAMES)}, a .toml / .json robot file "
+                     "or a .urdf file")

@@ -50,6 +50,89 @@ from jaxvcs.core.errors import InputError
 
 MOVING = ("revolute", "continuous", "prismatic")
 SUPPORTED = MOVING + ("fixed",)
+MAX_BYTES = 4_000_000    # a serial arm's URDF is kilobytes (meshes are separate files)
+MAX_ELEMENTS = 1000      # links or joints: jaxvcs reads one serial arm, not a scene
+QUOTE = 200              # characters of a file's text a message quotes at most
+# the numeric attributes a URDF has, by element: (attribute, how many numbers; None: any)
+NUMBERS = dict(origin=(("xyz", 3), ("rpy", 3)), axis=(("xyz", 3),),
+               limit=(("lower", 1), ("upper", 1), ("velocity", 1), ("effort", 1)),
+               mass=(("value", 1),),
+               inertia=tuple((k, 1) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")),
+               dynamics=(("damping", 1), ("friction", 1)))
+
+
+def quoted(text, limit: int = QUOTE) -> str:
+    """text cut to limit characters (a message quotes a file, never all of a large one)."""
+    text = str(text)
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
+
+
+def _owner(parents: dict, element) -> str:
+    """'joint 'j1' <origin>': the named link / joint / transmission an element is in."""
+    node, chain = element, [element.tag]
+    while node in parents:
+        node = parents[node]
+        if node.tag in ("link", "joint", "transmission") and node.get("name") is not None:
+            return f"{node.tag} {quoted(node.get('name'), 60)!r} <" + "><".join(
+                reversed(chain)) + ">"
+        chain.append(node.tag)
+    return "<" + "><".join(reversed(chain)) + ">"
+
+
+def _check_text(where: str, text: str) -> None:
+    """Unexpanded xacro is refused by name (the parser would report a bad number or an
+    unknown tag far from the cause)."""
+    import re
+    hit = re.search(r"<\s*xacro:|\$\{|\$\(", text)
+    if hit:
+        line = text.count("\n", 0, hit.start()) + 1
+        snippet = quoted(text[hit.start():].split("\n", 1)[0].strip(), 60)
+        raise InputError(f"{where}: unexpanded xacro at line {line} ({snippet!r}): expand it "
+                         "with xacro first (xacro FILE.urdf.xacro > FILE.urdf)")
+
+
+def _check_elements(where: str, root) -> None:
+    """Structure the parser reports poorly, checked on the XML tree: duplicate link /
+    joint names, too many elements, and every numeric attribute a list of the right
+    count of plain numbers (SI units, none written)."""
+    for tag in ("link", "joint"):
+        found = root.findall(tag)
+        if len(found) > MAX_ELEMENTS:
+            raise InputError(f"{where}: {len(found)} <{tag}> elements: jaxvcs reads one "
+                             f"serial arm (at most {MAX_ELEMENTS} links and joints)")
+        seen = set()
+        for element in found:
+            name = element.get("name")
+            if name in seen:
+                raise InputError(f"{where}: {tag} {quoted(name, 60)!r} is defined twice "
+                                 f"(each {tag} needs its own name)")
+            seen.add(name)
+    parents = {c: p for p in root.iter() for c in p}
+    for element in root.iter():
+        if element.tag == "mechanicalReduction":
+            try:
+                float((element.text or "").strip())
+            except ValueError:
+                raise InputError(f"{where}: {_owner(parents, element)} = "
+                                 f"{quoted((element.text or '').strip(), 60)!r} is not a "
+                                 "number (motor turns per joint turn)") from None
+        for attr, count in NUMBERS.get(element.tag, ()):
+            text = element.get(attr)
+            if text is None:
+                continue
+            parts = text.split()
+            for part in parts:
+                try:
+                    float(part)
+                except ValueError:
+                    raise InputError(f"{where}: {_owner(parents, element)} {attr}="
+                                     f"{quoted(text, 60)!r}: {quoted(part, 30)!r} is not a "
+                                     "number (URDF numbers are SI, written without "
+                                     "units)") from None
+            if len(parts) != count:
+                raise InputError(f"{where}: {_owner(parents, element)} {attr}="
+                                 f"{quoted(text, 60)!r} has {len(parts)} numbers, must have "
+                                 f"{count}")
 
 
 class UrdfInfo(NamedTuple):
@@ -98,9 +181,13 @@ class _Parsed(NamedTuple):
 
 
 def _parse(path: str) -> _Parsed:
-    where = f"URDF {path!r}"
+    where = f"URDF {quoted(path, 120)!r}"
     if not os.path.isfile(path):
         raise InputError(f"{where}: no such file")
+    size = os.path.getsize(path)
+    if size > MAX_BYTES:
+        raise InputError(f"{where}: {size} bytes: a URDF of a serial arm is far smaller; "
+                         f"jaxvcs reads files up to {MAX_BYTES} bytes")
     try:
         with open(path, encoding="utf-8") as f:
             text = f.read()
@@ -110,12 +197,15 @@ def _parse(path: str) -> _Parsed:
 
     from urdf_parser_py import urdf as up
     from urdf_parser_py.xml_reflection import core
+    _check_text(where, text)
     try:
         root = ElementTree.fromstring(text)
     except ElementTree.ParseError as e:
-        raise InputError(f"{where}: not XML ({e})") from None
+        raise InputError(f"{where}: not XML ({quoted(e)})") from None
     if root.tag != "robot":
-        raise InputError(f"{where}: the root element is <{root.tag}>, a URDF's is <robot>")
+        raise InputError(f"{where}: the root element is <{quoted(root.tag, 60)}>, a URDF's "
+                         "is <robot>")
+    _check_elements(where, root)
     # the parser prints its warnings (unknown tags such as <gazebo>) to stderr: they are
     # not errors for jaxvcs, so they are kept out of the one-line report
     previous, core.on_error = core.on_error, (lambda message: None)
@@ -123,7 +213,7 @@ def _parse(path: str) -> _Parsed:
         robot = up.URDF.from_xml_string(text)
     except Exception as e:  # the parser raises bare Exceptions / AssertionErrors
         msg = " ".join(str(e).split())
-        raise InputError(f"{where}: not a valid URDF ({msg})") from None
+        raise InputError(f"{where}: not a valid URDF ({quoted(msg)})") from None
     finally:
         core.on_error = previous
     return _Parsed(robot, where)
@@ -230,8 +320,8 @@ def read_chain(path: str):
             raise InputError(f"{where}: every link has a parent joint, so the joints form "
                              f"a cycle (e.g. through joint {rob.joints[0].name!r}); a URDF "
                              "is a tree with one root link")
-        raise InputError(f"{where}: {len(roots)} root links {roots} (links with no parent "
-                         "joint): a URDF is one tree")
+        raise InputError(f"{where}: {len(roots)} root links {quoted(roots)} (links with no "
+                         "parent joint): a URDF is one tree")
     root = roots[0]
     children = {n: [] for n in links}
     for joint in rob.joints:
@@ -275,6 +365,9 @@ def read_chain(path: str):
                 if lim is not None:
                     _finite(where, f"{name} <limit>", [v for v in (lim.lower, lim.upper,
                             lim.velocity, lim.effort) if v is not None])
+                if joint.type != "continuous" and lim is not None and lower > upper:
+                    raise InputError(f"{where}: {name} <limit lower=\"{lower:g}\" upper="
+                                     f"\"{upper:g}\">: lower must be <= upper")
                 if joint.type != "continuous" and lim is None:
                     raise InputError(f"{where}: {name} (type {joint.type!r}) has no <limit>"
                                      ": URDF requires lower, upper, effort and velocity")
@@ -287,7 +380,7 @@ def read_chain(path: str):
             order.append(joint.child)
     unreached = [n for n in links if n not in body_of]
     if unreached:
-        raise InputError(f"{where}: links {unreached} are not reachable from the root "
+        raise InputError(f"{where}: links {quoted(unreached)} are not reachable from the root "
                          f"link {root!r}: their joints form a cycle")
     if not moving:
         raise InputError(f"{where}: no revolute, continuous or prismatic joint")
@@ -320,14 +413,17 @@ def read_chain(path: str):
         if len(fixed) != 1:
             break
         tip = fixed[0].child
-    reductions = transmission_reductions(rob, [m["name"] for m in moving], where)
+    reductions = transmission_reductions(rob, [m["name"] for m in moving], where,
+                                         all_joints=[j.name for j in rob.joints])
     return dict(joints=moving, bodies=bodies, tip=tip, tip_pose=pose_of[tip], root=root,
                 name=rob.name or os.path.splitext(os.path.basename(str(path)))[0],
                 reductions=reductions, where=where)
 
 
-def transmission_reductions(rob, joint_names, where: str) -> np.ndarray:
-    """Per joint the <transmission>'s mechanicalReduction N (motor / joint), NaN where none."""
+def transmission_reductions(rob, joint_names, where: str, all_joints=None) -> np.ndarray:
+    """Per joint the <transmission>'s mechanicalReduction N (motor / joint), NaN where none.
+    all_joints: every joint's name (moving and fixed): a transmission naming another is
+    refused."""
     out = np.full(len(joint_names), np.nan)
     index = {n: i for i, n in enumerate(joint_names)}
     for tr in getattr(rob, "transmissions", []) or []:
@@ -344,8 +440,12 @@ def transmission_reductions(rob, joint_names, where: str) -> np.ndarray:
             raise InputError(f"{where}: transmission {tr.name!r} <mechanicalReduction> = "
                              f"{value}: must be a finite nonzero number")
         for j in joints:
+            if all_joints is not None and j not in all_joints:
+                raise InputError(f"{where}: transmission {quoted(tr.name, 60)!r} <joint "
+                                 f"name={quoted(j, 60)!r}>: no <joint> of that name (the "
+                                 f"moving joints are {list(joint_names)})")
             if j not in index:
-                continue    # a fixed or unknown joint: nothing to drive
+                continue    # a fixed joint: nothing to drive
             out[index[j]] = abs(value)
     return out
 
