@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxvcs.model import drive_train
 from jaxvcs.control.controllers.common import Measurement, Model
@@ -304,8 +305,8 @@ def check_drive_state(fn: str, plant_state, effects, n: int) -> None:
 
 def quoted_shape(x) -> str:
     """'of shape (k,)' for an array, '' otherwise (for messages)."""
-    try:
-        return f"of shape {jnp.shape(x)}"
+    try:   # np.shape: an array's (or a tracer's) .shape, else of its nested lists
+        return f"of shape {np.shape(x)}"
     except (TypeError, ValueError):
         return ""
 
