@@ -1,4 +1,4 @@
-"""A montecarlo results file reruns from itself (issue 30 item 4): its provenance block
+"""A montecarlo results file reruns from itself (issue 30 item 4): its "inputs" block
 records the command line, the files and their SHA-256, the motors (every constant and
 where they came from), the task, the scenario distribution and the seeds;
 ``jaxvcs montecarlo --from RESULTS.json`` gives the same Cf to the last bit, and refuses
@@ -45,7 +45,7 @@ def first_run(tmp_path_factory):
 
 
 def test_the_results_record_what_the_rerun_needs(first_run):
-    prov = first_run["body"]["provenance"]
+    prov = first_run["body"]["inputs"]
     from jaxvcs.studies.loaders import load_robot
     from jaxvcs.studies.provenance import sha256_of
     from jaxvcs.studies.scenarios import load_table
@@ -77,14 +77,14 @@ def test_a_rerun_gives_the_same_cf_to_the_last_bit(first_run, capsys):
     assert a["metrics"]["cf"] == b["metrics"]["cf"]      # bit for bit (JSON floats: repr)
     assert a["failed"] == b["failed"]
     assert body["rerun_of"] == os.path.abspath(first_run["out"])
-    assert body["provenance"]["files"] == first_run["body"]["provenance"]["files"]
+    assert body["inputs"]["files"] == first_run["body"]["inputs"]["files"]
 
 
 def test_a_changed_file_refuses_the_rerun_naming_it(first_run, capsys, tmp_path):
     task = tmp_path / "task.toml"
     shutil.copy(first_run["task"], task)
     body = json.loads(json.dumps(first_run["body"]))
-    body["provenance"]["files"]["--task"].update(path=str(task))
+    body["inputs"]["files"]["--task"].update(path=str(task))
     results = tmp_path / "results.json"
     results.write_text(json.dumps(body))
     task.write_text(task.read_text() + "\n# edited\n")
@@ -108,7 +108,7 @@ def test_from_refuses_study_options_and_files_without_provenance(first_run, caps
     old.write_text(json.dumps({"format": "jaxvcs-montecarlo/1"}))
     code = main(["montecarlo", "--from", str(old)])
     assert code == 2
-    one_line(capsys.readouterr().err, "no provenance block")
+    one_line(capsys.readouterr().err, "no 'inputs' block")
     code = main(["montecarlo", "--from", str(tmp_path / "none.json")])
     assert code == 2
     one_line(capsys.readouterr().err, "cannot be read")

@@ -114,12 +114,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true",
                    help="no progress display (it is also off when stderr is not a "
                         "terminal; one line per chunk is printed instead)")
-    p.add_argument("--from", dest="from_results", metavar="RESULTS.json", default=None,
-                   help="rerun the study a montecarlo results file records (its "
-                        "'provenance': command line, files and their SHA-256, motors, "
-                        "seeds) into a new run folder (or --out); refused if a recorded "
-                        "file changed. Only --out, --publish, --figure, --no-figure and "
-                        "--quiet may be given with it (jaxvcs.studies.provenance)")
+    from jaxvcs.cli.rerun import add_from_option
+    add_from_option(p)
     return p
 
 
@@ -291,10 +287,8 @@ def _run(args) -> int:
     t_start = time.perf_counter()
     try:
         setup = _prepare(args)
-        if getattr(args, "_provenance", None):   # a rerun: the same motors
-            from jaxvcs.studies.provenance import same_motors
-            same_motors(args._provenance, setup["runs"][setup["controllers"][0]][
-                "template"].motors, f"--from {args._rerun_of!r}")
+        from jaxvcs.cli.rerun import check_same_motors   # a rerun: the same motors
+        check_same_motors(args, setup["runs"][setup["controllers"][0]]["template"].motors)
     except ValueError as e:
         raise UsageError(f"jaxvcs montecarlo: error: {e}") from None
     from jaxvcs.cli.common import motors_note
@@ -440,7 +434,7 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
         precision_check=checks or None, step_check=step_checks or None)
     if paths is not None:
         body["paths"] = paths
-    body["provenance"] = provenance_block(args, setup)
+    body["inputs"] = provenance_block(args, setup)
     if getattr(args, "_rerun_of", None):
         body["rerun_of"] = os.path.abspath(args._rerun_of)
     replaced = earlier_run(args.out)
@@ -471,16 +465,11 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
 
 
 def provenance_block(args, setup) -> dict:
-    """The results file's ``provenance`` (jaxvcs.studies.provenance): what --from needs."""
-    from jaxvcs.studies.provenance import record
-    first = setup["runs"][setup["controllers"][0]]
-    robot = first["template"].robot if args.robot or args.motors else None
-    return record(["jaxvcs"] + list(getattr(args, "_argv", [])), robot_spec=args.robot,
-                  robot=robot, motors=first["template"].motors,
-                  motors_source=getattr(args, "_motors_source", {}), task_spec=args.task,
-                  scenarios_spec=args.scenarios, dist=setup["dist"], seed=setup["seed"],
-                  p0_seed=args.p0_seed,
-                  controllers=[setup["runs"][n]["spec"] for n in setup["controllers"]])
+    """The results file's ``inputs`` (jaxvcs.studies.provenance): what --from needs."""
+    from jaxvcs.cli.rerun import inputs_block
+    return inputs_block(args, setup["runs"][setup["controllers"][0]]["template"],
+                        setup["dist"], dict(scenarios=setup["seed"], p0=args.p0_seed),
+                        [setup["runs"][n]["spec"] for n in setup["controllers"]])
 
 
 def _print_summary(header, summaries, results, checks, wall, step_checks=None):

@@ -1,6 +1,7 @@
-"""``jaxvcs montecarlo --from RESULTS.json``: the study a results file records, run again.
+"""``jaxvcs montecarlo --from RESULTS.json`` (and ``jaxvcs tune --from``): the study a
+results file records, run again.
 
-The file's ``provenance`` block (:mod:`jaxvcs.studies.provenance`) holds the command line
+The file's ``inputs`` block (:mod:`jaxvcs.studies.provenance`) holds the command line
 and the SHA-256 of every file it named; the rerun parses that command line again (file
 options as the recorded absolute paths, the recorded output options dropped) with this
 invocation's output options, after refusing in one line a changed or missing file.
@@ -12,6 +13,37 @@ import json
 
 from jaxvcs.cli.common import UsageError
 
+
+
+def add_from_option(p) -> None:
+    """--from RESULTS.json, the same for montecarlo and tune."""
+    p.add_argument("--from", dest="from_results", metavar="RESULTS.json", default=None,
+                   help="rerun the study a results file of this command records (its "
+                        "'inputs': command line, files and their SHA-256, motors, seeds) "
+                        "into a new run folder (or --out); refused if a recorded file "
+                        "changed. Only --out, --publish, --figure, --no-figure and --quiet "
+                        "may be given with it (jaxvcs.studies.provenance)")
+
+
+def inputs_block(args, template, dist, seeds: dict, controllers) -> dict:
+    """The results file's ``inputs`` (jaxvcs.studies.provenance.record) of a command's run:
+    template the Params it simulates (its robot and motors), dist the scenario
+    distribution."""
+    from jaxvcs.studies.provenance import record
+    robot = template.robot if args.robot or args.motors else None
+    return record(["jaxvcs"] + list(getattr(args, "_argv", [])), robot_spec=args.robot,
+                  robot=robot, motors=template.motors,
+                  motors_source=getattr(args, "_motors_source", {}), task_spec=args.task,
+                  scenarios_spec=args.scenarios, dist=dist, seeds=seeds,
+                  controllers=controllers)
+
+
+def check_same_motors(args, motors) -> None:
+    """A rerun's motors are the recorded ones (InputError otherwise); nothing for a run
+    not made by --from."""
+    if getattr(args, "_provenance", None):
+        from jaxvcs.studies.provenance import same_motors
+        same_motors(args._provenance, motors, f"--from {args._rerun_of!r}")
 
 
 # what may be given beside --from: where the results go, never what is computed
@@ -47,7 +79,7 @@ def rerun_args(args):
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise UsageError(f"{prog}: error: {where}: not valid JSON ({e})") from None
     from jaxvcs.studies import provenance
-    block = body.get("provenance") if isinstance(body, dict) else None
+    block = body.get("inputs") if isinstance(body, dict) else None
     try:
         provenance.check_files(block, where)
     except ValueError as e:
@@ -65,6 +97,6 @@ def _output_tokens(args) -> list:
     """This invocation's output options as command-line tokens."""
     out = [] if args.out is None else ["--out", args.out]
     out += [] if args.figure is None else ["--figure", args.figure]
-    return out + [flag for flag, on in (("--publish", args.publish),
-                                        ("--no-figure", args.no_figure),
-                                        ("--quiet", args.quiet)) if on]
+    return out + [flag for flag, dest in (("--publish", "publish"),
+                                          ("--no-figure", "no_figure"), ("--quiet", "quiet"))
+                  if getattr(args, dest, False)]

@@ -223,6 +223,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true",
                    help="no progress display (it is also off when stderr is not a "
                         "terminal; one line per iteration is printed instead)")
+    from jaxvcs.cli.rerun import add_from_option
+    add_from_option(p)
     return p
 
 
@@ -381,11 +383,21 @@ check_args = _check_args   # public name of the check phase (tests, callers)
 
 
 def run(args) -> int:
+    if getattr(args, "from_results", None):   # --from: the recorded study, again
+        from jaxvcs.cli.rerun import rerun_args
+        again = rerun_args(args)
+        try:
+            return run(again)
+        finally:   # a run folder the rerun made goes with its error (cli._dispatch)
+            args._run_folder = getattr(again, "_run_folder", None)
     t_start = time.perf_counter()
     try:
         setup = _check_args(args)
     except ValueError as e:
         raise _usage(e) from None
+    from jaxvcs.cli.common import motors_note
+    if motors_note(args):
+        print(motors_note(args), file=sys.stderr)
     from jaxvcs.jobs.run_guard import RunRefused, guarded_run, interrupted_code, kept_line
     prog = "jaxvcs tune"
     ckpt = args.out[:-5] + ".ckpt.json"
@@ -495,6 +507,8 @@ def _run(args, setup, t_start) -> int:
         template = template._replace(kp=tree_astype(schedule, dtype))
     try:
         validate(template, cfg_train)  # tables, gains, path, step: before any compilation
+        from jaxvcs.cli.rerun import check_same_motors
+        check_same_motors(args, template.motors)   # --from: the recorded motors
     except ValueError as e:
         print(f"jaxvcs tune: error: {e}", file=sys.stderr)
         from jaxvcs.jobs.run_folder import remove_if_empty
@@ -674,6 +688,12 @@ def _run(args, setup, t_start) -> int:
                             cf=v["metrics"]["cf"], v_cmd_peak=v["metrics"]["v_cmd_peak"],
                             failed=v["failed"]) for k, v in val.items()},
                 verdict=ver, nominal=nominal, wall_s=wall)
+    from jaxvcs.cli.rerun import inputs_block   # what --from reruns (jaxvcs.studies.provenance)
+    body["inputs"] = inputs_block(args, template, setup["dist"], dict(
+        train=args.train_seed, holdout=args.holdout_seed, tuner=args.seed, p0=args.p0_seed),
+        [args.controller])
+    if getattr(args, "_rerun_of", None):
+        body["rerun_of"] = os.path.abspath(args._rerun_of)
     # figure and gains file first, results file last (the JSON is the record of the run)
     try:
         if answer["chosen"] is not None:

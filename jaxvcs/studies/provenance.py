@@ -1,4 +1,4 @@
-"""What a results file needs to be rerun from itself: the provenance block.
+"""What a results file needs to be rerun from itself: its ``inputs`` block.
 
 A study's numbers depend on its inputs (robot, motors, task, scenario distribution, seeds,
 controllers, options), some of them files that can change after the run. The block
@@ -7,7 +7,7 @@ records, in plain JSON:
 * ``argv``: the command line as given, and ``cwd``, the folder it was given in (relative
   paths in argv are relative to it);
 * ``files``: for each file option (``--robot``, ``--motors``, ``--task``, ``--scenarios``,
-  ``--gains``) given a file, its absolute path and SHA-256, and for a URDF without
+  ``--gains``; tune's ``--init``, ``--bounds``, ``--bound``) given a file, its absolute path and SHA-256, and for a URDF without
   ``--motors`` the motors table found beside it;
 * ``robot``: name, joint count and file (path + SHA-256, or the built-in name);
 * ``motors``: every constant per joint as simulated (in the run's dtype; R ohm, L H, Km N m/A, Kb V s/rad, Jm kg m^2,
@@ -17,7 +17,8 @@ records, in plain JSON:
 * ``task``: the file (path + SHA-256) and its parsed content, a plug-in's name (and its
   file's hash), or the paper's circle;
 * ``scenarios``: the preset name or file (path + SHA-256) and the parsed distribution;
-* ``seeds``: the scenario seed and the Legendre controller's P(0) seed;
+* ``seeds``: the scenario seed(s) and the Legendre controller's P(0) seed (tune: also the
+  tuner's);
 * ``controllers``: the specs as given.
 
 :func:`rerun_argv` turns a block back into a command line (file options as the recorded
@@ -36,7 +37,8 @@ import numpy as np
 from jaxvcs.core.errors import InputError
 
 FORMAT = "jaxvcs-provenance/1"
-FILE_OPTIONS = ("--robot", "--motors", "--task", "--scenarios", "--gains")
+FILE_OPTIONS = ("--robot", "--motors", "--task", "--scenarios", "--gains", "--init",
+                "--bounds", "--bound")
 # options that say where the results go, not what is computed: a rerun takes its own
 OUTPUT_OPTIONS = ("--out", "--figure", "--publish", "--no-figure", "--quiet")
 FLAG_OPTIONS = ("--publish", "--no-figure", "--quiet")
@@ -132,8 +134,8 @@ def scenarios_entry(spec, dist: dict, cwd: str | None = None) -> dict:
 
 
 def record(argv, *, robot_spec, robot, motors, motors_source, task_spec, scenarios_spec,
-           dist, seed: int, p0_seed: int, controllers, cwd: str | None = None) -> dict:
-    """The provenance block of a study (module docstring)."""
+           dist, seeds: dict, controllers, cwd: str | None = None) -> dict:
+    """The inputs block of a study (module docstring); seeds: {name: int}."""
     cwd = os.path.abspath(cwd or os.getcwd())
     robot_file = None
     if robot_spec is not None and os.path.isfile(os.path.join(cwd, str(robot_spec))):
@@ -150,7 +152,7 @@ def record(argv, *, robot_spec, robot, motors, motors_source, task_spec, scenari
         motors=motors_entry(motors, motors_source, cwd),
         task=task_entry(task_spec, cwd),
         scenarios=scenarios_entry(scenarios_spec, dist, cwd),
-        seeds=dict(scenarios=int(seed), p0=int(p0_seed)),
+        seeds={k: int(v) for k, v in seeds.items()},
         controllers=list(controllers))
 
 
@@ -158,7 +160,7 @@ def check_files(block: dict, where: str) -> None:
     """InputError naming the first recorded file that is gone or whose SHA-256 changed
     (the rerun would not be the same study)."""
     if not isinstance(block, dict) or block.get("format") != FORMAT:
-        raise InputError(f"{where}: no provenance block of format {FORMAT!r} (written by "
+        raise InputError(f"{where}: no 'inputs' block of format {FORMAT!r} (written by "
                          "an older jaxvcs, or not a jaxvcs montecarlo results file): it "
                          "cannot be rerun from itself")
     for option, entry in block.get("files", {}).items():
