@@ -294,8 +294,6 @@ DRIVE_RULES = {   # plant_state.drive -> the line
     "a tuple": (("lugre",), "tuple", "plant_state.drive is a tuple of shape (1, 3)"),
     "temp missing (thermal)": (("lugre", "thermal"), "z3", "plant_state.drive.temp has "
                                                          "shape (): the drive train"),
-    "a state with no stateful effect": (("stribeck",), "z3", "the drive train ('stribeck',) "
-                                                           "has no state, so it must be ()"),
 }
 
 

@@ -148,3 +148,46 @@ def test_the_sizing_rule_is_recorded_and_said(tmp_path, capsys):
     assert prov["motors"]["kind"] == "table" and prov["motors"]["path"] == str(beside)
     assert "motors beside the URDF" in prov["files"]
     assert motors_note(args) is None   # the table gives every constant
+
+
+@pytest.mark.slow
+def test_a_tune_rerun_gives_the_same_gains_and_held_out_cf(tmp_path, capsys):
+    """jaxvcs tune --from: the same tuned gains and held-out Cf, bit for bit (a tiny
+    tuning: 2 training and 2 held-out scenarios, 1 step, 0.1 s; two tuner compilations)."""
+    task = shutil.copy(os.path.join(ROOT, "examples", "tasks", "figure_eight.toml"), tmp_path)
+    first = str(tmp_path / "tune.json")
+    argv = ["tune", "--train", "2", "--holdout", "2", "--steps", "1", "--horizon", "0.1",
+            "--baseline", "none", "--bound", "none", "--no-figure", "--quiet",
+            "--no-resume", "--dtype", "float64", "--task", task]
+    assert main(argv + ["--out", first]) == 0, capsys.readouterr().err
+    again = str(tmp_path / "again.json")
+    assert main(["tune", "--from", first, "--out", again]) == 0, capsys.readouterr().err
+    with open(first) as f:
+        a = json.load(f)
+    with open(again) as f:
+        b = json.load(f)
+    assert a["inputs"]["seeds"] == dict(train=1, holdout=2, tuner=0, p0=0)
+    assert a["inputs"]["files"]["--task"]["path"] == task
+    assert a["answer"]["gains"] == b["answer"]["gains"]
+    for k in a["validation"]:
+        assert a["validation"][k]["cf"] == b["validation"][k]["cf"], k
+    assert b["rerun_of"] == first
+
+
+def test_the_recorded_command_line_is_rewritten_with_absolute_paths(tmp_path, monkeypatch):
+    """rerun_argv: relative file options (as --opt value and --opt=value, a FILE.py:Name
+    plug-in) become the recorded absolute paths, the output options go, the rest stays."""
+    from jaxvcs.studies.provenance import argv_files, rerun_argv
+    (tmp_path / "t.toml").write_text('kind = "circle"\n')
+    (tmp_path / "law.py").write_text("X = 1\n")
+    monkeypatch.chdir(tmp_path)
+    argv = ["jaxvcs", "montecarlo", "--task=t.toml", "--controller", "legendre",
+            "--gains", "law.py:Gains", "--scenarios", "paper", "--out", "r/x.json",
+            "--no-figure", "--compare", "conventional", "none", "--quiet", "--n", "4"]
+    files = argv_files(argv, str(tmp_path))
+    assert set(files) == {"--task", "--gains"}   # a preset is not a file
+    block = dict(argv=argv, files=files)
+    assert rerun_argv(block) == [
+        "--task", str(tmp_path / "t.toml"), "--controller", "legendre",
+        "--gains", str(tmp_path / "law.py") + ":Gains", "--scenarios", "paper",
+        "--compare", "conventional", "none", "--n", "4"]

@@ -272,8 +272,9 @@ def check_shapes(fn: str, params: Params, plant_state, v, effects=()) -> None:
 
 
 def check_drive_state(fn: str, plant_state, effects, n: int) -> None:
-    """InputError unless plant_state.drive matches the drive train's effects: () when
-    none is stateful, else a DriveState with z (lugre) / temp (thermal) of shape (n,)."""
+    """InputError unless plant_state.drive has the states the effects need: a DriveState
+    with z (lugre) / temp (thermal) of shape (n,). Without a stateful effect it is not
+    read (any value passes)."""
     from jaxvcs.core.errors import InputError
     from jaxvcs.model.drive_train import DriveState, check_effects
     effects = check_effects(effects, where=f"{fn}: effects")
@@ -282,15 +283,12 @@ def check_drive_state(fn: str, plant_state, effects, n: int) -> None:
     hint = ("jaxvcs.drive_train.initial(effects, n, dtype) gives it at rest")
     empty = lambda x: isinstance(x, tuple) and not isinstance(x, DriveState) and len(x) == 0
     if not any(wanted.values()):
-        if not (empty(drive) or (isinstance(drive, DriveState)
-                                 and empty(drive.z) and empty(drive.temp))):
-            raise InputError(f"{fn}: plant_state.drive is a {type(drive).__name__}: the "
-                             f"drive train {effects} has no state, so it must be ()")
-        return
+        return   # nothing stateful: a drive state given (e.g. the same state without the
+        #          drive train, to compare) is not read
     if not isinstance(drive, DriveState):
         what = "()" if empty(drive) else f"a {type(drive).__name__} {quoted_shape(drive)}"
-        raise InputError(f"{fn}: plant_state.drive is {what}: the drive train {effects} needs a "
-                         f"jaxvcs.drive_train.DriveState of ({n},) arrays ({hint})")
+        raise InputError(f"{fn}: plant_state.drive is {what}: the drive train {effects} "
+                         f"needs a jaxvcs.drive_train.DriveState of ({n},) arrays ({hint})")
     for field, need in wanted.items():
         value = getattr(drive, field)
         shape = None if empty(value) else jnp.shape(value)
@@ -298,9 +296,6 @@ def check_drive_state(fn: str, plant_state, effects, n: int) -> None:
             raise InputError(f"{fn}: plant_state.drive.{field} has shape "
                              f"{'()' if shape is None else shape}: the drive train "
                              f"{effects} needs shape ({n},), one per joint ({hint})")
-        if not need and shape is not None:
-            raise InputError(f"{fn}: plant_state.drive.{field} is set but the drive train "
-                             f"{effects} does not model it: it must be ()")
 
 
 def quoted_shape(x) -> str:

@@ -7,7 +7,8 @@ records, in plain JSON:
 * ``argv``: the command line as given, and ``cwd``, the folder it was given in (relative
   paths in argv are relative to it);
 * ``files``: for each file option (``--robot``, ``--motors``, ``--task``, ``--scenarios``,
-  ``--gains``; tune's ``--init``, ``--bounds``, ``--bound``) given a file, its absolute path and SHA-256, and for a URDF without
+  ``--gains``, a ``--controller FILE.py:Class``; tune's ``--init``, ``--bounds``,
+  ``--bound``) given a file, its absolute path and SHA-256, and for a URDF without
   ``--motors`` the motors table found beside it;
 * ``robot``: name, joint count and file (path + SHA-256, or the built-in name);
 * ``motors``: every constant per joint as simulated (in the run's dtype; R ohm, L H, Km N m/A, Kb V s/rad, Jm kg m^2,
@@ -38,7 +39,7 @@ from jaxvcs.core.errors import InputError
 
 FORMAT = "jaxvcs-provenance/1"
 FILE_OPTIONS = ("--robot", "--motors", "--task", "--scenarios", "--gains", "--init",
-                "--bounds", "--bound")
+                "--bounds", "--bound", "--controller")   # --controller: a FILE.py:Class
 # options that say where the results go, not what is computed: a rerun takes its own
 OUTPUT_OPTIONS = ("--out", "--figure", "--publish", "--no-figure", "--quiet")
 FLAG_OPTIONS = ("--publish", "--no-figure", "--quiet")
