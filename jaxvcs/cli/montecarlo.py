@@ -125,6 +125,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true",
                    help="no progress display (it is also off when stderr is not a "
                         "terminal; one line per chunk is printed instead)")
+    from jaxvcs.cli.rerun import add_from_option
+    add_from_option(p)
     return p
 
 
@@ -362,11 +364,28 @@ def process_age() -> float:
 
 
 def run(args) -> int:
+    if getattr(args, "from_results", None):   # --from: the recorded study, again
+        from jaxvcs.cli.rerun import rerun_args
+        again = rerun_args(args)
+        try:
+            return _run(again)
+        finally:   # a run folder the rerun made goes with its error (cli._dispatch)
+            args._run_folder = getattr(again, "_run_folder", None)
+    return _run(args)
+
+
+def _run(args) -> int:
     t_start = time.perf_counter() - process_age()
     try:
         setup = _prepare(args)
+        from jaxvcs.cli.rerun import check_same_motors   # a rerun: the same motors
+        check_same_motors(args, setup["runs"][setup["controllers"][0]]["template"].motors)
     except ValueError as e:
         raise UsageError(f"jaxvcs montecarlo: error: {e}") from None
+    from jaxvcs.cli.common import motors_note
+    note = motors_note(args)
+    if note:
+        print(note, file=sys.stderr)
     from jaxvcs.jobs.run_folder import announce
     announce(args)
 
@@ -539,6 +558,9 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     if sensitivity is not None:
         body.update(sensitivity=sensitivity["sensitivity"],
                     sensitivity_info=sensitivity["sensitivity_info"])
+    body["inputs"] = provenance_block(args, setup)
+    if getattr(args, "_rerun_of", None):
+        body["rerun_of"] = os.path.abspath(args._rerun_of)
     replaced = earlier_run(args.out)
     body = mc.to_jsonable(body)
     # figure first, results file last: the JSON is the record, and a stop between the
@@ -614,6 +636,14 @@ def limit_lines(traces: dict) -> list[str]:
                          "of scenarios)")
         out.append(f"[{name}] " + "; ".join(parts))
     return out
+
+
+def provenance_block(args, setup) -> dict:
+    """The results file's ``inputs`` (jaxvcs.studies.provenance): what --from needs."""
+    from jaxvcs.cli.rerun import inputs_block
+    return inputs_block(args, setup["runs"][setup["controllers"][0]]["template"],
+                        setup["dist"], dict(scenarios=setup["seed"], p0=args.p0_seed),
+                        [setup["runs"][n]["spec"] for n in setup["controllers"]])
 
 
 def _print_summary(header, summaries, results, checks, wall, step_checks=None):

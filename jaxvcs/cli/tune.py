@@ -246,6 +246,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true",
                    help="no progress display (it is also off when stderr is not a "
                         "terminal; one line per iteration is printed instead)")
+    from jaxvcs.cli.rerun import add_from_option
+    add_from_option(p)
     return p
 
 
@@ -390,6 +392,8 @@ def _check_args(args):
     from jaxvcs.sim.validation import validate
     for key in ("train", "val"):   # tables, gains, path, step: before any compilation
         validate(study["template"], configs[key], check_path=key == "train")
+    from jaxvcs.cli.rerun import check_same_motors
+    check_same_motors(args, study["template"].motors)   # --from: the recorded motors
     try:
         spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level,
                              v_limit=v_limit, v_target=args.v_target,
@@ -505,11 +509,21 @@ check_args = _check_args   # public name of the check phase (tests, callers)
 
 
 def run(args) -> int:
+    if getattr(args, "from_results", None):   # --from: the recorded study, again
+        from jaxvcs.cli.rerun import rerun_args
+        again = rerun_args(args)
+        try:
+            return run(again)
+        finally:   # a run folder the rerun made goes with its error (cli._dispatch)
+            args._run_folder = getattr(again, "_run_folder", None)
     t_start = time.perf_counter()
     try:
         setup = _check_args(args)
     except ValueError as e:
         raise _usage(e) from None
+    from jaxvcs.cli.common import motors_note
+    if motors_note(args):
+        print(motors_note(args), file=sys.stderr)
     from jaxvcs.jobs.run_guard import RunRefused, guarded_run, interrupted_code, kept_line
     prog = "jaxvcs tune"
     ckpt = args.out[:-5] + ".ckpt.json"
@@ -801,6 +815,12 @@ def _run(args, setup, t_start) -> int:
                             failed=v["failed"]) for k, v in val.items()},
                 holdout_saturation={k: v["summary"]["saturation"] for k, v in val.items()},
                 verdict=ver, nominal=nominal, wall_s=wall)
+    from jaxvcs.cli.rerun import inputs_block   # what --from reruns (jaxvcs.studies.provenance)
+    body["inputs"] = inputs_block(args, template, setup["dist"], dict(
+        train=args.train_seed, holdout=args.holdout_seed, tuner=args.seed, p0=args.p0_seed),
+        [args.controller])
+    if getattr(args, "_rerun_of", None):
+        body["rerun_of"] = os.path.abspath(args._rerun_of)
     # figure and gains file first, results file last (the JSON is the record of the run)
     try:
         if answer["chosen"] is not None:
