@@ -63,7 +63,6 @@ def rerun_args(args):
     prog = f"jaxvcs {args.command}"
     path = args.from_results
     where = f"--from {path!r}"
-    argv = list(getattr(args, "_argv", []))
     from jaxvcs.cli import build_parser
     parser, _ = build_parser(asked=args.command)
     others = _given_options(args, parser)

@@ -285,11 +285,9 @@ def _usage(message):
 
 def _check_args(args):
     """Everything about the options that can be wrong, before JAX compiles anything."""
-    from jaxvcs.sim.params import Config
     from jaxvcs.studies.scenarios import load_scenario_config, load_table
     from tuning.objective import ObjectiveSpec
-    from jaxvcs.cli.common import (check_controllers, gains_overrides, sampling_config,
-                                   schedule_options)
+    from jaxvcs.cli.common import check_controllers, gains_overrides, schedule_options
     from tuning.params import GainSpace, default_tuned
     from tuning.tuner import TunerSettings
 

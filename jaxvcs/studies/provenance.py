@@ -190,8 +190,6 @@ def rerun_argv(block: dict) -> list:
         has_inline = name is not None and "=" in tok
         takes_value = (name is not None and not has_inline and name not in FLAG_OPTIONS
                        and i + 1 < len(argv) and not argv[i + 1].startswith("--"))
-        value = tok.split("=", 1)[1] if has_inline else (argv[i + 1] if takes_value else
-                                                          None)
         step = 2 if takes_value else 1
         if name in OUTPUT_OPTIONS or name == "--from":
             i += step
