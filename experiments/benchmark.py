@@ -50,7 +50,8 @@ MEMORY_GROWTH_LIMIT = 1.10      # "independent of the horizon": < 10 % more at 2
 SECTIONS = ("stiff", "cli", "tune_compile", "conventional",   # issue 13 (--sections)
             "dof", "tune_panda",                                # issue 22
             "plugin_speed",                                     # issue 21
-            "drive_train")                                      # issue 23
+            "drive_train",                                      # issue 23
+            "compile_scaling")                                  # issue 28
 TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
                grad_ratio=4.0, compile_forward_s=10.0, compile_grad_s=20.0)
 
@@ -111,6 +112,15 @@ def main(argv=None):
                     help="run only these of the sections (comma-separated: "
                          f"{','.join(SECTIONS)}) and add them to --out, keeping its other "
                          "entries")
+    ap.add_argument("--compile-cases", default=None, metavar="LIST",
+                    help="compile_scaling: only these ARM:SPACE:PROGRAM (comma-separated, "
+                         "e.g. scara:position:forward,panda:pose:jacfwd; default all)")
+    ap.add_argument("--compile-timeout", type=float, default=1800.0, metavar="S",
+                    help="compile_scaling: seconds one measurement may take (default 1800; "
+                         "one past it is recorded as such)")
+    ap.add_argument("--compile-label", default="after", metavar="NAME",
+                    help="compile_scaling: the key of this run's rows (e.g. before / after: "
+                         "rows under other labels in --out are kept)")
     ap.add_argument("--table", metavar="JSON", default=None,
                     help="only print the table of a finished run's JSON (and refresh its "
                          "table entry), running nothing")
@@ -656,6 +666,84 @@ class _Bench:
                              trace_s=float(m.group(2)) if m else None))
             self.log(f"  run {k + 1}: {wall:.1f} s whole process; {grad}")
         self.results["tune_compile"] = dict(runs=rows)
+
+    def compile_scaling(self):
+        """Compile cost against the arm (issue 28): for the SCARA, Puma 560, UR5e and Panda
+        (position, and pose where a pose task ships), the forward ``jaxvcs.cost``, its
+        ``jax.jacfwd`` and checkpointed ``jax.grad`` (f64, legendre, etdrk4, 3 ms, 1.2 s),
+        each in a fresh process (:mod:`experiments.compile_scaling`, compile cache off):
+        trace + lower s, XLA compile s, StableHLO ops, run s, peak RSS, LAPACK custom
+        calls, platform; ratios to the SCARA's same program of the same run. Then
+        ``jaxvcs montecarlo --n 16 --horizon 1 --no-figure`` on the SCARA and the Panda's
+        pose task, cold (an empty compile cache) and warm (the same cache again).
+
+        Rows are stored under ``--compile-label`` (default ``after``), so a baseline run
+        (``--compile-label before``) and a later one sit side by side in the same file."""
+        import json
+        import subprocess
+        import sys
+        import tempfile
+        from experiments.compile_scaling import ARMS, PROGRAMS
+        cases = [(a, sp, pr) for a in ARMS for sp in ARMS[a][1] for pr in PROGRAMS]
+        if self.args.compile_cases:
+            cases = [tuple(c.split(":")) for c in self.args.compile_cases.split(",") if c]
+        label = self.args.compile_label
+        self.log(f"compile scaling ({label}): {len(cases)} programs, one process each")
+        env = dict(os.environ, JAXVCS_COMPILE_CACHE="off", PYTHONPATH=os.getcwd())
+        env.pop("XLA_FLAGS", None)   # the CLI's own flags, as a user runs it
+        rows = {}
+        for arm, space, prog in cases:
+            key = f"{arm}:{space}:{prog}"
+            w0 = time.perf_counter()
+            try:
+                r = subprocess.run([sys.executable, "-m", "experiments.compile_scaling",
+                                    "--arm", arm, "--space", space, "--program", prog],
+                                   capture_output=True, text=True, env=env,
+                                   timeout=self.args.compile_timeout)
+                row = (json.loads(r.stdout.strip().splitlines()[-1]) if r.returncode == 0
+                       else dict(error=r.stderr[-1500:]))
+            except subprocess.TimeoutExpired:
+                row = dict(timeout_s=self.args.compile_timeout)
+            row["process_wall_s"] = time.perf_counter() - w0
+            rows[key] = row
+            if "compile_s" in row:
+                self.log(f"  {key:24s} lower {row['lower_s']:6.1f} s, compile "
+                         f"{row['compile_s']:7.1f} s, {row['hlo_ops']:6d} ops, run "
+                         f"{row['run_s']:.3f} s, peak {row['peak_rss_mb']:7.0f} MB "
+                         f"({row['platform']})")
+            else:
+                self.log(f"  {key:24s} {'timed out' if 'timeout_s' in row else 'failed'}")
+        for key, row in rows.items():
+            base = rows.get(f"scara:position:{key.split(':')[2]}")
+            if base and "compile_s" in row and "compile_s" in base:
+                row["vs_scara"] = {k: row[k] / base[k] for k in
+                                   ("lower_s", "compile_s", "hlo_ops", "run_s", "peak_rss_mb")}
+        mc = {}
+        if not self.args.compile_cases:
+            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+            panda = ["--robot", os.path.join(root, "examples", "robots", "panda.urdf"),
+                     "--task", os.path.join(root, "examples", "tasks",
+                                            "panda_pose_circle.toml")]
+            for name, extra in (("scara", []), ("panda_pose", panda)):
+                cache = tempfile.mkdtemp(prefix="jaxvcs-bench-cs-cache-")
+                env_mc = dict(env, JAXVCS_COMPILE_CACHE=cache)
+                for run in ("cold", "warm"):
+                    out = os.path.join(cache, f"{run}.json")
+                    wall, _ = self._command(["montecarlo", *extra, "--n", "16", "--horizon",
+                                             "1", "--no-figure", "--out", out], env_mc)
+                    mc[f"{name}:{run}"] = dict(wall_s=wall)
+                    self.log(f"  montecarlo {name:10s} {run}: {wall:6.1f} s whole process")
+        import jax
+        old = self.results.get("compile_scaling") or {}
+        if os.path.exists(self.args.out):
+            with open(self.args.out) as f:
+                old = json.load(f).get("compile_scaling", {})
+        runs = dict(old.get("runs", {}))
+        runs[label] = dict(rows=rows, montecarlo=mc, platform=jax.devices()[0].platform,
+                           utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        self.results["compile_scaling"] = dict(
+            runs=runs, config=dict(controller="legendre", integrator="etdrk4", dt=3e-3,
+                                   horizon=1.2, dtype="float64", compile_cache="off"))
 
     def tune_panda(self):
         """``jaxvcs tune`` on the Panda's pose task (7 DOF, URDF, m = 6) as a user runs it,
