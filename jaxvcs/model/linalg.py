@@ -99,6 +99,34 @@ def _eliminate(a: list, b: list):
     return a, b, det
 
 
+def det_lists(a: list):
+    """det a in scalar form (a: n x n list of rows), with no custom call: closed form for
+    n <= 3, else Gaussian elimination with partial pivoting, unrolled. A zero pivot (the
+    rest of its column zero too: a singular a) gives det 0, as LAPACK's LU does, never a
+    0/0 NaN; the guard is a where on the divisor, so grad stays finite off the singular
+    set."""
+    n = len(a)
+    if n <= 3:
+        return _det_closed(a)
+    a = [list(r) for r in a]
+    sign = 1.0
+    for k in range(n):
+        for i in range(k + 1, n):
+            swap = jnp.abs(a[i][k]) > jnp.abs(a[k][k])
+            a[k], a[i] = ([jnp.where(swap, u, w) for u, w in zip(a[i], a[k])],
+                          [jnp.where(swap, w, u) for u, w in zip(a[i], a[k])])
+            sign = jnp.where(swap, -sign, sign)
+        zero = a[k][k] == 0
+        pivot = jnp.where(zero, 1.0, a[k][k])
+        for i in range(k + 1, n):
+            f = jnp.where(zero, 0.0, a[i][k] / pivot)
+            a[i] = [a[i][j] - f * a[k][j] if j > k else 0.0 for j in range(n)]
+    det = sign
+    for k in range(n):
+        det = det * a[k][k]
+    return det
+
+
 def _back_substitute(u: list, y: list) -> list:
     n = len(u)
     x = [None] * n
@@ -262,5 +290,5 @@ def spectral_norm(a, squarings: int = 10) -> jax.Array:
     return jnp.asarray(spectral_norm_lists(to_list(a), squarings), a.dtype)
 
 
-__all__ = ["det", "dpinv", "inv", "solve", "solve_lists", "spectral_norm",
+__all__ = ["det", "det_lists", "dpinv", "inv", "solve", "solve_lists", "spectral_norm",
            "spectral_norm_lists"]

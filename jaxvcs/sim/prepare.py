@@ -16,9 +16,10 @@ import jax.numpy as jnp
 
 from jaxvcs.model.dynamics import inertials_sf
 from jaxvcs.model.kinematics import dh_table, scale_links, true_table
+from jaxvcs.model.linalg import det_lists
 from jaxvcs.model.motor import Motors, motor_lists
 from jaxvcs.model.robot import Robot, with_payload
-from jaxvcs.model.smallmat import from_list, mmul, mtrans, sdet3, to_list
+from jaxvcs.model.smallmat import mmul, mtrans, sdet3, to_list
 from jaxvcs.model.task_space import dimension, space_of
 from jaxvcs.sim.params import Params, Config
 
@@ -96,11 +97,11 @@ def noise_samples(config: Config, params: Params, k, n: int, dtype):
 def det_measure(j: list):
     """|det J| for n = 3 (m^2 for the SCARA); sqrt(det(J J^T)) otherwise (the
     manipulability, equal to |det J| when J is square): the distance to a singularity.
-    A task of m != 3 coordinates (planar, pose): sqrt(det(J J^T)) of its m x n J."""
+    A task of m != 3 coordinates (planar, pose): sqrt(det(J J^T)) of its m x n J, the
+    determinant unrolled in scalar form (:func:`jaxvcs.model.linalg.det_lists`): no LAPACK
+    call, so the program can be saved and reloaded (jaxvcs.jobs.compile_cache)."""
     if len(j) != 3:
-        gram = mmul(j, mtrans(j))
-        dtype = jnp.result_type(*[v for row in gram for v in row if not isinstance(v, float)])
-        return jnp.sqrt(jnp.maximum(jnp.linalg.det(from_list(gram, dtype)), 0.0))
+        return jnp.sqrt(jnp.maximum(det_lists(mmul(j, mtrans(j))), 0.0))
     if len(j[0]) == len(j):
         return sdet3(j)
     return jnp.sqrt(jnp.maximum(sdet3(mmul(j, mtrans(j))), 0.0))
