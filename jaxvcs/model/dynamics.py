@@ -25,10 +25,21 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxvcs.model.dynamics_arrays import mass_matrix_arrays, rnea_arrays
 from jaxvcs.model.kinematics import Frames, frames_to_lists, link_frames
 from jaxvcs.model.robot import LOCKED, PRISMATIC, REVOLUTE, Robot
 from jaxvcs.model.smallmat import (from_list, matvec, mcol, mtvec, mvec, sadd, smul, sneg,
                                    to_list, vadd, vcross, vdot, vscale, vsub)
+
+
+# From this many links on, RNEA and the mass matrix take the link-stacked form
+# (jaxvcs.model.dynamics_arrays: prefix sums over one array per quantity, a program of the
+# same size for any chain) instead of the unrolled scalars. Below it (the SCARA's 4 links,
+# a planar arm) the unrolled form stays, bit for bit: there it is the smaller program and
+# the fastest step. Measured (issue 28, experiments/PERFORMANCE.md "Compile time against
+# the arm"): for the Panda (7 links) the unrolled mass matrix and bias forces were ~3900
+# traced operations of the loop's step, the stacked ones a few hundred.
+ARRAY_FORM_MIN_LINKS = 5
 
 
 def _expand(joint_types: tuple, v: list) -> list:
@@ -54,8 +65,18 @@ def rnea_sf(joint_types: tuple, inertials: list, rots: list, origins: list, qd: 
     """Generalized forces (n_dof list) in scalar form; see :func:`rnea_from_frames`.
 
     qdd entries (or gravity) may be literal zeros: their products fold away, which is
-    what makes the bias forces (qdd = 0) cheaper than a full inverse dynamics.
+    what makes the bias forces (qdd = 0) cheaper than a full inverse dynamics. A chain of
+    ARRAY_FORM_MIN_LINKS links or more is computed by
+    :func:`jaxvcs.model.dynamics_arrays.rnea_arrays` (the same forces, to rounding).
     """
+    if len(joint_types) >= ARRAY_FORM_MIN_LINKS:
+        return rnea_arrays(joint_types, inertials, rots, origins, qd, qdd, gravity)
+    return rnea_unrolled_sf(joint_types, inertials, rots, origins, qd, qdd, gravity)
+
+
+def rnea_unrolled_sf(joint_types: tuple, inertials: list, rots: list, origins: list,
+                     qd: list, qdd: list, gravity: list) -> list:
+    """:func:`rnea_sf` unrolled link by link into scalars, for any chain length."""
     nl = len(joint_types)
     qd_l, qdd_l = _expand(joint_types, qd), _expand(joint_types, qdd)
     omega = [0.0, 0.0, 0.0]
@@ -107,7 +128,17 @@ def rnea_sf(joint_types: tuple, inertials: list, rots: list, origins: list, qd: 
 
 
 def mass_matrix_sf(joint_types: tuple, inertials: list, rots: list, origins: list) -> list:
-    """D(q) as an n_dof x n_dof list; see :func:`mass_matrix_from_frames`."""
+    """D(q) as an n_dof x n_dof list; see :func:`mass_matrix_from_frames`. A chain of
+    ARRAY_FORM_MIN_LINKS links or more: :func:`jaxvcs.model.dynamics_arrays.
+    mass_matrix_arrays` (composite bodies, the same matrix to rounding)."""
+    if len(joint_types) >= ARRAY_FORM_MIN_LINKS:
+        return mass_matrix_arrays(joint_types, inertials, rots, origins)
+    return mass_matrix_unrolled_sf(joint_types, inertials, rots, origins)
+
+
+def mass_matrix_unrolled_sf(joint_types: tuple, inertials: list, rots: list, origins: list
+                            ) -> list:
+    """:func:`mass_matrix_sf` unrolled into scalars (centre-of-mass Jacobians), any chain."""
     n = sum(jt != LOCKED for jt in joint_types)
     rows = [[0.0] * n for _ in range(n)]
     axes = []  # (type, axis z_{i-1}, origin o_{i-1}) of each active joint so far
