@@ -171,6 +171,31 @@ def _is_zero(v) -> bool:
     return isinstance(v, (int, float)) and v == 0
 
 
+# From this many stiff leaves of one shape and dtype on (a motor current per joint: 6 for
+# the UR5e, 7 for the Panda), their ETDRK4 coefficients are computed once on the stacked
+# rates instead of leaf by leaf: the program then does not grow with the joints (the
+# per-leaf phi functions were ~1650 of the Panda's ~11k traced operations, issue 28).
+# Below it (the SCARA's 3 motors) the per-leaf form stays, bit for bit as before.
+STACKED_COEFFICIENTS_MIN_LEAVES = 5
+
+
+def _coefficients(leaves: list, lams: list, hh, stages: str) -> list:
+    """Per leaf its :func:`etdrk4_coefficients` (None where lam is the number 0)."""
+    coef = [None] * len(leaves)
+    stiff = [i for i, ll in enumerate(lams) if not _is_zero(ll)]
+    lam_arrays = {i: jnp.asarray(lams[i], jnp.result_type(leaves[i])) for i in stiff}
+    kinds = {(lam_arrays[i].shape, lam_arrays[i].dtype) for i in stiff}
+    if len(stiff) >= STACKED_COEFFICIENTS_MIN_LEAVES and len(kinds) == 1:
+        E, e, p, q, w = etdrk4_coefficients(jnp.stack([lam_arrays[i] for i in stiff]), hh,
+                                            stages)
+        for k, i in enumerate(stiff):
+            coef[i] = (E[k], e[:, k], p[:, k], q[:, k], w[:, k])
+        return coef
+    for i in stiff:
+        coef[i] = etdrk4_coefficients(lam_arrays[i], hh, stages)
+    return coef
+
+
 def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
     """Fourth-order exponential Runge-Kutta ("ETDRK4", Krogstad's stages by default; see
     :func:`etdrk4_coefficients`) for x' = lam x + N(x, t).
@@ -199,12 +224,7 @@ def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
     dtype = jnp.result_type(t)
     hh = jnp.asarray(dt, dtype)
     nodes = jnp.asarray(RK4_NODES, dtype)
-    coef = []
-    for xl, ll in zip(leaves, lams):
-        if _is_zero(ll):
-            coef.append(None)
-        else:
-            coef.append(etdrk4_coefficients(jnp.asarray(ll, jnp.result_type(xl)), hh, stages))
+    coef = _coefficients(leaves, lams, hh, stages)
     rk_p = jnp.asarray((0.0, 0.5, 0.5, 1.0), dtype) * hh
     rk_w = jnp.asarray(RK4_WEIGHTS, dtype) * hh
 
