@@ -253,8 +253,9 @@ def sinv3(a):
     return [[v if _is_const(v, 0) else v / det for v in row] for row in sadjugate3(a)]
 
 
-def scho_solve_spd(a, b):
-    """Solve a x = b, a symmetric positive definite (lower triangle used), by Cholesky."""
+def scho_factor(a):
+    """Lower Cholesky factor (list of rows) of a symmetric positive definite a (lower
+    triangle used)."""
     n = len(a)
     lower = [[None] * n for _ in range(n)]
     for j in range(n):
@@ -263,6 +264,13 @@ def scho_solve_spd(a, b):
         for i in range(j + 1, n):
             s = ssub(a[i][j], ssum([smul(lower[i][k], lower[j][k]) for k in range(j)]))
             lower[i][j] = 0.0 if _is_const(s, 0) else s / lower[j][j]
+    return lower
+
+
+def scho_solve_factored(lower, b):
+    """Solve L L^T x = b for the factor of :func:`scho_factor` (several right-hand sides
+    share one factorization: the program holds it once)."""
+    n = len(lower)
     y = []
     for i in range(n):
         y.append(ssub(b[i], ssum([smul(lower[i][k], y[k]) for k in range(i)])) / lower[i][i])
@@ -270,6 +278,11 @@ def scho_solve_spd(a, b):
     for i in reversed(range(n)):
         x[i] = ssub(y[i], ssum([smul(lower[k][i], x[k]) for k in range(i + 1, n)])) / lower[i][i]
     return x
+
+
+def scho_solve_spd(a, b):
+    """Solve a x = b, a symmetric positive definite (lower triangle used), by Cholesky."""
+    return scho_solve_factored(scho_factor(a), b)
 
 
 def sspectral_norm3(a):

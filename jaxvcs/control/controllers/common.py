@@ -10,7 +10,8 @@ import jax.numpy as jnp
 from jaxvcs.control.schedules import Smoothstep
 from jaxvcs.core.errors import InputError
 from jaxvcs.core.named import named_leaves
-from jaxvcs.model.smallmat import (mmul, mtrans, mtvec, mvec, sadjugate3, scho_solve_spd, sdet3,
+from jaxvcs.model.smallmat import (mmul, mtrans, mtvec, mvec, sadjugate3, scho_factor,
+                                   scho_solve_factored, scho_solve_spd, sdet3,
                                    sinv3, snorm, to_list, vadd, vscale, vsub)
 
 # n != 3 joints (docs/redundancy.md): Jhat^+ = Jhat^T (Jhat Jhat^T + rho^2 I)^-1, the damped
@@ -100,8 +101,10 @@ def jhat_inverse_sf(jhat: list) -> list:
     """Jhat^-1 (n = 3) or the damped pseudo-inverse Jhat^+ (n x 3 lists); for a task of
     m != 3 coordinates (m x n Jhat) the inverse (n = m) or the damped Jhat^+ (n x m)."""
     m = len(jhat)
-    if m != 3:
-        cols = [_solve_other(jhat, [1.0 if i == k else 0.0 for i in range(m)])
+    if m != 3:   # one Gram and one factorization for the m columns
+        lower = scho_factor(_gram_other(jhat))
+        cols = [mtvec(jhat, scho_solve_factored(lower, [1.0 if i == k else 0.0
+                                                          for i in range(m)]))
                 for k in range(m)]
         return mtrans(cols)
     if is_square(jhat):
@@ -144,9 +147,14 @@ def nominal_voltage_sf(model: Model, x: list, kp, qd: list | None = None) -> lis
     null-space damping -k_N (I - Jhat^+ Jhat) qd (qd is not read when n = 3).
     """
     x_err = vsub(model.xd, x)
-    w = jhat_inverse_apply_sf(model.jhat, vadd(model.xd_dot, kp_apply_sf(kp, x_err)))
+    if len(model.jhat) != 3:   # both applications share one Gram and its factorization
+        lower = scho_factor(_gram_other(model.jhat))
+        inverse = lambda v: mtvec(model.jhat, scho_solve_factored(lower, v))
+    else:
+        inverse = lambda v: jhat_inverse_apply_sf(model.jhat, v)
+    w = inverse(vadd(model.xd_dot, kp_apply_sf(kp, x_err)))
     if qd is not None and len(model.jhat[0]) > len(model.jhat):
-        null = vsub(qd, jhat_inverse_apply_sf(model.jhat, mvec(model.jhat, qd)))
+        null = vsub(qd, inverse(mvec(model.jhat, qd)))
         w = vsub(w, vscale(NULL_SPACE_DAMPING, null))
     return [k * v for k, v in zip(model.krhat, w)]
 
