@@ -94,6 +94,19 @@ def noise_samples(config: Config, params: Params, k, n: int, dtype):
         sc.noise_ia_dot * jax.random.normal(k4, (n,), dtype)))
 
 
+def _gram(j: list) -> list:
+    """J J^T (m x m lists) of an m x n J: unrolled for m <= 3; for a pose (m = 6) one
+    contraction of the stacked J (36 dot products of n unrolled were ~460 traced
+    operations of the Panda's step, issue 28)."""
+    if len(j) <= 3:
+        return mmul(j, mtrans(j))
+    shape = jnp.broadcast_shapes(*[jnp.shape(v) for row in j for v in row])
+    a = jnp.stack([jnp.stack([jnp.broadcast_to(jnp.asarray(v), shape) for v in row])
+                   for row in j])                       # (m, n, *S)
+    g = jnp.einsum("ik...,jk...->ij...", a, a)
+    return [[g[r, c] for c in range(len(j))] for r in range(len(j))]
+
+
 def det_measure(j: list):
     """|det J| for n = 3 (m^2 for the SCARA); sqrt(det(J J^T)) otherwise (the
     manipulability, equal to |det J| when J is square): the distance to a singularity.
@@ -101,7 +114,7 @@ def det_measure(j: list):
     determinant unrolled in scalar form (:func:`jaxvcs.model.linalg.det_lists`): no LAPACK
     call, so the program can be saved and reloaded (jaxvcs.jobs.compile_cache)."""
     if len(j) != 3:
-        return jnp.sqrt(jnp.maximum(det_lists(mmul(j, mtrans(j))), 0.0))
+        return jnp.sqrt(jnp.maximum(det_lists(_gram(j)), 0.0))
     if len(j[0]) == len(j):
         return sdet3(j)
     return jnp.sqrt(jnp.maximum(sdet3(mmul(j, mtrans(j))), 0.0))
