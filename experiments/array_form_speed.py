@@ -43,8 +43,6 @@ def main(argv=None):
     cfg = jaxvcs.Config(controller="legendre", record="summary", integrator="etdrk4",
                         horizon=args.horizon)
     B = args.batch
-    fn = jax.jit(jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg)["cf"],
-                          in_axes=(None, 0, 0)))
     programs = {}
     shipped = (dynamics.ARRAY_FORM_MIN_LINKS, integrators.STACKED_COEFFICIENTS_MIN_LEAVES)
     for name in args.arms.split(","):
@@ -59,6 +57,10 @@ def main(argv=None):
         g = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,)), tpl.gains)
         for form, limits in (("stacked", shipped), ("unrolled", (10 ** 6, 10 ** 6))):
             dynamics.ARRAY_FORM_MIN_LINKS, integrators.STACKED_COEFFICIENTS_MIN_LEAVES = limits
+            # a new jit per form: the thresholds are read at trace time, and jit's trace
+            # cache would hand the second form the first one's program
+            fn = jax.jit(jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg)["cf"],
+                                  in_axes=(None, 0, 0)))
             t0 = time.perf_counter()
             comp = fn.lower(tpl, g, sc).compile()
             ct = time.perf_counter() - t0
