@@ -5,10 +5,11 @@
 
 For the Puma 560 (URDF), the UR5e and the Panda (position tasks, and the Panda's pose
 task) it compiles the Monte-Carlo kernel of the ``dof`` benchmark section (legendre,
-etdrk4 3 ms, f32, paper_neighbourhood scenarios) twice: as shipped (the stacked RNEA /
-mass matrix, ``jaxvcs.model.dynamics.ARRAY_FORM_MIN_LINKS``, and the stacked ETDRK4
-coefficients, ``jaxvcs.sim.integrators.STACKED_COEFFICIENTS_MIN_LEAVES``) and with both
-thresholds raised past the arm (the unrolled forms); then times both in interleaved rounds
+etdrk4 3 ms, f32, paper_neighbourhood scenarios) twice: with the stacked forms --stacked names
+(``dynamics``: RNEA / mass matrix, ``jaxvcs.model.dynamics.ARRAY_FORM_MIN_LINKS`` = 5;
+``integrator``: the ETDRK4 coefficients,
+``jaxvcs.sim.integrators.STACKED_COEFFICIENTS_MIN_LEAVES`` = 5) and with neither (the
+unrolled forms), a fresh trace for each (jax.clear_caches); then times both in interleaved rounds
 (best of each) and prints seconds per scenario-step and the ratio stacked / unrolled.
 """
 
@@ -25,6 +26,9 @@ def main(argv=None):
     ap.add_argument("--horizon", type=float, default=0.6, help="s (default 0.6)")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--arms", default="puma560,ur5e,panda,panda_pose")
+    ap.add_argument("--stacked", default="dynamics,integrator",
+                    help="which stacked forms the 'stacked' program has (comma-separated: "
+                         "dynamics, integrator); the other program has none")
     args = ap.parse_args(argv)
     import jax
     import jax.numpy as jnp
@@ -45,6 +49,8 @@ def main(argv=None):
     B = args.batch
     programs = {}
     shipped = (dynamics.ARRAY_FORM_MIN_LINKS, integrators.STACKED_COEFFICIENTS_MIN_LEAVES)
+    which = args.stacked.split(",")
+    on = (5 if "dynamics" in which else 10 ** 6, 5 if "integrator" in which else 10 ** 6)
     for name in args.arms.split(","):
         rob, task = cases[name]
         robot, motors, q_guess = load_robot(os.path.join(root, "examples", "robots", rob))
@@ -55,10 +61,12 @@ def main(argv=None):
         sc = jax.tree_util.tree_map(jnp.asarray, tree_astype(
             sample_scenarios("paper_neighbourhood", B, seed=0, base=base), jnp.float32))
         g = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,)), tpl.gains)
-        for form, limits in (("stacked", shipped), ("unrolled", (10 ** 6, 10 ** 6))):
+        for form, limits in (("stacked", on), ("unrolled", (10 ** 6, 10 ** 6))):
             dynamics.ARRAY_FORM_MIN_LINKS, integrators.STACKED_COEFFICIENTS_MIN_LEAVES = limits
-            # a new jit per form: the thresholds are read at trace time, and jit's trace
-            # cache would hand the second form the first one's program
+            # a new jit per form and no cached traces: the thresholds are read at trace
+            # time, and a trace cache (ours or an inner jit's) would hand the second form
+            # the first one's program
+            jax.clear_caches()
             fn = jax.jit(jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg)["cf"],
                                   in_axes=(None, 0, 0)))
             t0 = time.perf_counter()

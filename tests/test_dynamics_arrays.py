@@ -1,8 +1,8 @@
 """The link-stacked RNEA and mass matrix (jaxvcs.model.dynamics_arrays, used from
-ARRAY_FORM_MIN_LINKS links on) against the unrolled scalar form, to 1e-12 relative, on
+ARRAY_FORM_MIN_LINKS links on when that is set) against the unrolled scalar form, to 1e-12 relative, on
 the shipped arms (the Panda, the UR5e, the Puma 560 as DH and URDF) and the SCARA (its
 prismatic and locked joints, forced through the stacked form); both under vmap, and
-their derivatives (jacfwd) too. Pinocchio checks the dispatched form itself
+their derivatives (jacfwd) too. Pinocchio checks the default (unrolled) form
 (tests/test_dynamics_pinocchio.py)."""
 
 import os
@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxvcs.model.dynamics import (ARRAY_FORM_MIN_LINKS, inertials_sf, mass_matrix_sf,
+from jaxvcs.model.dynamics import (inertials_sf, mass_matrix_sf,
                                    mass_matrix_unrolled_sf, rnea_sf, rnea_unrolled_sf)
 from jaxvcs.model.dynamics_arrays import mass_matrix_arrays, rnea_arrays
 from jaxvcs.model.kinematics import frames_sf
@@ -54,10 +54,14 @@ def test_stacked_equals_unrolled(spec):
             assert np.array_equal(d1, d1.T)
 
 
-def test_dispatch_threshold():
-    """The SCARA (4 links) stays unrolled, bit for bit; the Panda takes the stacked form."""
-    assert ARRAY_FORM_MIN_LINKS > 4
-    for spec, stacked in (("scara", False), ("examples/robots/panda.urdf", True)):
+@pytest.mark.parametrize("threshold", [None, 5])
+def test_dispatch_threshold(monkeypatch, threshold):
+    """Default (None): every arm unrolled, bit for bit; set to 5: the SCARA (4 links) stays
+    unrolled, the Panda takes the stacked form."""
+    from jaxvcs.model import dynamics
+    monkeypatch.setattr(dynamics, "ARRAY_FORM_MIN_LINKS", threshold)
+    for spec, stacked in (("scara", False),
+                          ("examples/robots/panda.urdf", threshold is not None)):
         robot = _robot(spec)
         q = jnp.linspace(0.1, 0.7, robot.n_dof)
         rots, origins = frames_sf(robot, to_list(q))

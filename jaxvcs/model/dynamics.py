@@ -34,12 +34,15 @@ from jaxvcs.model.smallmat import (from_list, matvec, mcol, mtvec, mvec, sadd, s
 
 # From this many links on, RNEA and the mass matrix take the link-stacked form
 # (jaxvcs.model.dynamics_arrays: prefix sums over one array per quantity, a program of the
-# same size for any chain) instead of the unrolled scalars. Below it (the SCARA's 4 links,
-# a planar arm) the unrolled form stays, bit for bit: there it is the smaller program and
-# the fastest step. Measured (issue 28, experiments/PERFORMANCE.md "Compile time against
-# the arm"): for the Panda (7 links) the unrolled mass matrix and bias forces were ~3900
-# traced operations of the loop's step, the stacked ones a few hundred.
-ARRAY_FORM_MIN_LINKS = 5
+# same size for any chain) instead of the unrolled scalars; None: never. Off by default,
+# measured (issue 28, experiments/PERFORMANCE.md "Compile time against the arm"): for the
+# Panda the stacked form cuts the forward loop from 14359 to ~9900 StableHLO ops (with the
+# other changes to 8804) but runs 2.19x slower per scenario-step (B = 256, f32, the dof
+# kernel, same process): its per-link stacks, prefix sums and slices split XLA:CPU's
+# fused elementwise kernels, which is why the scalar form was chosen. Set it (e.g. 5)
+# before tracing where compile time matters more than run time (a long gradient program
+# of a 7-joint arm compiled once, run a few times). The SCARA's 4 links stay unrolled.
+ARRAY_FORM_MIN_LINKS: int | None = None
 
 
 def _expand(joint_types: tuple, v: list) -> list:
@@ -66,10 +69,10 @@ def rnea_sf(joint_types: tuple, inertials: list, rots: list, origins: list, qd: 
 
     qdd entries (or gravity) may be literal zeros: their products fold away, which is
     what makes the bias forces (qdd = 0) cheaper than a full inverse dynamics. A chain of
-    ARRAY_FORM_MIN_LINKS links or more is computed by
+    ARRAY_FORM_MIN_LINKS links or more (when set; default off) is computed by
     :func:`jaxvcs.model.dynamics_arrays.rnea_arrays` (the same forces, to rounding).
     """
-    if len(joint_types) >= ARRAY_FORM_MIN_LINKS:
+    if ARRAY_FORM_MIN_LINKS is not None and len(joint_types) >= ARRAY_FORM_MIN_LINKS:
         return rnea_arrays(joint_types, inertials, rots, origins, qd, qdd, gravity)
     return rnea_unrolled_sf(joint_types, inertials, rots, origins, qd, qdd, gravity)
 
@@ -129,9 +132,9 @@ def rnea_unrolled_sf(joint_types: tuple, inertials: list, rots: list, origins: l
 
 def mass_matrix_sf(joint_types: tuple, inertials: list, rots: list, origins: list) -> list:
     """D(q) as an n_dof x n_dof list; see :func:`mass_matrix_from_frames`. A chain of
-    ARRAY_FORM_MIN_LINKS links or more: :func:`jaxvcs.model.dynamics_arrays.
+    ARRAY_FORM_MIN_LINKS links or more (when set; default off): :func:`jaxvcs.model.dynamics_arrays.
     mass_matrix_arrays` (composite bodies, the same matrix to rounding)."""
-    if len(joint_types) >= ARRAY_FORM_MIN_LINKS:
+    if ARRAY_FORM_MIN_LINKS is not None and len(joint_types) >= ARRAY_FORM_MIN_LINKS:
         return mass_matrix_arrays(joint_types, inertials, rots, origins)
     return mass_matrix_unrolled_sf(joint_types, inertials, rots, origins)
 
