@@ -313,7 +313,6 @@ def test_bad_params_are_refused_by_validate_with_one_line(field, value, words):
     (dict(drive_train=("coulomb",)), ("unknown effect", "coulomb")),
     (dict(drive_train="stribeck"), ("must be a tuple",)),
     (dict(drive_train=("stribeck", "lugre")), ("choose one",)),
-    (dict(drive_train=("stribeck",), control_period=2), ("sampled-data",)),
 ])
 def test_bad_drive_train_configs_are_refused(kw, words):
     with pytest.raises(InputError) as e:

@@ -277,7 +277,7 @@ def _step_sf(config: Config, params: Params, prep: Prepared, state: State, t,
     if config.control_period:   # sampled-data control (jaxvcs.sim.sampled)
         flow, ctrl, s, held = sampled.advance_sf(config, params, prep, state, t, noise, phi,
                                                  _stage_carry(config))
-        x_next = Continuous(flow.q, flow.qd, flow.ia, ctrl, flow.cf)
+        x_next = Continuous(flow.q, flow.qd, flow.ia, ctrl, flow.cf, flow.drive)
     else:   # one scheme dispatch for the closed and the open loop (etdrk4: exact -R/L)
         rates = drive_train.stiff_rates(config.drive_train, sc, prep.motors, state.qd,
                                         state.drive)   # [issue 23] LuGre's bristle

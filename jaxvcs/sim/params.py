@@ -254,10 +254,9 @@ class Config:
                              "every step)")
         from jaxvcs.model.drive_train import check_effects
         object.__setattr__(self, "drive_train", check_effects(self.drive_train))
-        if self.drive_train and self.control_period:
-            raise InputError(f"Config.drive_train = {self.drive_train} with sampled-data "
-                             "control (control_period): not modelled there; use the "
-                             "continuous loop (control_period 0)")
+        refusal = sampled_data_refusal(self)
+        if refusal:
+            raise InputError(refusal)
         if self.transient_time == 0 and self.transient_dt is None:
             _whole_steps("horizon / dt", self.horizon, self.dt)
         else:
@@ -293,10 +292,6 @@ class Config:
                              f"graded grid runs {' and '.join(GRADED)} steps (one scan of "
                              "etdrk4's formulas, the motors' exact rate switched off for an "
                              "rk4 step); choose from those")
-        if self.control_period:
-            raise InputError("Config.transient_time with sampled-data control "
-                             "(control_period): a control period is a whole number of steps "
-                             "of one grid; leave transient_time at 0")
         _whole_steps("transient_time / transient_dt", t, self.transient_dt)
         _whole_steps("(horizon - transient_time) / dt", self.horizon - t, self.dt)
 
@@ -322,6 +317,26 @@ class Config:
 
 # the schemes a graded grid (Config.transient_time) can use: jaxvcs.sim.closed_loop.grid_step
 GRADED = ("rk4", "etdrk4")
+
+
+def sampled_data_refusal(config: "Config") -> str | None:
+    """The one line saying what sampled-data control (``Config.control_period``,
+    jaxvcs.sim.sampled) does not model among the other things ``config`` asks for, or
+    None when they compose. The one place for that rule: ``Config`` raises it, and a
+    command that maps options onto a Config (montecarlo, tune) can ask it first.
+
+    Composes: every drive-train effect (``Config.drive_train``: friction, the current
+    limit, cogging, heating are the plant's, carried and stepped between samples like
+    q, qdot, Ia), noise, delays, encoder quantization, every task space. Refused: a
+    graded grid (``Config.transient_time``), since a control period is a whole number
+    of steps of one grid."""
+    if not config.control_period:
+        return None
+    if config.transient_time:
+        return ("Config.transient_time with sampled-data control (control_period): a "
+                "control period is a whole number of steps of one grid; leave "
+                "transient_time at 0")
+    return None
 
 
 def _whole_steps(what: str, span, dt):

@@ -158,13 +158,6 @@ def _check_triple(label, out, t, task=None):
 
 # ----------------------------------------------------------------------------- controller
 
-def _kinematics(robot, q):
-    """(X(q), J(q)) by the jitted forward kinematics and Jacobian that inverse
-    kinematics and the path check compile anyway (jit caches on the function)."""
-    from jaxvcs.model.kinematics import forward_kinematics, jacobian
-    return jax.jit(forward_kinematics)(robot, q), jax.jit(jacobian)(robot, q)
-
-
 def law_inputs(params, config):
     """(law params, controller state, Measurement, Model) at t = 0 of the closed loop, as
     arrays: the plant at rest at q0 + offset with zero current, the reference
@@ -176,36 +169,38 @@ def law_inputs(params, config):
 
 
 def _law_context(params, config):
-    """law_inputs without the controller state: (law params, Measurement, Model)."""
-    from jaxvcs.control.controllers.common import Measurement, Model, model_to_lists
-    from jaxvcs.sim.nominal_cap import effective_params
-    from jaxvcs.model.kinematics import scale_links
+    """law_inputs without the controller state: (law params, Measurement, Model).
+
+    Built by the plant's and the own loop's builders (:func:`jaxvcs.measure`,
+    :func:`jaxvcs.sim.own_loop.controller_model`), the ones every loop's law inputs come
+    from, so the law is checked with the inputs of the task it runs in: a planar or pose
+    task's m-sized X, its rate, its (m, n) Jacobians and reference (docs/task_spaces.md),
+    the 3-D tip position in the paper's task. Noise off (the check is of the law, not
+    of one noise draw); dIa/dt zero (the plant at rest, as the loop's first step sees it).
+    """
+    from jaxvcs.control.controllers.common import model_to_lists
+    from jaxvcs.model.drive_train import initial as drive_initial
     from jaxvcs.model.smallmat import to_list
+    from jaxvcs.sim.nominal_cap import effective_params
+    from jaxvcs.sim.own_loop import controller_model
+    from jaxvcs.sim.plant import PlantState, measure
+    from jaxvcs.sim.prepare import prepare
     sc = params.scenario
-    q0 = np.asarray(params.q0) + np.asarray(sc.q0_offset)
     dtype = jnp.asarray(params.q0).dtype
-    q = jnp.asarray(q0, dtype)
-    zeros = jnp.zeros(q.shape, dtype)
-    # the true plant's kinematics (as jaxvcs.sim.prepare.true_plant: the payload does
-    # not move the tool point): link lengths scaled, DH or general frames; its Kr from
-    # Km = Kb scaled
-    robot = scale_links(params.robot, jnp.asarray(sc.link_scale, dtype))
-    pos, j_true = _kinematics(robot, q)
-    _, j_nom = _kinematics(params.robot, q)
-    m = params.motors
-    kr = np.asarray(m.Kb) / np.asarray(m.r)
+    q = jnp.asarray(np.asarray(params.q0) + np.asarray(sc.q0_offset), dtype)
+    n = q.shape[0]
+    zeros = jnp.zeros(n, dtype)
     t = jnp.zeros((), dtype)
-    xd, xd_dot, xd_ddot = (jnp.asarray(v, dtype) for v in params.task.evaluate(t))
-    arr = lambda v: jnp.asarray(v, dtype)
-    model = Model(jhat=arr(np.asarray(sc.jhat_scale) * np.asarray(j_nom)),
-                  krhat=arr(np.asarray(sc.krhat_scale) * kr), j_true=j_true,
-                  kr_true=arr(np.asarray(sc.km_scale) * kr), xd=xd, xd_dot=xd_dot,
-                  xd_ddot=xd_ddot)
-    meas = Measurement(t=t, q=q, qd=zeros, x=pos, x_dot=jnp.zeros(3, dtype), ia=zeros,
-                       ia_dot=zeros)
+    prep = prepare(params)
+    state = PlantState(q=q, qd=zeros, ia=zeros,
+                       drive=drive_initial(config.drive_train, n, dtype))
+    quiet = config.replace(noise=False) if config.noise else config
+    meas = measure(params, state, zeros, t, quiet, prep=prep)._replace(ia_dot=zeros)
+    model = controller_model(params, meas, prep)
     law_params = params
     if params.kp is not None or config.nominal_cap is not None:
-        law_params = effective_params(config, params, model_to_lists(model), to_list(pos), t)
+        law_params = effective_params(config, params, model_to_lists(model),
+                                      to_list(meas.x), t)
     return law_params, meas, model
 
 

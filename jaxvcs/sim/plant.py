@@ -218,6 +218,21 @@ def step_sf(config: Config, params: Params, prep, x: Flow, v: list, t, phi: list
                      stage_carry, prep.motors, drive_rates=rates)
 
 
+def drive_current_rate_sf(config: Config, params: Params, prep, q: list, qd: list,
+                          ia: list, drive, v: list, phi: list):
+    """(dIa/dt (A/s), the bridge voltage (V)) of the true plant at (q, qd, ia, drive)
+    under the command v (V, already clipped to +-v_max) and phi (V): with
+    Config.drive_train, the winding's R(T) and the driver's current limit
+    (:mod:`jaxvcs.model.drive_train`) as the plant integrates them; else v itself and the
+    paper's motor. What a current sensor's rate reads (jaxvcs.measure, the sampled loop)."""
+    m = prep.motors
+    if config.drive_train:   # [issue 23] the driver's limit and R(T) shape dIa/dt
+        m = drive_train.terms_sf(config.drive_train, params.scenario, m, q, qd, ia,
+                                 drive).motors
+        v = drive_train.driver_sf(config.drive_train, params.scenario, m, v, qd, phi)
+    return current_rate_sf(m, ia, qd, v, phi), v
+
+
 def quantize_sf(prep, q: list, counts) -> list:
     """Encoder readings of q: encoders on the motor shafts with ``counts`` per motor
     revolution, so the joint resolution is 2 pi r / counts (rad, or m for a prismatic
@@ -370,12 +385,9 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
     n = q.shape[0]
     qd, ia = _list(plant_state.qd), _list(plant_state.ia)
     v = saturate_sf(_list(v), prep.v_max)
-    phi, m = _phi(params, t, n), prep.motors
-    if config.drive_train:   # [issue 23] the driver's limit and R(T) shape dIa/dt
-        m = drive_train.terms_sf(config.drive_train, params.scenario, m, _list(q), qd, ia,
-                                 _drive_lists(plant_state.drive)).motors
-        v = drive_train.driver_sf(config.drive_train, params.scenario, m, v, qd, phi)
-    ia_dot = current_rate_sf(m, ia, qd, v, phi)
+    phi = _phi(params, t, n)
+    ia_dot, _ = drive_current_rate_sf(config, params, prep, _list(q), qd, ia,
+                                      _drive_lists(plant_state.drive), v, phi)
     noise = None
     if config.noise:
         if k is None:
@@ -420,6 +432,6 @@ def task_measurement_sf(prep, space: str, q_meas: list, qd: list, ia: list, ia_d
 
 
 __all__ = ["Flow", "Kinematics", "PlantState", "acceleration_sf", "check_shapes",
-           "flow_rhs_sf", "integrate", "kinematics_sf", "measure", "plant_derivatives",
+           "drive_current_rate_sf", "flow_rhs_sf", "integrate", "kinematics_sf", "measure", "plant_derivatives",
            "plant_step", "quantize_sf", "sense_sf", "step_sf", "task_kinematics_sf",
            "task_measurement_sf", "task_model_sf"]

@@ -50,11 +50,11 @@ import jax.numpy as jnp
 
 from jaxvcs.control import controllers
 from jaxvcs.control.controllers.common import Measurement, Model
-from jaxvcs.model.motor import current_rate_sf, saturate_sf
+from jaxvcs.model.motor import saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.model.task_space import dimension, space_of
-from jaxvcs.sim.plant import (Flow, quantize_sf, sense_sf, step_sf, task_measurement_sf,
-                              task_model_sf)
+from jaxvcs.sim.plant import (Flow, drive_current_rate_sf, quantize_sf, sense_sf, step_sf,
+                              task_measurement_sf, task_model_sf)
 from jaxvcs.sim.nominal_cap import effective_params
 from jaxvcs.model.smallmat import as_scalar, materialize_clock, smul, to_list
 
@@ -211,7 +211,8 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
     def sample(_):
         with materialize_clock(t):
             v_before = saturate_sf(held.v_cmd, prep.v_max)
-            ia_dot = current_rate_sf(prep.motors, state.ia, state.qd, v_before, phi)
+            ia_dot, _ = drive_current_rate_sf(config, params, prep, state.q, state.qd,
+                                              state.ia, state.drive, v_before, phi)
             if space == "position":
                 new = _read_position(config, params, prep, state, ia_dot, noise, t, dtype)
             else:
@@ -242,8 +243,13 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
 
     held, ctrl = jax.lax.cond(state.k % config.control_period == 0, sample, hold, None)
     v = saturate_sf(held.v_cmd, prep.v_max)
-    x = Flow(q=state.q, qd=state.qd, ia=state.ia, cf=state.cf)
+    # the drive train is the plant's (friction, current limit, heating integrated with
+    # the rest between samples): its state is carried and stepped like q, qdot, Ia
+    x = Flow(q=state.q, qd=state.qd, ia=state.ia, cf=state.cf, drive=state.drive)
     x_next, s = step_sf(config, params, prep, x, v, t, phi, stage_carry)
+    if config.drive_train:   # recorded: the bridge's voltage at t, as the continuous loop's
+        _, v = drive_current_rate_sf(config, params, prep, state.q, state.qd, state.ia,
+                                     state.drive, v, phi)
     s = dict(s, v_cmd=held.v_cmd, v=_arrays(v, dtype), eta=held.eta)
     return x_next, ctrl, s, held
 
