@@ -16,8 +16,10 @@ Rules:
   finite numbers (``eta`` a scalar); and the law traces under JAX (no Python ``if``
   on a traced value).
 * trajectory: a registered pytree (a NamedTuple, a ``jax.tree_util.register_dataclass``
-  dataclass) with ``evaluate(t)`` returning three arrays of shape (3,) (Xd m, its rate
-  m/s and acceleration m/s^2), finite at t = 0 and at the horizon, and traceable.
+  dataclass) with ``evaluate(t)`` returning three arrays of shape (m,) (Xd, its rate
+  and acceleration; m = 3 for the paper's position task in m, m/s, m/s^2, 2 for a
+  planar and 6 for a pose task, docs/task_spaces.md), finite at t = 0 and at the
+  horizon, and traceable.
 * gains: a pytree whose leaves are numbers (float arrays), not text or objects.
 """
 
@@ -102,8 +104,8 @@ def check_gains_leaves(gains, where: str) -> None:
 # ----------------------------------------------------------------------------- trajectory
 
 def check_trajectory(task, horizon: float | None = None, where: str | None = None) -> None:
-    """The trajectory is a registered pytree whose ``evaluate(t)`` gives three finite (3,)
-    arrays at t = 0 (and at the horizon) and traces under JAX; else InputError."""
+    """The trajectory is a registered pytree whose ``evaluate(t)`` gives three finite (m,)
+    arrays (m the task space's coordinates) at t = 0 (and at the horizon) and traces under JAX; else InputError."""
     label = where or f"task {piece_label(task)}"
     if not hasattr(task, "evaluate"):
         raise InputError(f"{label}: a trajectory needs a method evaluate(t) -> (xd, xd_dot, "
@@ -161,8 +163,9 @@ def _check_triple(label, out, t, task=None):
 def law_inputs(params, config):
     """(law params, controller state, Measurement, Model) at t = 0 of the closed loop, as
     arrays: the plant at rest at q0 + offset with zero current, the reference
-    ``task.evaluate(0)``, the controller's Jhat = jhat_scale J_nominal(q) and Krhat.
-    What the law sees there (to rounding; the loop itself works in scalar form)."""
+    ``task.evaluate(0)``, the controller's Jhat = jhat_scale J_nominal(q) and Krhat, in
+    the task's space (a planar / pose task's m-sized X and (m, n) Jacobians). What the
+    law sees there (to rounding; the loop itself works in scalar form)."""
     from jaxvcs.control import controllers
     law_params, meas, model = _law_context(params, config)
     return law_params, controllers.get(config.controller).init(config, params), meas, model

@@ -34,6 +34,15 @@ running cost is ||X~|| of the space and det_j the task Jacobian's measure
 (:func:`jaxvcs.sim.plant.flow_rhs_sf`); the record holds the natural coordinates
 (a pose's (p, log R) and (p_d, r_d)), as the continuous loop's does.
 
+**Drive train** (``Config.drive_train``, docs/drive_train.md): a plant property, so
+between samples the plant is the continuous loop's: friction torque, the driver's
+current limit and the winding's heating are integrated with q, qdot, Ia by
+:func:`jaxvcs.sim.plant.step_sf` under the held voltage, the drive state
+(``State.drive``) carried from step to step; the reading's dIa/dt is the limited plant's
+(:func:`jaxvcs.sim.plant.drive_current_rate_sf`) and the record's v the bridge voltage,
+as in the continuous loop (``tests/test_sampled_drive_train.py``). What sampled-data
+control does not compose with: :func:`jaxvcs.sim.params.sampled_data_refusal`.
+
 As T -> dt -> 0 this converges to the continuous loop at first order in T (the hold,
 the Euler step of the controller state and the one-sample-old dIa/dt are all O(T));
 ``tests/test_sampled.py`` checks it for the position task, and
