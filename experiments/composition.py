@@ -18,7 +18,8 @@ Each cell is classified:
 * ``ok``: exit 0, no traceback, no NaN in what it printed or wrote;
 * ``refused``: exit 2 with one ``error:`` line and no traceback (the line is the table's);
 * ``broken``: a traceback, exit 1 (or any other code), or a NaN in the output;
-* ``timeout``: not done in --timeout seconds (the cell's sizes are tiny: compile time).
+* ``timeout``: not done in --timeout seconds (the cell's sizes are tiny: compile time);
+* ``not run``: (--merge only) a cell no merged run finished.
 
 Cells invalid by physics or by documented scope (a 3-D position or a 6-D pose task on
 the 2-joint arm, a pose on the 3-joint SCARA, the adaptive Jacobian law off the SCARA's
@@ -236,7 +237,7 @@ def run_cell(cell: dict, tree: str, work: str, timeout: float) -> dict:
 
 def markdown(results: list[dict], tree: str) -> str:
     counts = {k: sum(r["cls"] == k for r in results)
-              for k in ("ok", "refused", "broken", "timeout")}
+              for k in ("ok", "refused", "broken", "timeout", "not run")}
     expected = sum(1 for r in results if r["expected"])
     head = [
         "# Composition: every combination runs or is refused for a stated reason",
@@ -246,7 +247,8 @@ def markdown(results: list[dict], tree: str) -> str:
         "command, each run as a user runs it (`python -m jaxvcs ...`, 2 scenarios, "
         f"{float(HORIZON) * 1e3:g} ms at dt = {DT} s, the sampled loop at {RATE} Hz, a "
         "fresh process, no compile cache). Classes: ok (exit 0, no NaN), refused (exit 2, "
-        "one `error:` line), broken (traceback, exit 1, NaN), timeout.",
+        "one `error:` line), broken (traceback, exit 1, NaN), timeout (compile time past the "
+        "limit on a loaded machine: wall times here are on 2 cores shared with other jobs).",
         "",
         f"Tree: `{os.path.basename(os.path.abspath(tree))}`. **{len(results)} cells: "
         + ", ".join(f"{v} {k}" for k, v in counts.items()) + f"** ({expected} expected "
@@ -258,7 +260,7 @@ def markdown(results: list[dict], tree: str) -> str:
     ]
     rows = []
     for i, r in enumerate(results):
-        c = r["cell"]
+        c, i = r["cell"], r.get("index", i)
         line = r["line"].replace("|", "\\|")
         rows.append(f"| {i} | {c['robot']} | {c['space']} | {c['controller']} | {c['loop']} "
                     f"| {c['drive']} | {c['command']} | {r['cls']} | {r['wall_s']:g} | "
@@ -268,7 +270,7 @@ def markdown(results: list[dict], tree: str) -> str:
 
 def summary(results: list[dict]) -> str:
     counts = {k: sum(r["cls"] == k for r in results)
-              for k in ("ok", "refused", "broken", "timeout")}
+              for k in ("ok", "refused", "broken", "timeout", "not run")}
     return f"{len(results)} cells: " + ", ".join(f"{v} {k}" for k, v in counts.items())
 
 
@@ -281,24 +283,56 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=600.0, help="per cell, s")
     ap.add_argument("--only", default=None, help="comma-separated cell numbers")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--merge", nargs="+", default=None, metavar="FILE.jsonl",
+                    help="write --out from the per-cell results of earlier runs (each run "
+                         "appends its cells to --out with .jsonl as they finish) instead "
+                         "of running cells")
     args = ap.parse_args(argv)
     out = args.out or os.path.join(ROOT, "runs", time.strftime(
         "composition-%Y%m%dT%H%M%SZ.md", time.gmtime()))
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     tree = os.path.abspath(args.tree)
     cells = pairwise_cells()
+    if args.merge:
+        return write(out, merged(args.merge, cells), tree)
     picked = (range(len(cells)) if args.only is None else
               [int(i) for i in args.only.split(",")])
     work = tempfile.mkdtemp(prefix="composition-")
 
+    log = os.path.splitext(out)[0] + ".jsonl"
+
     def one(i):
-        r = run_cell(cells[i], tree, work, args.timeout)
+        r = dict(run_cell(cells[i], tree, work, args.timeout), index=i)
+        with open(log, "a") as f:   # as it finishes: a stopped run keeps its cells
+            f.write(json.dumps(r) + "\n")
         print(f"[{i}] {' '.join(cells[i].values())}: {r['cls']} {r['wall_s']:g} s "
               f"{r['line']}", flush=True)
         return r
 
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         results = list(pool.map(one, picked))
+    return write(out, results, tree)
+
+
+def merged(paths: list[str], cells: list[dict]) -> list[dict]:
+    """The per-cell results of earlier runs (.jsonl), in cell order; a cell run twice:
+    its last result. Refuses results of cells that are not this list's."""
+    by_index = {}
+    for path in paths:
+        with open(path) as f:
+            for line in f:
+                if line.strip():
+                    r = json.loads(line)
+                    if cells[r["index"]] != r["cell"]:
+                        raise SystemExit(f"{path}: cell {r['index']} is not this script's")
+                    by_index[r["index"]] = r
+    missing = dict(cls="not run", line="(not run: the run was stopped)", wall_s=0.0,
+                   command="")
+    return [by_index.get(i, dict(missing, cell=c, index=i, expected=expected_refusal(c)))
+            for i, c in enumerate(cells)]
+
+
+def write(out: str, results: list[dict], tree: str) -> int:
     with open(out, "w") as f:
         f.write(markdown(results, tree))
     with open(os.path.splitext(out)[0] + ".json", "w") as f:

@@ -21,9 +21,9 @@ CELLS = [
     (("planar2", "planar", "plugin", "continuous", "current_limit", "montecarlo"), None),
     (("planar2", "pose", "conventional", "continuous", "none", "bound"), ("pose", "joints")),
     (("ur5e", "position", "adaptive_jacobian", "continuous", "friction", "tune"),
-     ("adaptive Jacobian", "position")),
+     ("adaptive_jacobian", "SCARA")),
     (("panda", "planar", "adaptive_jacobian", "sampled", "none", "montecarlo"),
-     ("adaptive Jacobian", "position")),
+     ("adaptive_jacobian", "SCARA")),
 ]
 
 
