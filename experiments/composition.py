@@ -12,6 +12,9 @@ of two axes (a greedy covering array: the same set every run). Each cell is run
 as a user runs it: ``python -m jaxvcs COMMAND ...`` in a fresh process, on the tree
 --tree (default: this checkout; point it at another checkout to measure it), with tiny
 sizes (2 scenarios, 10 ms horizon at dt = 0.5 ms, one tuner step), no compile cache.
+``bound`` computes the optimal-control bound and compares it with the cell's
+controller (``--compare``); it has no ``--control-rate``, so its sampled cells show how
+it answers that option.
 
 Each cell is classified:
 
