@@ -16,8 +16,10 @@ Rules:
   finite numbers (``eta`` a scalar); and the law traces under JAX (no Python ``if``
   on a traced value).
 * trajectory: a registered pytree (a NamedTuple, a ``jax.tree_util.register_dataclass``
-  dataclass) with ``evaluate(t)`` returning three arrays of shape (3,) (Xd m, its rate
-  m/s and acceleration m/s^2), finite at t = 0 and at the horizon, and traceable.
+  dataclass) with ``evaluate(t)`` returning three arrays of shape (m,) (Xd, its rate
+  and acceleration; m = 3 for the paper's position task in m, m/s, m/s^2, 2 for a
+  planar and 6 for a pose task, docs/task_spaces.md), finite at t = 0 and at the
+  horizon, and traceable.
 * gains: a pytree whose leaves are numbers (float arrays), not text or objects.
 """
 
@@ -102,8 +104,8 @@ def check_gains_leaves(gains, where: str) -> None:
 # ----------------------------------------------------------------------------- trajectory
 
 def check_trajectory(task, horizon: float | None = None, where: str | None = None) -> None:
-    """The trajectory is a registered pytree whose ``evaluate(t)`` gives three finite (3,)
-    arrays at t = 0 (and at the horizon) and traces under JAX; else InputError."""
+    """The trajectory is a registered pytree whose ``evaluate(t)`` gives three finite (m,)
+    arrays (m the task space's coordinates) at t = 0 (and at the horizon) and traces under JAX; else InputError."""
     label = where or f"task {piece_label(task)}"
     if not hasattr(task, "evaluate"):
         raise InputError(f"{label}: a trajectory needs a method evaluate(t) -> (xd, xd_dot, "
@@ -158,54 +160,50 @@ def _check_triple(label, out, t, task=None):
 
 # ----------------------------------------------------------------------------- controller
 
-def _kinematics(robot, q):
-    """(X(q), J(q)) by the jitted forward kinematics and Jacobian that inverse
-    kinematics and the path check compile anyway (jit caches on the function)."""
-    from jaxvcs.model.kinematics import forward_kinematics, jacobian
-    return jax.jit(forward_kinematics)(robot, q), jax.jit(jacobian)(robot, q)
-
-
 def law_inputs(params, config):
     """(law params, controller state, Measurement, Model) at t = 0 of the closed loop, as
     arrays: the plant at rest at q0 + offset with zero current, the reference
-    ``task.evaluate(0)``, the controller's Jhat = jhat_scale J_nominal(q) and Krhat.
-    What the law sees there (to rounding; the loop itself works in scalar form)."""
+    ``task.evaluate(0)``, the controller's Jhat = jhat_scale J_nominal(q) and Krhat, in
+    the task's space (a planar / pose task's m-sized X and (m, n) Jacobians). What the
+    law sees there (to rounding; the loop itself works in scalar form)."""
     from jaxvcs.control import controllers
     law_params, meas, model = _law_context(params, config)
     return law_params, controllers.get(config.controller).init(config, params), meas, model
 
 
 def _law_context(params, config):
-    """law_inputs without the controller state: (law params, Measurement, Model)."""
-    from jaxvcs.control.controllers.common import Measurement, Model, model_to_lists
-    from jaxvcs.sim.nominal_cap import effective_params
-    from jaxvcs.model.kinematics import scale_links
+    """law_inputs without the controller state: (law params, Measurement, Model).
+
+    Built by the plant's and the own loop's builders (:func:`jaxvcs.measure`,
+    :func:`jaxvcs.sim.own_loop.controller_model`), the ones every loop's law inputs come
+    from, so the law is checked with the inputs of the task it runs in: a planar or pose
+    task's m-sized X, its rate, its (m, n) Jacobians and reference (docs/task_spaces.md),
+    the 3-D tip position in the paper's task. Noise off (the check is of the law, not
+    of one noise draw); dIa/dt zero (the plant at rest, as the loop's first step sees it).
+    """
+    from jaxvcs.control.controllers.common import model_to_lists
+    from jaxvcs.model.drive_train import initial as drive_initial
     from jaxvcs.model.smallmat import to_list
+    from jaxvcs.sim.nominal_cap import effective_params
+    from jaxvcs.sim.own_loop import controller_model
+    from jaxvcs.sim.plant import PlantState, measure
+    from jaxvcs.sim.prepare import prepare
     sc = params.scenario
-    q0 = np.asarray(params.q0) + np.asarray(sc.q0_offset)
     dtype = jnp.asarray(params.q0).dtype
-    q = jnp.asarray(q0, dtype)
-    zeros = jnp.zeros(q.shape, dtype)
-    # the true plant's kinematics (as jaxvcs.sim.prepare.true_plant: the payload does
-    # not move the tool point): link lengths scaled, DH or general frames; its Kr from
-    # Km = Kb scaled
-    robot = scale_links(params.robot, jnp.asarray(sc.link_scale, dtype))
-    pos, j_true = _kinematics(robot, q)
-    _, j_nom = _kinematics(params.robot, q)
-    m = params.motors
-    kr = np.asarray(m.Kb) / np.asarray(m.r)
+    q = jnp.asarray(np.asarray(params.q0) + np.asarray(sc.q0_offset), dtype)
+    n = q.shape[0]
+    zeros = jnp.zeros(n, dtype)
     t = jnp.zeros((), dtype)
-    xd, xd_dot, xd_ddot = (jnp.asarray(v, dtype) for v in params.task.evaluate(t))
-    arr = lambda v: jnp.asarray(v, dtype)
-    model = Model(jhat=arr(np.asarray(sc.jhat_scale) * np.asarray(j_nom)),
-                  krhat=arr(np.asarray(sc.krhat_scale) * kr), j_true=j_true,
-                  kr_true=arr(np.asarray(sc.km_scale) * kr), xd=xd, xd_dot=xd_dot,
-                  xd_ddot=xd_ddot)
-    meas = Measurement(t=t, q=q, qd=zeros, x=pos, x_dot=jnp.zeros(3, dtype), ia=zeros,
-                       ia_dot=zeros)
+    prep = prepare(params)
+    state = PlantState(q=q, qd=zeros, ia=zeros,
+                       drive=drive_initial(config.drive_train, n, dtype))
+    quiet = config.replace(noise=False) if config.noise else config
+    meas = measure(params, state, zeros, t, quiet, prep=prep)._replace(ia_dot=zeros)
+    model = controller_model(params, meas, prep)
     law_params = params
     if params.kp is not None or config.nominal_cap is not None:
-        law_params = effective_params(config, params, model_to_lists(model), to_list(pos), t)
+        law_params = effective_params(config, params, model_to_lists(model),
+                                      to_list(meas.x), t)
     return law_params, meas, model
 
 

@@ -34,6 +34,15 @@ running cost is ||X~|| of the space and det_j the task Jacobian's measure
 (:func:`jaxvcs.sim.plant.flow_rhs_sf`); the record holds the natural coordinates
 (a pose's (p, log R) and (p_d, r_d)), as the continuous loop's does.
 
+**Drive train** (``Config.drive_train``, docs/drive_train.md): a plant property, so
+between samples the plant is the continuous loop's: friction torque, the driver's
+current limit and the winding's heating are integrated with q, qdot, Ia by
+:func:`jaxvcs.sim.plant.step_sf` under the held voltage, the drive state
+(``State.drive``) carried from step to step; the reading's dIa/dt is the limited plant's
+(:func:`jaxvcs.sim.plant.drive_current_rate_sf`) and the record's v the bridge voltage,
+as in the continuous loop (``tests/test_sampled_drive_train.py``). What sampled-data
+control does not compose with: :func:`jaxvcs.sim.params.sampled_data_refusal`.
+
 As T -> dt -> 0 this converges to the continuous loop at first order in T (the hold,
 the Euler step of the controller state and the one-sample-old dIa/dt are all O(T));
 ``tests/test_sampled.py`` checks it for the position task, and
@@ -50,11 +59,11 @@ import jax.numpy as jnp
 
 from jaxvcs.control import controllers
 from jaxvcs.control.controllers.common import Measurement, Model
-from jaxvcs.model.motor import current_rate_sf, saturate_sf
+from jaxvcs.model.motor import saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.model.task_space import dimension, space_of
-from jaxvcs.sim.plant import (Flow, quantize_sf, sense_sf, step_sf, task_measurement_sf,
-                              task_model_sf)
+from jaxvcs.sim.plant import (Flow, drive_current_rate_sf, quantize_sf, sense_sf, step_sf,
+                              task_measurement_sf, task_model_sf)
 from jaxvcs.sim.nominal_cap import effective_params
 from jaxvcs.model.smallmat import as_scalar, materialize_clock, smul, to_list
 
@@ -211,7 +220,8 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
     def sample(_):
         with materialize_clock(t):
             v_before = saturate_sf(held.v_cmd, prep.v_max)
-            ia_dot = current_rate_sf(prep.motors, state.ia, state.qd, v_before, phi)
+            ia_dot, _ = drive_current_rate_sf(config, params, prep, state.q, state.qd,
+                                              state.ia, state.drive, v_before, phi)
             if space == "position":
                 new = _read_position(config, params, prep, state, ia_dot, noise, t, dtype)
             else:
@@ -242,8 +252,13 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
 
     held, ctrl = jax.lax.cond(state.k % config.control_period == 0, sample, hold, None)
     v = saturate_sf(held.v_cmd, prep.v_max)
-    x = Flow(q=state.q, qd=state.qd, ia=state.ia, cf=state.cf)
+    # the drive train is the plant's (friction, current limit, heating integrated with
+    # the rest between samples): its state is carried and stepped like q, qdot, Ia
+    x = Flow(q=state.q, qd=state.qd, ia=state.ia, cf=state.cf, drive=state.drive)
     x_next, s = step_sf(config, params, prep, x, v, t, phi, stage_carry)
+    if config.drive_train:   # recorded: the bridge's voltage at t, as the continuous loop's
+        _, v = drive_current_rate_sf(config, params, prep, state.q, state.qd, state.ia,
+                                     state.drive, v, phi)
     s = dict(s, v_cmd=held.v_cmd, v=_arrays(v, dtype), eta=held.eta)
     return x_next, ctrl, s, held
 
