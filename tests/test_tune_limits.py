@@ -235,13 +235,12 @@ TUNE = ["--train", "2", "--holdout", "2", "--steps", "1", "--baseline", "none",
         "--bound", "none", "--no-figure", "--quiet"]
 
 
-@pytest.mark.parametrize("case", ["pose task on a 3-joint arm", "friction with --control-rate",
-                                  "unreachable task"])
+# (friction with --control-rate was refused by both until the sampled-data loop carried
+# the drive train; it composes now: tests/test_sampled_drive_train.py, docs/composition.md)
+@pytest.mark.parametrize("case", ["pose task on a 3-joint arm", "unreachable task"])
 def test_tune_refuses_what_montecarlo_refuses_in_the_same_line(case, tmp_path, capsys):
     if case == "pose task on a 3-joint arm":
         argv = ["--task", os.path.join(EX, "tasks", "ur5e_pose_circle.toml")]
-    elif case == "friction with --control-rate":
-        argv = ["--scenarios", "friction", "--control-rate", "1000"]
     else:
         far = tmp_path / "far.toml"
         far.write_text('space = "planar"\nplane = "xz"\nkind = "circle"\n'
