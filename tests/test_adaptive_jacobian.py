@@ -259,6 +259,7 @@ def test_projection_stops_an_estimate_at_its_bound():
     np.testing.assert_array_equal(np.asarray(out), [0.0, 1.0, -1.0, 0.0])
 
 
+@pytest.mark.slow
 def test_short_rollout_finite_and_adapting():
     cfg = jaxvcs.Config(controller="adaptive_jacobian", horizon=0.5, dt=1e-3)
     params = jaxvcs.paper_params(cfg)

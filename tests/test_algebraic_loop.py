@@ -2,6 +2,7 @@
 against the converged fixed-point iteration, the root checked through the loop's open
 path, derivatives against finite differences, float32, and Cf of Simulation 1."""
 
+import pytest
 import functools
 
 import jax
@@ -98,6 +99,7 @@ def _eta_of(theta, st, i, which):
     return evaluator(BASE.replace(ia_dot_solver="direct"))(p, q, qd, ia, t, g)[0][0]
 
 
+@pytest.mark.slow
 def test_direct_derivatives_match_finite_differences():
     st = states(seed=3, spread=0.005)
     _, v, _ = evaluator(BASE.replace(ia_dot_solver="direct"))(params(), *st)

@@ -53,6 +53,7 @@ def test_unknown_basis_and_bad_size_are_refused():
         basis("legendre", 0.3, 0)
 
 
+@pytest.mark.slow
 def test_terms_11_to_19_change_cf_as_the_reproduction_table_reports():
     path = os.path.join(os.path.dirname(__file__), "..", "results", "reproduction.json")
     with open(path) as f:

@@ -30,6 +30,7 @@ def defaults(tmp_path_factory):
     return proc, out
 
 
+@pytest.mark.slow
 def test_bound_at_its_defaults_short_horizon(defaults):
     proc, out = defaults
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -146,6 +146,7 @@ def test_resume_file_of_another_run_is_refused(capsys, tmp_path):
                    "was written by a run with other inputs")
 
 
+@pytest.mark.slow
 def test_step_check_reports_and_warns(capsys, tmp_path):
     """--check-step N: the first N scenarios again at dt / 2; the JSON's changes are those
     of the written Cf against an independent run at dt / 2, and the warning names the

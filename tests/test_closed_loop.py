@@ -38,6 +38,7 @@ def test_kp_schedule_is_the_paper_polynomial():
     np.testing.assert_allclose(kp_schedule(5.0, 200.0, 2.0, t), paper, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_step_loop_equals_rollout():
     cfg, p = setup()
     res = jaxvcs.rollout(p, cfg)
@@ -109,6 +110,7 @@ def _fd_check(controller, names):
     assert np.all(np.abs(grad) > 0)  # every gain moves Cf: the test can fail
 
 
+@pytest.mark.slow
 def test_gradient_matches_finite_differences_legendre():
     _fd_check("legendre", ("lam", "beta", "k0", "k1", "T", "gamma"))
 
@@ -156,6 +158,7 @@ def test_float32_runs_and_its_error_is_small():
 
 
 @pytest.mark.parametrize("controller", ["legendre", "conventional"])
+@pytest.mark.slow
 def test_step_converges_at_the_default(controller):
     """Cf at the default step is within 0.1 % of a 4x finer step (the full-horizon
     study is experiments/convergence.py)."""

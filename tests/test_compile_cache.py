@@ -66,6 +66,7 @@ def runs(tmp_path_factory):
                 after_damage=after_damage)
 
 
+@pytest.mark.slow
 def test_second_run_loads_the_saved_executable(runs):
     first, second = runs["first"], runs["second"]
     assert len(runs["saved"]) == 1

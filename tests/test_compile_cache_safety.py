@@ -90,6 +90,7 @@ def test_custom_calls_found_in_a_lapack_program_and_not_in_a_plain_one():
     assert compile_cache.custom_calls('stablehlo.custom_call @Sharding(%0)') == set()
 
 
+@pytest.mark.slow
 def test_a_lapack_program_runs_twice_on_one_cache(tmp_path):
     # twice: the second run is the first to read the cache (the crash was its first call)
     folder = str(tmp_path)
@@ -108,6 +109,7 @@ def test_a_lapack_program_runs_twice_on_one_cache(tmp_path):
     assert outs[0] == pytest.approx([float(v) for v in want], rel=1e-5)
 
 
+@pytest.mark.slow
 def test_damaged_saved_program_is_recompiled_with_one_warning(tmp_path):
     folder = str(tmp_path)
     first, _ = _run(folder, "plain")
@@ -143,6 +145,7 @@ def test_damaged_saved_program_is_recompiled_with_one_warning(tmp_path):
     assert sum("warning" in line for line in err.splitlines()) == 1, err
 
 
+@pytest.mark.slow
 def test_damaged_xla_cache_entries_do_not_crash(tmp_path):
     """JAX's own cache files (beside programs/) damaged: the program compiles again."""
     folder = str(tmp_path)
@@ -189,6 +192,7 @@ class Plain(jaxvcs.Controller):
 """
 
 
+@pytest.mark.slow
 def test_an_edited_plugin_is_not_served_its_old_program(tmp_path):
     """A plug-in without custom calls, edited between two runs on one cache: the second
     run computes the edited law (a program saved under the spec would be the old one)."""

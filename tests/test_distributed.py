@@ -3,6 +3,7 @@
 --distributed``; every scenario's Cf equals a single-process run with the same two
 devices (one per process there, two host devices here), bit for bit."""
 
+import pytest
 import json
 import os
 import socket
@@ -33,6 +34,7 @@ def _env(**extra):
     return env
 
 
+@pytest.mark.slow
 def test_two_processes_equal_one(tmp_path):
     port = _free_port()
     outs = [tmp_path / f"p{i}.json" for i in range(2)]

@@ -174,6 +174,7 @@ STEPS = dict(stribeck=("extrapolated", 5e-5), stick_slip_stribeck=("extrapolated
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.slow
 def test_open_loop_matches_independent_scipy_model(case):
     effects, values, volts = CASES[case]
     p = with_drive(base_params(), values)
@@ -237,6 +238,7 @@ def cf_functions(which):
 
 
 @pytest.mark.parametrize("which", sorted(GRAD_SETS))
+@pytest.mark.slow
 def test_cf_gradient_matches_central_differences_for_every_new_parameter(which):
     names, cf, grad = cf_functions(which)
     theta = jnp.asarray([GRAD_VALUES[k] for k in names], jnp.float64)
@@ -321,6 +323,7 @@ def test_bad_drive_train_configs_are_refused(kw, words):
 
 
 # ----------------------------------------------------------- off by default
+@pytest.mark.slow
 def test_effects_with_inert_values_reproduce_the_paper_loop():
     """Every effect on but inert (no friction, a limit far above the stall current, no
     cogging, Rth = 0): the closed loop's Cf equals the paper model's to rounding, and
@@ -344,6 +347,7 @@ def test_effects_of_turns_on_what_a_friction_batch_needs():
     assert jaxvcs.model.drive_train.effects_of(lug) == ("lugre", "cogging", "thermal")
 
 
+@pytest.mark.slow
 def test_montecarlo_cli_runs_the_friction_preset(tmp_path, capsys):
     """`jaxvcs montecarlo --scenarios friction` turns the effects on and runs."""
     from jaxvcs.cli import main
@@ -374,6 +378,7 @@ def test_measure_reads_the_limited_current_rate():
     assert np.all(np.abs(np.asarray(d.ia)) < 0.5 * np.abs(np.asarray(free.ia)))
 
 
+@pytest.mark.slow
 def test_batched_equals_looped_with_the_drive_train():
     """A vmapped batch (tree stage carry) of scenarios with different friction, limits,
     cogging and heating equals each run alone (packed carry)."""

@@ -95,6 +95,7 @@ def test_mass_matrix_spd(name):
 
 
 @pytest.mark.parametrize("name", ROBOT_IDS)
+@pytest.mark.slow
 def test_christoffel_skew_symmetry(name):
     robot = ROBOTS[name]
     rng = np.random.default_rng(2)
@@ -154,6 +155,7 @@ def energies_along_rk4(robot, x0, dt, steps):
 
 
 @pytest.mark.parametrize("name", ROBOT_IDS)
+@pytest.mark.slow
 def test_energy_conserved_rk4(name):
     """Total energy of the free arm over 1 s of RK4, from a random state.
 
@@ -218,6 +220,7 @@ grad_scalar_of_bias = jit(jax.grad(_scalar_of_bias, argnums=(0, 1, 2)))
 scalar_of_bias = jit(_scalar_of_bias)
 
 
+@pytest.mark.slow
 def test_grad_bias_forces_vs_finite_differences():
     """d/dq, d/dqd and d/d(every table entry) of w . (C qd + G), along random directions.
 
@@ -267,6 +270,7 @@ dmass_dpayload = jit(jax.jacfwd(
 
 
 @pytest.mark.parametrize("name", ROBOT_IDS)
+@pytest.mark.slow
 def test_payload_point_mass(name):
     """A point mass m at the last frame origin X adds exactly m J^T J to D and
     m J^T (Xddot - g) = m J^T (J qdd + Jdot qd - g) to the inverse dynamics."""

@@ -96,6 +96,7 @@ def test_model_matches_tables(case):
 
 @pytest.mark.parametrize("check", ["mass_matrix", "bias_forces", "inverse_dynamics",
                                    "forward_kinematics", "jacobian"])
+@pytest.mark.slow
 def test_against_pinocchio(case, check):
     robot, model, tip = case
     data = model.createData()

@@ -39,6 +39,7 @@ def test_bad_robot_and_task_files_are_named(tmp_path):
         jaxvcs.studies.loaders.load_task(str(task))
 
 
+@pytest.mark.slow
 def test_figure_eight_example():
     res, cfs = figure_eight.main(["--n", "3", "--horizon", "0.2"])
     assert res.summary["n_failed"] == 0 and np.all(np.diff(np.asarray(cfs)) > 0)
@@ -62,6 +63,7 @@ def test_task_pd_example_from_python_and_the_command(tmp_path, capsys):
     assert body["controllers"]["task_pd"]["spec"] == spec
 
 
+@pytest.mark.slow
 def test_puma560_example_and_command(tmp_path, capsys):
     results = puma560.main(["--horizon", "0.2", "--figure", str(tmp_path / "p.png")])
     for name in ("legendre", "conventional"):

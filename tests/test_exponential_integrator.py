@@ -80,6 +80,7 @@ def small_l_case():
     return cfg, p, ref
 
 
+@pytest.mark.slow
 def test_closed_loop_beyond_the_rk4_limit():
     cfg, p, ref = small_l_case()
     assert stable_step(p, cfg) < 1e-3          # RK4 at 1 ms is beyond its limit here
@@ -92,6 +93,7 @@ def test_closed_loop_beyond_the_rk4_limit():
     assert abs(float(ex.cf) / ref - 1) < 1e-3
 
 
+@pytest.mark.slow
 def test_closed_loop_at_one_millisecond_is_close_to_rk4():
     cfg = jaxvcs.Config(controller="legendre", horizon=0.3, record="summary")
     p = jaxvcs.paper_params(cfg)
@@ -100,6 +102,7 @@ def test_closed_loop_at_one_millisecond_is_close_to_rk4():
     assert 0 < abs(ex / rk - 1) < 1e-5   # a different scheme, the same limit
 
 
+@pytest.mark.slow
 def test_derivatives_forward_and_reverse_match_finite_differences():
     """d Cf / d (k1, gamma, L scale) at 2.5 ms (beyond RK4's limit at this L): jvp and
     the checkpointed reverse-mode gradient against central differences."""

@@ -73,6 +73,7 @@ def plugin(tmp_path_factory):
     return str(path)
 
 
+@pytest.mark.slow
 def test_plugin_through_run_batch(plugin):
     cfg = jaxvcs.Config(controller=f"{plugin}:TaskPI", horizon=HORIZON, record="summary")
     task = jaxvcs.studies.loaders.load_task(f"{plugin}:Wave")
@@ -90,6 +91,7 @@ def test_plugin_through_run_batch(plugin):
     assert float(jaxvcs.rollout(p2, cfg).cf) != pytest.approx(singles[0], rel=1e-6)
 
 
+@pytest.mark.slow
 def test_plugin_through_the_commands(plugin, tmp_path, capsys):
     spec = f"{plugin}:TaskPI"
     out = str(tmp_path / "mc.json")
@@ -126,6 +128,7 @@ def test_plugin_through_the_commands(plugin, tmp_path, capsys):
     assert body["gain_space"]["lower"] == [1.0, 0.1]
 
 
+@pytest.mark.slow
 def test_a_controller_reading_dia_dt_gets_the_default_algebraic_loop():
     """A plug-in that reads meas.ia_dot and overrides only ``control`` (arrays) gets the
     base class's fixed-point solve of the dIa/dt loop: the conventional law written that

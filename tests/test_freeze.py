@@ -6,6 +6,7 @@ Euler steps and a 0.1 s horizon keep compilation small; one jitted gradient per 
 serves both batches (same shapes: the failing scenario is replaced, not removed).
 """
 
+import pytest
 import functools
 
 import jax
@@ -52,6 +53,7 @@ def batch_loss(theta, scenarios, weights):
     return jnp.sum(weights * cf) / N, r.stats.failed
 
 
+@pytest.mark.slow
 def test_gradient_with_one_percent_failing_is_finite_and_that_of_the_others():
     failing, clean = batches()
     theta = jnp.asarray([float(jaxvcs.named_leaves(template().gains)[n]) for n in NAMES])

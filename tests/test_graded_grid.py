@@ -24,6 +24,7 @@ def params(cfg):
     return p._replace(gains=jaxvcs.replace_named(p.gains, {"k0": 150.0}))
 
 
+@pytest.mark.slow
 def test_transient_part_is_the_transient_scheme_and_the_grid_is_graded():
     """The first 0.1 s equal RK4 at 0.5 ms on one grid (to rounding: the graded step is
     etdrk4's formulas with the motors' rate switched off); samples at t_k = k 0.5 ms,

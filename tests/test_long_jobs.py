@@ -298,6 +298,7 @@ def wait_for(predicate, proc, timeout=240):
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_sigterm_and_sigint_say_what_is_kept(tmp_path):
     # SIGTERM after some chunks: like Ctrl-C, exit 143 and the kept chunks named
     out = str(tmp_path / "a.json")

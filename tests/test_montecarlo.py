@@ -107,6 +107,7 @@ SHARDED_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_sharded_over_two_host_devices_equals_one_device(batch, tmp_path):
     out = str(tmp_path / "sharded.npz")
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
@@ -300,6 +301,7 @@ def test_default_chunk_size_without_device_memory_statistics(monkeypatch):
     assert mc.default_chunk_size(1) == mc.CHUNK_PER_DEVICE
 
 
+@pytest.mark.slow
 def test_step_check_estimates_the_error_at_the_schemes_order(batch):
     """Halving the step of a first-order scheme halves the change of Cf: the check's
     change is the step's error (Euler: ratio 2 between successive halvings), and it is

@@ -142,6 +142,7 @@ def test_axis_limits_come_from_the_task():
 
 # ----------------------------------------------------------------------- the runs
 
+@pytest.mark.slow
 def test_stored_path_equals_a_direct_rollout(planar):
     """Each re-run scenario's stored (t, x, xd) is the full record of a rollout of that
     scenario (its parameters taken from the results file's scenario columns) at the
@@ -206,6 +207,7 @@ def test_figure_planar(planar, tmp_path):
     save(fig, str(tmp_path / "planar.png"))
 
 
+@pytest.mark.slow
 def test_figure_position(position):
     body = position["body"]
     assert body["paths"]["space"] == "position"
@@ -229,6 +231,7 @@ def test_figure_position(position):
         _check_limits(axes["x-y projection (base frame)"], np.asarray(p["x"])[:, [0, 1]])
 
 
+@pytest.mark.slow
 def test_figure_pose(pose):
     body = pose["body"]
     paths = body["paths"]

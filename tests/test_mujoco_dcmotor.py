@@ -32,6 +32,7 @@ def test_mujoco_scara_has_the_papers_rigid_body():
 
 
 @pytest.mark.parametrize("case", ["none", "lugre", "cogging"])
+@pytest.mark.slow
 def test_mujoco_small_step_limit_matches_jaxvcs(case):
     vals = md.EFFECTS[case]
     ref = md.run_jaxvcs(vals, 2e-5, md.Q0)

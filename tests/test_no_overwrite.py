@@ -13,6 +13,7 @@ tune 2 training / 2 held-out scenarios, 1 gradient step and no baseline over 0.2
 their time is compilation in fresh processes.
 """
 
+import pytest
 import hashlib
 import os
 import shutil
@@ -47,6 +48,7 @@ def _finish(proc):
     return out, err
 
 
+@pytest.mark.slow
 def test_default_runs_leave_results_untouched(tmp_path):
     clone = str(tmp_path / "clone")
     for f in _files(ROOT):

@@ -54,6 +54,7 @@ def test_open_loop_plant_fed_the_closed_loop_voltages_reproduces_it():
     np.testing.assert_allclose(np.asarray(d.ia), np.asarray(tr.ia_dot[0]), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_bound_objective_gradient_matches_finite_differences():
     cfg = jaxvcs.Config(controller="none", horizon=0.1)
     f = oc.bound_objective(jaxvcs.paper_params(cfg), cfg)
@@ -71,6 +72,7 @@ def test_bound_objective_gradient_matches_finite_differences():
         np.testing.assert_allclose(float(jnp.sum(g * d)), fd, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_bound_signal_is_admissible_and_its_replay_gives_its_cf():
     b = bound()
     assert np.max(np.abs(b.v)) <= 40.0
@@ -79,6 +81,7 @@ def test_bound_signal_is_admissible_and_its_replay_gives_its_cf():
 
 
 @pytest.mark.parametrize("controller", ["conventional", "legendre", "none", "adaptive_jacobian"])
+@pytest.mark.slow
 def test_bound_is_below_every_controller(controller):
     b = bound()
     cfg = jaxvcs.Config(controller=controller, horizon=HORIZON)

@@ -64,6 +64,7 @@ def _planar2_pose(horizon):
 
 
 @pytest.mark.parametrize("space", ["planar", "pose"])
+@pytest.mark.slow
 def test_bound_objective_gradient_matches_finite_differences(space):
     horizon = 0.02
     params, cfg = (_params("planar2", "planar2_circle.toml", horizon) if space == "planar"
@@ -130,6 +131,7 @@ def test_open_loop_plant_fed_the_closed_loop_voltages_reproduces_it_in_the_plana
     assert_open_loop_replays(params, cfg)   # tests/open_loop_replay.py
 
 
+@pytest.mark.slow
 def test_bound_command_on_the_planar_arm_is_below_the_legendre_controller(tmp_path, capsys):
     """``jaxvcs bound`` on the 2-link arm's planar task (in this process: its compiles
     are the cost; tests/test_bound_cli.py runs the command as a subprocess)."""

@@ -40,6 +40,7 @@ CASES = {
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.slow
 def test_own_loop_equals_the_sampled_rollout(name):
     cfg = jaxvcs.Config(horizon=0.3, control_period=1, **CASES[name])
     params = jaxvcs.paper_params(cfg, scenario=jaxvcs.paper_scenario(
@@ -57,6 +58,7 @@ def test_own_loop_equals_the_sampled_rollout(name):
     assert float(jnp.max(jnp.abs(tr.v_cmd))) > 1.0   # the law acted
 
 
+@pytest.mark.slow
 def test_kp_schedule_override_goes_through_control_law():
     cfg = jaxvcs.Config(horizon=0.1, control_period=1)
     params = jaxvcs.paper_params(cfg)._replace(kp=jaxvcs.Smoothstep(
@@ -131,6 +133,7 @@ def test_the_readme_own_loop_example_runs_and_prints_its_numbers(capsys):
 @pytest.mark.parametrize("robot, task, controller", [
     ("planar2.urdf", "planar2_circle.toml", "legendre"),
     ("ur5e.urdf", "ur5e_pose_circle.toml", "none")])
+@pytest.mark.slow
 def test_own_loop_equals_the_sampled_rollout_in_planar_and_pose_tasks(robot, task,
                                                                        controller):
     """measure, controller_model and control_law in the task's own coordinates: the

@@ -23,6 +23,7 @@ def _cf(cfg, p):
     return float(jaxvcs.rollout(p, cfg).cf)
 
 
+@pytest.mark.slow
 def test_stage_carry_layouts_give_the_same_rollout():
     cfg = jaxvcs.Config(controller="legendre", horizon=0.2, record="summary")
     p = jaxvcs.paper_params(cfg)
@@ -36,6 +37,7 @@ def test_stage_carry_layouts_give_the_same_rollout():
         jaxvcs.Config(stage_carry="diagonal")
 
 
+@pytest.mark.slow
 def test_newton_and_fixed_point_solve_the_same_algebraic_loop():
     """The conventional controller's dIa/dt loop: 6 Newton steps, a fixed-point iteration
     run far past convergence and the default (30 fixed-point iterations) agree."""
@@ -63,6 +65,7 @@ def test_checkpoint_segment_is_near_sqrt(n):
         assert s == max(1, round(n ** 0.5))
 
 
+@pytest.mark.slow
 def test_checkpointed_reverse_gradient_equals_forward_mode(horizon=0.097):
     """<grad, v> from two-level-checkpointed reverse mode equals the forward-mode
     directional derivative along a random direction v over all gains (one jvp: an
@@ -109,6 +112,7 @@ def _cf_by_scenario(path):
     return np.asarray(res["metrics"]["cf"], float)
 
 
+@pytest.mark.slow
 def test_montecarlo_command_uses_every_core_by_default(tmp_path):
     """``jaxvcs montecarlo`` in a fresh process: multi-output fusion on, one host device
     per core, the chunk sharded over them; the same Cf as this process's plain run."""

@@ -2,6 +2,7 @@
 step agrees with an independent SciPy solve of the open loop, and measure() quantizes
 the encoders to within half a count."""
 
+import pytest
 import functools
 
 import jax
@@ -107,6 +108,7 @@ def test_measure_current_rate_is_the_plants():
     np.testing.assert_array_equal(m.qd, ps.qd)
 
 
+@pytest.mark.slow
 def test_continuous_loop_voltages_replayed_under_a_zoh_converge_at_first_order():
     """The continuous loop varies v inside each RK4 step, so a replay of its recorded
     voltages (v at each step's start, held over the step) through plant_step is not

@@ -3,6 +3,7 @@ Config.stage_carry = 'auto' it takes the packed layout alone and the tree layout
 vmap, also inside a scanned loop; the results equal both explicit layouts' and the
 looped ones, and grad through the vmapped loop and jacfwd match finite differences."""
 
+import pytest
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -33,6 +34,7 @@ ONE = {k: jax.jit(lambda p, a, c=c: roll(p, c, a)) for k, c in CFGS.items()}
 MANY = {k: jax.jit(lambda a, c=c: batch(c, a)) for k, c in CFGS.items()}
 
 
+@pytest.mark.slow
 def test_auto_equals_both_layouts_alone_and_batched():
     one = {k: f(P, 1.0) for k, f in ONE.items()}
     np.testing.assert_allclose(one["auto"], one["packed"], rtol=1e-13, atol=0)
@@ -53,6 +55,7 @@ def test_auto_takes_the_tree_layout_under_vmap():
     assert count(text["auto"]) == count(text["tree"]) < count(text["packed"])
 
 
+@pytest.mark.slow
 def test_derivatives_through_auto_match_finite_differences():
     h = 1e-4
     g = jax.jit(jax.grad(lambda a: batch(CFG, a).sum()))(1.0)

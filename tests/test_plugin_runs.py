@@ -45,6 +45,7 @@ def cache(tmp_path_factory):
 
 
 @pytest.mark.parametrize("command", list(COMMANDS))
+@pytest.mark.slow
 def test_two_runs_on_one_cache(command, cache, tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT, JAXVCS_COMPILE_CACHE=cache)
     bodies = []

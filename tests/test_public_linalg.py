@@ -126,6 +126,7 @@ def test_bad_shapes_are_one_line_errors():
 
 @pytest.mark.parametrize("shape", [(1, 4), (2, 2), (7, 2), (3, 3), (6, 3), (4, 4), (6, 6),
                                    (7, 6), (6, 7)])
+@pytest.mark.slow
 def test_spectral_norm_matches_svd(shape):
     """Against NumPy's SVD over six decades of scale; never below it by more than
     rounding (an upper bound for min(m, n) > 3, exact in closed form below)."""

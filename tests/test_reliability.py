@@ -1,6 +1,7 @@
 """One scenario of a batch of 64 diverges: 63 results intact and equal to their single
 runs, the bad one flagged and left out of the statistics, the tuner's gradient finite."""
 
+import pytest
 import functools
 
 import jax
@@ -48,6 +49,7 @@ def test_one_diverging_scenario_in_64_is_flagged_and_the_rest_intact():
     assert np.isfinite(summary["cf"]["worst"])
 
 
+@pytest.mark.slow
 def test_the_tuner_gradient_stays_finite_with_a_diverging_scenario():
     template, sc = batch()
     space = GainSpace.for_controller("legendre")

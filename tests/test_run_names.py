@@ -67,6 +67,7 @@ def runs(tmp_path_factory):
                 resume_files=resume_files, left=left, whole=whole, part=part)
 
 
+@pytest.mark.slow
 def test_stopped_and_resumed_run_equals_an_uninterrupted_one(runs):
     for key in ("uninterrupted", "stopped", "resumed"):
         assert runs[key].returncode == 0, (key, runs[key].stderr[-2000:])

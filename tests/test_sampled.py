@@ -43,6 +43,7 @@ def test_zero_order_hold_keeps_v_constant_inside_a_period():
     np.testing.assert_array_equal(v_cmd, v_cmd[start])
 
 
+@pytest.mark.slow
 def test_sampled_cf_converges_to_continuous_as_the_period_shrinks():
     """|Cf(T) - Cf(continuous)| falls at first order in the period T = N dt."""
     cf_cont = float(jaxvcs.rollout(params(), BASE.replace(record="summary")).cf)
@@ -96,6 +97,7 @@ def test_delay_of_k_samples_shifts_the_measurement_by_k_periods():
     assert not np.array_equal(q_true[samples[5]], q_true[samples[5 - k_delay]])
 
 
+@pytest.mark.slow
 def test_batched_equals_looped_with_encoder_counts_varied():
     cfg = BASE.replace(control_period=2)
     p = params()
@@ -110,6 +112,7 @@ def test_batched_equals_looped_with_encoder_counts_varied():
     assert len(set(np.round(res.metrics["cf"], 12))) == 3
 
 
+@pytest.mark.slow
 def test_forward_derivative_through_the_sampled_loop_matches_finite_differences():
     cfg = BASE.replace(control_period=4, horizon=0.1, record="summary")
     p = params()

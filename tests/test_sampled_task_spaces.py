@@ -84,6 +84,7 @@ def _run(name: str, period: int):
 
 
 @pytest.mark.parametrize("name", ["planar2", "ur5e"])
+@pytest.mark.slow
 def test_sampled_cf_converges_to_continuous_at_first_order(name):
     """|Cf(T) - Cf(continuous)| halves with the period T = N dt, in the planar and the
     pose space (the hold, the Euler step of the law's state, the one-sample-old dIa/dt
@@ -180,6 +181,7 @@ def _law_by_hand(params, cfg, q_true, step_seen: int, t):
 
 
 @pytest.mark.parametrize("name", ["planar2", "ur5e"])
+@pytest.mark.slow
 def test_the_law_sees_the_reading_of_k_samples_ago_with_the_current_reference(name):
     params, cfg, out = _delayed(name)
     assert float(out.stats.failed) == 0.0

@@ -2,6 +2,7 @@
 differentiable in its parameters; the saturation-aware rate keeps the nominal voltage
 under its cap."""
 
+import pytest
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +14,7 @@ from jaxvcs.control.schedules import MonotoneSpline, limit_task_rate
 @settings(max_examples=10, deadline=None)
 @given(st.lists(st.floats(0.0, 300.0), min_size=1, max_size=8), st.floats(1.0, 20.0),
        st.floats(0.2, 4.0))
+@pytest.mark.slow
 def test_spline_is_monotone_through_its_knots_and_held_after_T(incs, k0, T):
     sp = MonotoneSpline(k0=jnp.asarray(k0), increments=jnp.asarray(incs), T=jnp.asarray(T))
     t = jnp.linspace(0.0, 1.5 * T, 2001)
@@ -75,6 +77,7 @@ def test_limit_task_rate_keeps_the_nominal_voltage_under_the_cap():
     np.testing.assert_allclose(np.asarray(w), 1e-4)
 
 
+@pytest.mark.slow
 def test_closed_loop_with_a_spline_and_the_nominal_cap():
     import jaxvcs
     cfg = jaxvcs.Config(controller="none", horizon=0.2, nominal_cap=38.0)
@@ -147,6 +150,7 @@ def test_per_axis_kp_with_equal_axes_is_the_scalar_kp_in_the_closed_loop():
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_cf_derivative_in_one_axis_knot_matches_finite_differences():
     import jaxvcs
     from jaxvcs.sim.closed_loop import cost

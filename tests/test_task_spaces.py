@@ -113,6 +113,7 @@ def test_pose_value_and_jacobian_match_pinocchio(name):
 @pytest.mark.parametrize("name,space", [("planar2", "planar_xz"), ("ur5e", "pose"),
                                         ("panda", "pose"), ("panda", "position"),
                                         ("panda", "planar")])
+@pytest.mark.slow
 def test_task_jacobian_is_the_rate_of_the_task_error(name, space):
     """With xd fixed, dX~/dt = -J(q, xd) qdot exactly (the pose: J = [J_v; J_r^-1 J_w] at
     the current error): central differences of X~ along q + s qdot."""
@@ -285,6 +286,7 @@ def _reference_rollout(name, params, config):
 
 
 @pytest.mark.parametrize("name", ["planar2", "ur5e"])
+@pytest.mark.slow
 def test_nominal_loop_matches_an_independent_solve_ivp(name):
     """The closed loop in a planar and a pose task (RK4, 0.25 ms) against the reference
     above: the task space's error, Jacobian and desired rate enter the law as written."""
@@ -334,6 +336,7 @@ def test_too_few_joints_and_unsupported_loops_are_refused(tmp_path):
     jaxvcs.validate(params, config.replace(control_period=2), check_path=False)
 
 
+@pytest.mark.slow
 def test_slerped_pose_task_file_runs(tmp_path):
     """A pose task with a slerped orientation from a file (a 0.3 rad turn in 0.3 s, then
     held): the Legendre controller follows it; at 1 s the pose error is under a tenth of
@@ -352,6 +355,7 @@ def test_slerped_pose_task_file_runs(tmp_path):
     assert still > 0.15 and float(out.final_error) < 0.1 * still
 
 
+@pytest.mark.slow
 def test_cost_gradient_in_the_planar_and_pose_spaces():
     """What the tuner differentiates: dCf/dk0 of the Legendre controller's Kp schedule
     in a planar task (reverse mode) and a pose task (forward mode) against central

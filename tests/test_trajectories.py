@@ -29,6 +29,7 @@ TRAJECTORIES = {
 
 
 @pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+@pytest.mark.slow
 def test_derivatives_are_the_time_derivatives(name):
     """xd_dot and xd_ddot equal forward-mode derivatives of xd (and of xd_dot) in t,
     inside segments and across waypoints (where the laws are C1/C2)."""
@@ -108,6 +109,7 @@ def _eight():
     return cfg, jaxvcs.paper_params(cfg, task=figure_eight([0.75, 0.75, 0.0], 0.1, 3.0))
 
 
+@pytest.mark.slow
 def test_closed_loop_tracks_a_figure_eight_and_vmaps_over_its_size():
     """The rollout reads the task only through evaluate: a figure-eight of varying
     width, vmapped, equals the single rollouts, and Cf depends on the width."""

@@ -269,10 +269,23 @@ def test_a_per_axis_spline_on_a_planar_task_is_refused_in_one_line(tmp_path, cap
     assert mc.startswith("Params.kp = Kp(t) of shape (3,): a planar_xz task has 2 axes")
 
 
+# The SCARA's friction preset written out as a file, so the planar arm gets it as written
+# (the preset itself is sized to each robot's motors, jaxvcs.studies.scenarios.preset):
+# on the planar arm's small motors this friction makes a mode faster than 1 ms allows.
+SCARA_FRICTION = """
+fric_coulomb = {uniform = [0.05, 0.25]}
+fric_static = {uniform = [0.25, 0.33]}
+fric_stribeck = {uniform = [5.0, 20.0]}
+fric_smooth = 1.0
+current_limit = {uniform = [10.0, 30.0]}
+"""
+
+
 def test_the_friction_step_rule_spares_the_scara_and_catches_the_urdf_arm(tmp_path):
     """The SCARA with friction keeps the controller's 1 ms (its limit is far above);
-    the URDF arm's is below 1 ms: tune takes a whole fraction of 1 ms below it, a given
-    --dt above it is refused in one line, and montecarlo's warning names it."""
+    the URDF arm with the SCARA's friction is below 1 ms: tune takes a whole fraction of
+    1 ms below it, a given --dt above it is refused in one line, and montecarlo's warning
+    names it; the preset sized to the arm's motors keeps 1 ms."""
     from jaxvcs.sim.stability import describe_friction_step
     _, s = check(["--scenarios", "friction", "--schedule", "paper", "--horizon", "0.1"],
                  tmp_path)
@@ -280,6 +293,11 @@ def test_the_friction_step_rule_spares_the_scara_and_catches_the_urdf_arm(tmp_pa
     assert "stribeck" in cfg.drive_train and cfg.dt == 1e-3 and not s["notes"]
     assert describe_friction_step(s["template"], s["train"], cfg) is None
     _, s = check([*PLANAR, "--scenarios", "friction", "--schedule", "paper",
+                  "--horizon", "0.1"], tmp_path)
+    assert s["configs"]["train"].dt == 1e-3 and not s["notes"]   # the sized preset
+    strong = tmp_path / "scara_friction.toml"
+    strong.write_text(SCARA_FRICTION)
+    _, s = check([*PLANAR, "--scenarios", str(strong), "--schedule", "paper",
                   "--horizon", "0.1"], tmp_path)
     cfg = s["configs"]["train"]
     k = round(1e-3 / cfg.dt)
@@ -289,7 +307,7 @@ def test_the_friction_step_rule_spares_the_scara_and_catches_the_urdf_arm(tmp_pa
     assert line and "smoothed Stribeck friction" in line
     with pytest.raises(ValueError, match=r"--dt 0.001: the smoothed Stribeck friction's "
                                          r"mode .* give --dt below"):
-        check([*PLANAR, "--scenarios", "friction", "--schedule", "paper", "--horizon",
+        check([*PLANAR, "--scenarios", str(strong), "--schedule", "paper", "--horizon",
                "0.1", "--dt", "0.001"], tmp_path)
 
 

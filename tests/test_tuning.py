@@ -44,6 +44,7 @@ def z_of(**gains):
 
 # ----------------------------------------------------------------------------- gradients
 
+@pytest.mark.slow
 def test_gradient_matches_central_differences_with_saturation_active():
     template, sc, vg = setup()
     z = z_of(k0=30.0)            # v_cmd(0) well past 40 V
@@ -345,6 +346,7 @@ def holdout_batch():
     return sample_scenarios("robustness", 4, seed=5)
 
 
+@pytest.mark.slow
 def test_gains_over_the_limit_on_held_out_are_never_the_answer():
     from tuning.validate import first_feasible_on_holdout
     template, _, _ = setup()

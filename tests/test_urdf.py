@@ -92,6 +92,7 @@ def pinocchio_errors(path, seed=0):
 
 
 @pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.slow
 def test_shipped_urdf_matches_pinocchio(name):
     worst = pinocchio_errors(os.path.join(ROBOTS, f"{name}.urdf"))
     print(name, worst)
@@ -121,6 +122,7 @@ def test_shipped_urdf_forward_dynamics_matches_mujoco():
     assert max(worst.values()) <= 1e-9, worst
 
 
+@pytest.mark.slow
 def test_puma_urdf_equals_dh_puma():
     dh = jaxvcs.model.robots.puma560()
     urdf, _ = robot_from_urdf(os.path.join(ROBOTS, "puma560.urdf"))
@@ -208,6 +210,7 @@ def random_urdf(seed, n=5):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.slow
 def test_random_general_urdf_matches_pinocchio(seed, tmp_path):
     path = tmp_path / f"random{seed}.urdf"
     path.write_text(random_urdf(seed))

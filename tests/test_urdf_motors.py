@@ -94,6 +94,7 @@ def test_motors_option_on_a_table_robot_and_bad_tables(tmp_path):
         load_robot(os.path.join(ROBOTS, "ur5e.urdf"), str(table))
 
 
+@pytest.mark.slow
 def test_closed_loop_of_the_puma_urdf_equals_the_dh_puma(tmp_path):
     """The whole rollout (true plant with a payload, nominal Jacobian, motors) on the URDF's
     general frames against the DH tables, through examples/urdf_arm.py (and its figure)."""
@@ -132,6 +133,7 @@ def test_link_scale_scales_the_general_frames_translations():
                                rtol=1e-13, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_montecarlo_with_a_urdf_robot_from_a_temporary_folder(tmp_path, capsys):
     """The README's 'one file each' robot: a URDF and its motors table in any folder."""
     shutil.copy(os.path.join(ROBOTS, "ur5e.urdf"), tmp_path / "arm.urdf")

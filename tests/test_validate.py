@@ -150,6 +150,7 @@ def _robot(links):
 
 @settings(max_examples=15, deadline=None)
 @given(st.lists(link, min_size=2, max_size=4), st.integers(0, 2 ** 31 - 1))
+@pytest.mark.slow
 def test_random_valid_tables_give_spd_mass_matrix_and_consistent_energy(links, seed):
     robot = _robot(links)
     rng = np.random.default_rng(seed)
