@@ -53,6 +53,7 @@ def residual(eta, ia_dot, st):
             np.max(np.abs(np.asarray(ia_dot2) - np.asarray(ia_dot)), axis=1))
 
 
+@pytest.mark.slow
 def test_direct_is_the_converged_fixed_point_and_a_root_where_it_does_not_converge():
     st = states()
     eta_d, v_d, iad_d = evaluator(BASE.replace(ia_dot_solver="direct"))(params(), *st)
@@ -125,6 +126,7 @@ def test_direct_in_float32():
     np.testing.assert_allclose(np.asarray(v32), np.asarray(v64), rtol=0, atol=2e-3)
 
 
+@pytest.mark.slow
 def test_simulation_1_cf_direct_equals_converged_fixed_point():
     case = CASES["sim1_conventional"]
     cf = {}

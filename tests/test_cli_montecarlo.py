@@ -112,6 +112,7 @@ def load(path):
         return json.load(f)
 
 
+@pytest.mark.slow
 def test_interrupted_run_resumes_to_the_one_run_result(capsys, tmp_path):
     a, b = str(tmp_path / "a.json"), str(tmp_path / "b.json")
     resume = str(tmp_path / "a.legendre.resume.json")
@@ -174,6 +175,7 @@ def test_step_check_reports_and_warns(capsys, tmp_path):
         assert "--dt 0.0005 or smaller" in err
 
 
+@pytest.mark.slow
 def test_float32_against_float64(capsys, tmp_path):
     out = str(tmp_path / "f32.json")
     code, text, _ = run(capsys, *SMALL, "--out", out, "--check-f64", "6", "--no-figure")

@@ -51,6 +51,7 @@ def test_step_loop_equals_rollout():
     np.testing.assert_allclose(state.cf, res.trajectory.cf[25], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_cf_is_the_integral_of_the_error_norm():
     cfg, p = setup()
     res = jaxvcs.rollout(p, cfg)
@@ -148,6 +149,7 @@ def test_non_finite_state_is_frozen_and_flagged():
     assert np.all(np.isfinite(np.asarray(res.final_state.q)))
 
 
+@pytest.mark.slow
 def test_float32_runs_and_its_error_is_small():
     cfg, p64 = setup()
     p32 = jaxvcs.sim.params.tree_astype(p64, jnp.float32)

@@ -79,6 +79,7 @@ def test_second_run_loads_the_saved_executable(runs):
     assert second["out"] == first["out"]
 
 
+@pytest.mark.slow
 def test_damaged_executable_falls_back_to_the_saved_program(runs):
     first, third, fourth = runs["first"], runs["third"], runs["fourth"]
     assert third["totals"]["executable_loads"] == 0

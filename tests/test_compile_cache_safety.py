@@ -218,6 +218,7 @@ def test_an_edited_plugin_is_not_served_its_old_program(tmp_path):
     assert _saved(cache, ".jaxexport") == [] and _saved(cache, ".xlaexec") == []
 
 
+@pytest.mark.slow
 def test_a_program_whose_output_cannot_be_serialized_compiles_the_plain_way(tmp_path):
     folder = str(tmp_path)
     runs = [_run(folder, "named") for _ in range(2)]

@@ -197,6 +197,7 @@ def test_open_loop_matches_independent_scipy_model(case):
 
 
 @pytest.mark.parametrize("case", ["stick_slip_stribeck", "stick_slip_lugre"])
+@pytest.mark.slow
 def test_stick_slip_case_sticks_and_slips(case):
     """In the stick-slip cases joint 2 slips (motor speed > 4 x the Stribeck velocity)
     and sticks: over its last segment (0 V) it moves less than 5 % of its largest move

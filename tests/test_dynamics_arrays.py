@@ -42,6 +42,7 @@ def _both(robot, q, qd, qdd, zero_qdd=False):
 
 
 @pytest.mark.parametrize("spec", ARMS)
+@pytest.mark.slow
 def test_stacked_equals_unrolled(spec):
     robot = _robot(spec)
     rng = np.random.default_rng(len(spec))
@@ -76,6 +77,7 @@ def test_dispatch_threshold(monkeypatch, threshold):
         assert np.array_equal(from_list(got_d, q.dtype), from_list(want_d, q.dtype))
 
 
+@pytest.mark.slow
 def test_stacked_under_vmap_and_jacfwd_equals_unrolled():
     robot = _robot("examples/robots/panda.urdf")
     rng = np.random.default_rng(7)

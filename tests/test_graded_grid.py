@@ -43,6 +43,7 @@ def test_transient_part_is_the_transient_scheme_and_the_grid_is_graded():
                                    atol=1e-12, err_msg=name)
 
 
+@pytest.mark.slow
 def test_saturation_counts_by_step_length_and_tuner_objective_follows_the_grid():
     """Stats.saturated_steps is the saturated time in steps of dt, computed here from the
     trajectory's own samples; the tuner's scan gives the rollout's Cf and fraction."""
@@ -63,6 +64,7 @@ def test_saturation_counts_by_step_length_and_tuner_objective_follows_the_grid()
                                np.sum(sat * dts) / full.horizon, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_two_equal_parts_are_one_grid():
     """etdrk4 at 1 ms after etdrk4 at 1 ms is etdrk4 at 1 ms."""
     one = jaxvcs.Config(record="summary", **dict(BASE, integrator="etdrk4", dt=1e-3))

@@ -130,6 +130,7 @@ CORRUPTIONS = [
 
 @pytest.mark.parametrize("corrupt, expect", CORRUPTIONS,
                          ids=[c if isinstance(c, str) else c.__name__ for c, _ in CORRUPTIONS])
+@pytest.mark.slow
 def test_inconsistent_resume_file_is_refused_with_one_line(capsys, tmp_path, reference,
                                                            corrupt, expect):
     out = str(tmp_path / "a.json")
@@ -257,6 +258,7 @@ def test_a_full_disk_ends_with_one_line_and_the_finished_chunks_kept(capsys, tmp
 
 # ----------------------------------------------------------------------------- 7
 
+@pytest.mark.slow
 def test_temp_files_are_swept_and_the_figure_is_written_before_the_json(capsys, tmp_path,
                                                                         monkeypatch):
     out = str(tmp_path / "a.json")

@@ -196,6 +196,7 @@ def _check_limits(ax, xd_cols):
     assert ax.get_aspect() == 1.0
 
 
+@pytest.mark.slow
 def test_figure_planar(planar, tmp_path):
     from jaxvcs.studies.figure_style import save
     fig = mf.montecarlo_figure(planar["body"])
@@ -249,6 +250,7 @@ def test_figure_pose(pose):
     np.testing.assert_allclose(line.get_xdata(), p["t"])
 
 
+@pytest.mark.slow
 def test_results_without_paths_draw_the_distribution_alone(position, tmp_path):
     out = str(tmp_path / "none.json")
     assert main(["montecarlo", *POSITION, "--dtype", "float64", "--quiet", "--paths", "0",
@@ -274,6 +276,7 @@ def _titles(fig):
 
 
 @pytest.mark.parametrize("name", ["planar", "position", "pose"])
+@pytest.mark.slow
 def test_study_figure_has_every_panel(name, request):
     from jaxvcs.studies.montecarlo_study_figure import study_figure
     run = request.getfixturevalue(name)

@@ -136,6 +136,7 @@ def test_montecarlo_command_uses_every_core_by_default(tmp_path):
 
 
 @pytest.mark.parametrize("group", [1, 3, 4, 10, 16])   # 10 = 3 + 3 + 3 + 1 padded, ...
+@pytest.mark.slow
 def test_grouped_forward_jacobian_equals_jacfwd(group):
     from jaxvcs.core.autodiff import value_and_jacfwd
 

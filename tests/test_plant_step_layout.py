@@ -47,6 +47,7 @@ def test_auto_equals_both_layouts_alone_and_batched():
     np.testing.assert_allclose(many["auto"], looped, rtol=1e-13, atol=0)
 
 
+@pytest.mark.slow
 def test_auto_takes_the_tree_layout_under_vmap():
     """The batched program of 'auto' is the explicit tree layout's, not the packed one's
     (the packed carry is one (B, n) buffer: it concatenates the state scalars)."""

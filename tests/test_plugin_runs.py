@@ -27,8 +27,9 @@ COMMANDS = {
 }
 
 # what differs between identical runs: clocks and the output path
+# (argv: the inputs block's command line, which names each run's own --out)
 VOLATILE = ("created", "wall_s", "seconds", "timing", "compile_s", "solve_wall_s",
-            "command", "options", "out")
+            "command", "options", "out", "argv")
 
 
 def _stable(x):

@@ -27,6 +27,7 @@ def rel(a, b):
 
 
 @pytest.mark.parametrize("n", SIZES)
+@pytest.mark.slow
 def test_solve_inv_det_match_numpy(n):
     rng = np.random.default_rng(n)
     for _ in range(5):
@@ -153,6 +154,7 @@ def test_spectral_norm_bound_at_equal_singular_values():
     assert float(L.spectral_norm(np.zeros((6, 7)))) == 0.0
 
 
+@pytest.mark.slow
 def test_spectral_norm_gradient_and_float32():
     """d sigma_max / d a = u v^T (a simple top singular value), float32 within 1e-6."""
     rng = np.random.default_rng(3)

@@ -29,6 +29,7 @@ def batch():
     return template, sc
 
 
+@pytest.mark.slow
 def test_one_diverging_scenario_in_64_is_flagged_and_the_rest_intact():
     template, sc = batch()
     res = montecarlo.run_batch(template, sc, CFG, chunk_size=64)

@@ -44,6 +44,7 @@ def first_run(tmp_path_factory):
         return dict(folder=folder, robot=robot, task=task, out=out, body=json.load(f))
 
 
+@pytest.mark.slow
 def test_the_results_record_what_the_rerun_needs(first_run):
     prov = first_run["body"]["inputs"]
     from jaxvcs.studies.loaders import load_robot
@@ -64,6 +65,7 @@ def test_the_results_record_what_the_rerun_needs(first_run):
     assert prov["argv"][:2] == ["jaxvcs", "montecarlo"] and "--n" in prov["argv"]
 
 
+@pytest.mark.slow
 def test_a_rerun_gives_the_same_cf_to_the_last_bit(first_run, capsys):
     capsys.readouterr()
     again = str(first_run["folder"] / "again.json")

@@ -31,6 +31,7 @@ def run(period: int, delay: int = 0):
     return jaxvcs.rollout(params(), cfg)
 
 
+@pytest.mark.slow
 def test_zero_order_hold_keeps_v_constant_inside_a_period():
     n = 4
     v = np.asarray(run(n).trajectory.v)
@@ -54,6 +55,7 @@ def test_sampled_cf_converges_to_continuous_as_the_period_shrinks():
     assert d[1] / cf_cont < 2e-3
 
 
+@pytest.mark.slow
 def test_the_sampled_loops_plant_is_plant_step_fed_its_voltages():
     """A user's lax.scan of plant_step with the loop's recorded (held) voltages
     reproduces the loop's trajectory: the plant under a ZOH is plant_step."""

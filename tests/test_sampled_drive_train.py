@@ -12,6 +12,7 @@ friction --control-rate`, refused before, runs.
 
 from __future__ import annotations
 
+import pytest
 import functools
 import json
 
@@ -47,6 +48,7 @@ def cf(period: int, friction: bool = True) -> float:
     return float(r.cf)
 
 
+@pytest.mark.slow
 def test_sampled_loop_with_friction_converges_to_the_continuous_one_at_first_order():
     """|Cf(T) - Cf(continuous)| halves with the period T = N dt, both with friction;
     and friction changes Cf by far more than the sampled loop's error at T = dt, so the
@@ -72,6 +74,7 @@ def limited(limit: float):
     return p, cfg, jaxvcs.rollout(p, cfg)
 
 
+@pytest.mark.slow
 def test_the_current_limit_acts_in_the_sampled_loop():
     """|Ia| stays at or below Imax in the recorded trajectory, and the bridge voltage
     recorded (Outputs.v) leaves the clipped command where the limit holds; without the

@@ -108,6 +108,7 @@ def _simpson(f, h):
 
 
 @pytest.mark.parametrize("name", ["planar2", "ur5e"])
+@pytest.mark.slow
 def test_sampled_cf_and_record_match_the_recorded_path(name):
     """Cf = int ||X~|| dt from the recorded q, X~ by the array form ``task_error`` on the
     true robot: Simpson's rule on the step grid agrees with the loop's Cf within the
@@ -200,6 +201,7 @@ def test_the_law_sees_the_reading_of_k_samples_ago_with_the_current_reference(na
     assert np.abs(now - v_cmd[samples[j]]).max() > 1e3 * tol
 
 
+@pytest.mark.slow
 def test_montecarlo_with_a_control_rate_on_a_planar_task(tmp_path, capsys):
     """`jaxvcs montecarlo` on the planar arm's task, sampled at 1 kHz with a one-sample
     delay and quantized encoders: runs, no scenario fails, finite Cf."""

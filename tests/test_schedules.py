@@ -135,6 +135,7 @@ def _equal_axes(sp):
                           T=sp.T)
 
 
+@pytest.mark.slow
 def test_per_axis_kp_with_equal_axes_is_the_scalar_kp_in_the_closed_loop():
     import jaxvcs
     cfg = jaxvcs.Config(controller="none", horizon=0.2, nominal_cap=38.0)

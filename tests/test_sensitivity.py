@@ -73,6 +73,7 @@ def finite_differences(study):
     return steps, ((cf[:, 0] - cf[:, 1]) / (2 * steps[:, None])).T
 
 
+@pytest.mark.slow
 def test_drawn_parameters_are_the_distributions_draws(study):
     _, _, res = study
     names = [p.name for p in res.parameters]

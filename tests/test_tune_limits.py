@@ -191,15 +191,29 @@ def test_tune_says_a_non_finite_gradient_not_infeasible(tmp_path, capsys, monkey
     assert body["verdict"]["tuned"]["feasible"] is None
 
 
+# The SCARA's friction preset written out as a file, so the planar arm gets it as written
+# (the preset itself is sized to each robot's motors, jaxvcs.studies.scenarios.preset):
+# on the planar arm's small motors this friction makes a mode faster than 1 ms allows.
+SCARA_FRICTION = """
+fric_coulomb = {uniform = [0.05, 0.25]}
+fric_static = {uniform = [0.25, 0.33]}
+fric_stribeck = {uniform = [5.0, 20.0]}
+fric_smooth = 1.0
+current_limit = {uniform = [10.0, 30.0]}
+"""
+
+
 @pytest.mark.slow
 def test_friction_gradient_on_a_urdf_arm_is_finite_and_matches_differences(tmp_path):
-    """Stribeck friction on the 2-link URDF arm: its small motors put the smoothed
-    friction's mode past RK4's limit at the controller's 1 ms (there the rollout chatters
-    and its forward-mode gradient overflowed: the NaN); tune's step is below the limit,
-    and its gradient is finite and that of central differences of the same loss."""
+    """The SCARA's Stribeck friction on the 2-link URDF arm: its small motors put the
+    smoothed friction's mode past RK4's limit at the controller's 1 ms (there the rollout
+    chatters and its forward-mode gradient overflowed: the NaN); tune's step is below the
+    limit, and its gradient is finite and that of central differences of the same loss."""
     from jaxvcs.sim.stability import FRICTION_STABILITY_LIMIT, friction_step_limit
     from tuning.objective import make_evaluator, make_value_and_grad
-    args, s = check([*PLANAR, "--scenarios", "friction", "--schedule", "paper",
+    strong = tmp_path / "scara_friction.toml"
+    strong.write_text(SCARA_FRICTION)
+    args, s = check([*PLANAR, "--scenarios", str(strong), "--schedule", "paper",
                      "--horizon", "0.1", "--dtype", "float64"], tmp_path)
     cfg, template, space, spec = (s["configs"]["train"], s["template"], s["space"],
                                   s["spec"])
@@ -267,18 +281,6 @@ def test_a_per_axis_spline_on_a_planar_task_is_refused_in_one_line(tmp_path, cap
     mc = _one_line(capsys, ["montecarlo", *PLANAR, "--gains", str(gains), "--n", "2",
                             *common])
     assert mc.startswith("Params.kp = Kp(t) of shape (3,): a planar_xz task has 2 axes")
-
-
-# The SCARA's friction preset written out as a file, so the planar arm gets it as written
-# (the preset itself is sized to each robot's motors, jaxvcs.studies.scenarios.preset):
-# on the planar arm's small motors this friction makes a mode faster than 1 ms allows.
-SCARA_FRICTION = """
-fric_coulomb = {uniform = [0.05, 0.25]}
-fric_static = {uniform = [0.25, 0.33]}
-fric_stribeck = {uniform = [5.0, 20.0]}
-fric_smooth = 1.0
-current_limit = {uniform = [10.0, 30.0]}
-"""
 
 
 def test_the_friction_step_rule_spares_the_scara_and_catches_the_urdf_arm(tmp_path):

@@ -5,6 +5,7 @@ last bit), the answer keeps the arm's own 48 V limit (its motors' v_max) on the 
 lower the training loss. (The pose task on the Panda is the benchmark's section
 tune_panda: a compile of minutes is no test.)"""
 
+import pytest
 import json
 import os
 
@@ -20,6 +21,7 @@ CASE = ["--robot", ARM[0],
         "--horizon", "0.1"]
 
 
+@pytest.mark.slow
 def test_tune_on_a_planar_task_and_its_gains_in_montecarlo(tmp_path, capsys):
     out = tmp_path / "tune.json"
     # --schedule paper: the smoothstep's gradient compiles much faster than the spline's

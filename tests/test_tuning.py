@@ -62,6 +62,7 @@ def test_gradient_matches_central_differences_with_saturation_active():
     np.testing.assert_allclose(grad, fd, rtol=2e-4, atol=1e-6 * np.abs(grad).max())
 
 
+@pytest.mark.slow
 def test_diverging_gains_give_a_flagged_zero_gradient_not_nan():
     template, sc, vg = setup()
     z = z_of().at[SPACE.names.index("gamma")].set(jnp.nan)  # NaN gain: every step non-finite

@@ -99,6 +99,7 @@ def test_shipped_urdf_matches_pinocchio(name):
     assert max(worst.values()) <= TOL, worst
 
 
+@pytest.mark.slow
 def test_shipped_urdf_forward_dynamics_matches_mujoco():
     import mujoco
     worst = {}

@@ -157,6 +157,7 @@ def validate_error(spec, **kw):
 
 
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@pytest.mark.slow
 def test_malformed_controller_one_line_naming_piece_and_field(plugins, name):
     folder, specs = plugins
     msg = validate_error(specs[name])
@@ -337,6 +338,7 @@ def test_montecarlo_task_plugin_plain_class(task_file, tmp_path, capsys):
 
 @pytest.mark.parametrize("name, expect", [("v_too_short", "v_cmd has shape (2,)"),
                                           ("syntax", "has a syntax error")])
+@pytest.mark.slow
 def test_real_command_line(plugins, tmp_path, name, expect):
     _, specs = plugins
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
