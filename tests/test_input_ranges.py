@@ -21,26 +21,10 @@ from jaxvcs.studies import loaders
 from jaxvcs.cli import build_parser, main
 from jaxvcs.core.errors import InputError
 from jaxvcs.studies.scenarios import PRESETS, load_scenario_config, preset, sample_scenarios
+from one_line_checks import cli_error, one_line
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EX = os.path.join(ROOT, "examples")
-
-
-def one_line(text, *parts):
-    text = str(text)
-    lines = text.strip().splitlines()
-    assert len(lines) == 1, text
-    assert "Traceback" not in text
-    for p in parts:
-        assert p in lines[0], (p, lines[0])
-
-
-def cli_error(capsys, argv, *parts):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    assert code == 2, (out, err)
-    one_line(err, *parts)
-    return err
 
 
 # ----------------------------------------------------------------------------- task files

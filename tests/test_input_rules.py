@@ -13,33 +13,16 @@ import numpy as np
 import pytest
 
 import jaxvcs
-from jaxvcs.cli import main
 from jaxvcs.core.errors import InputError
 from jaxvcs.studies import loaders, urdf
 from jaxvcs.studies.urdf import robot_from_urdf
+from one_line_checks import cli_error, one_line
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EX = os.path.join(ROOT, "examples")
 INERTIAL = ('<inertial><origin xyz="0 0 0.1" rpy="0 0 0"/><mass value="1.0"/>'
             '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>')
 LIMIT = '<limit lower="-3" upper="3" velocity="2" effort="50"/>'
-
-
-def one_line(text, *parts):
-    text = str(text)
-    lines = text.strip().splitlines()
-    assert len(lines) == 1, text
-    assert "Traceback" not in text
-    for p in parts:
-        assert p in lines[0], (p, lines[0])
-
-
-def cli_error(capsys, argv, *parts):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    assert code == 2, (out, err)
-    one_line(err, *parts)
-    return err
 
 
 def arm(origin1="0 0 0.3", limit1=LIMIT, axis2="0 1 0", name2="j2", link2="l2", extra=""):
