@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 from jaxvcs.model.dynamics_arrays import mass_matrix_arrays, rnea_arrays
 from jaxvcs.model.kinematics import Frames, frames_to_lists, link_frames
-from jaxvcs.model.robot import LOCKED, PRISMATIC, REVOLUTE, Robot
+from jaxvcs.model.robot import LOCKED, PRISMATIC, REVOLUTE, Robot, expand_to_links
 from jaxvcs.model.smallmat import (from_list, matvec, mcol, mtvec, mvec, sadd, smul, sneg,
                                    to_list, vadd, vcross, vdot, vscale, vsub)
 
@@ -43,18 +43,6 @@ from jaxvcs.model.smallmat import (from_list, matvec, mcol, mtvec, mvec, sadd, s
 # before tracing where compile time matters more than run time (a long gradient program
 # of a 7-joint arm compiled once, run a few times). The SCARA's 4 links stay unrolled.
 ARRAY_FORM_MIN_LINKS: int | None = None
-
-
-def _expand(joint_types: tuple, v: list) -> list:
-    """Generalized n_dof list -> per-link list, a literal zero on locked links."""
-    out, k = [], 0
-    for jt in joint_types:
-        if jt == LOCKED:
-            out.append(0.0)
-        else:
-            out.append(v[k])
-            k += 1
-    return out
 
 
 def inertials_sf(robot: Robot) -> list:
@@ -81,7 +69,7 @@ def rnea_unrolled_sf(joint_types: tuple, inertials: list, rots: list, origins: l
                      qd: list, qdd: list, gravity: list) -> list:
     """:func:`rnea_sf` unrolled link by link into scalars, for any chain length."""
     nl = len(joint_types)
-    qd_l, qdd_l = _expand(joint_types, qd), _expand(joint_types, qdd)
+    qd_l, qdd_l = expand_to_links(joint_types, qd), expand_to_links(joint_types, qdd)
     omega = [0.0, 0.0, 0.0]
     alpha = [0.0, 0.0, 0.0]
     acc = [sneg(g) for g in gravity]  # linear acceleration of the frame origin

@@ -27,7 +27,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvcs.model.robot import LOCKED, PRISMATIC, REVOLUTE
+from jaxvcs.model.robot import LOCKED, PRISMATIC, REVOLUTE, expand_to_links
 from jaxvcs.model.smallmat import mmul, mtrans, mtvec, mvec, vadd, vcross, vdot, vscale, vsub
 
 
@@ -63,18 +63,6 @@ def _cumsum(v: list) -> list:
 def _rcumsum(x):
     """Suffix sums over the links: out[i] = sum_{k >= i} x[k]."""
     return jnp.flip(jnp.cumsum(jnp.flip(x, 0), axis=0), 0)
-
-
-def _expand(joint_types: tuple, v: list) -> list:
-    """Generalized n_dof list -> per-link list, zero on locked links."""
-    out, k = [], 0
-    for jt in joint_types:
-        if jt == LOCKED:
-            out.append(0.0)
-        else:
-            out.append(v[k])
-            k += 1
-    return out
 
 
 def _links(joint_types: tuple, inertials: list, rots: list, origins: list, shape: tuple):
@@ -117,9 +105,9 @@ def rnea_arrays(joint_types: tuple, inertials: list, rots: list, origins: list, 
     st = lambda xs: _stack(xs, shape)
     z, o0, o1, r1, mass, com, inertia = _links(joint_types, inertials, rots, origins, shape)
     rev, pri = _masks(joint_types, shape)
-    qd_l = st(_expand(joint_types, qd))
+    qd_l = st(expand_to_links(joint_types, qd))
     no_qdd = all(isinstance(v, (int, float)) and v == 0 for v in qdd)
-    qdd_l = None if no_qdd else st(_expand(joint_types, qdd))
+    qdd_l = None if no_qdd else st(expand_to_links(joint_types, qdd))
     r = vsub(o1, o0)
     w = vscale(qd_l if rev is None else qd_l * rev, z)          # omega's increments
     omega = _cumsum(w)

@@ -259,3 +259,17 @@ def as_joint_frames(robot: Robot) -> Robot:
                       fixed_xyz=np.stack([[a, 0.0, 0.0] for a in dh[:, 2]]),
                       base_rot=np.eye(3), base_xyz=np.zeros(3), limits=robot.limits,
                       joint_names=robot.joint_names)
+
+
+def expand_to_links(joint_types: tuple, v: list) -> list:
+    """Generalized n_dof list -> per-link list, a literal 0.0 on locked links (its
+    products then fold away in the scalar-form recursions; jaxvcs.model.dynamics and
+    jaxvcs.model.dynamics_arrays)."""
+    out, k = [], 0
+    for jt in joint_types:
+        if jt == LOCKED:
+            out.append(0.0)
+        else:
+            out.append(v[k])
+            k += 1
+    return out
