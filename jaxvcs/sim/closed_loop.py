@@ -26,6 +26,7 @@ from jaxvcs.model import drive_train
 
 from jaxvcs.sim import sampled
 from jaxvcs.control.controllers.common import Measurement, Model, safe_norm
+from jaxvcs.core.loop_seed import seeded
 from jaxvcs.sim.freeze import guard_step, mark_failed
 from jaxvcs.model.kinematics import forward_kinematics
 from jaxvcs.model.task_space import space_of, task_error
@@ -350,6 +351,23 @@ def checkpoint_segment(n_steps: int) -> int:
     return best if best >= root / 4 else max(1, round(root))  # few divisors: take a tail
 
 
+# Which carries of the rollout gain a tangent / batch axis after a step (seeded at the
+# start, jaxvcs.core.loop_seed: jacfwd and vmap then transform the step once). The step
+# counter, the failure flag, its time and the saturated-step count never do.
+STATE_SEEDS = State(q=True, qd=True, ia=True, ctrl=True, cf=True, ia_dot_meas=True, k=False,
+                    stats=Stats(v_cmd_peak=True, v_peak=True, saturated_steps=False,
+                                err_peak=True, det_min=True, failed=False, fail_time=False),
+                    sampled=True, drive=True)
+
+
+def seed_state(state: State, params: Params) -> State:
+    """The rollout's initial (scalar-form) State given the dependence on ``params`` its
+    later states have (:data:`STATE_SEEDS`, :mod:`jaxvcs.core.loop_seed`): no value
+    changes; ``jax.jacfwd`` / ``jax.vmap`` of a scan from it transform the step once.
+    Use it on the initial carry of your own scan of ``step_scalar``."""
+    return seeded(state, params, STATE_SEEDS)
+
+
 def _scan_steps(body, state0, n_steps: int, segment: int | None):
     """lax.scan of body over step indices 0..n_steps-1.
 
@@ -414,7 +432,8 @@ def _rollout(params: Params, config: Config, checkpoint_segment: int | None = No
         new, s = _step_sf(config, params, prep, state, t, step)
         return new, (_outputs(state, s, t, state0.ctrl) if config.record == "full" else None)
 
-    final, traj = _scan_steps(body, _state_sf(state0), config.n_steps, checkpoint_segment)
+    final, traj = _scan_steps(body, seed_state(_state_sf(state0), params), config.n_steps,
+                              checkpoint_segment)
     final = _state_arrays(final, state0)
     # a frozen scenario's Cf is NaN (its flag says why), never a partial sum that looks
     # like a result; final_state keeps the frozen values

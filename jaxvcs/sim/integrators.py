@@ -14,6 +14,8 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
+from jaxvcs.core.loop_seed import seeded
+
 
 def _axpy(a, x, y):
     return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
@@ -66,7 +68,8 @@ def rk4(f, x, t, dt, carry: str = "packed"):
         aux_first = jnp.where(i == 0, ravel_pytree(aux)[0], aux_first)
         return acc, k, aux_first
 
-    acc, _, aux = jax.lax.fori_loop(0, 4, stage, (flat_x, jnp.zeros_like(flat_x), flat_aux0))
+    k0, flat_aux0 = seeded((jnp.zeros_like(flat_x), flat_aux0), flat_x)  # see etdrk4
+    acc, _, aux = jax.lax.fori_loop(0, 4, stage, (flat_x, k0, flat_aux0))
     return unravel_x(acc), unravel_aux(aux)
 
 
@@ -74,6 +77,7 @@ def _rk4_tree(f, x, t, dt):
     zeros = jax.tree_util.tree_map(jnp.zeros_like, x)
     aux_shape = jax.eval_shape(lambda: f(x, t)[1])
     aux0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape)
+    zeros, aux0 = seeded((zeros, aux0), x)  # see etdrk4
     nodes = jnp.asarray(RK4_NODES, jnp.result_type(t))
     weights = jnp.asarray(RK4_WEIGHTS, jnp.result_type(t))
 
@@ -234,7 +238,9 @@ def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
 
     aux_shape = jax.eval_shape(lambda: f(x, t)[1])
     aux0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), aux_shape)
-    zeros = [jnp.zeros_like(v) for v in leaves]
+    # the stage loop's carries start as zeros that depend on x (jaxvcs.core.loop_seed):
+    # jacfwd / vmap then transform the stage (the whole right-hand side) once, not twice
+    zeros, aux0 = seeded(([jnp.zeros_like(v) for v in leaves], aux0), leaves)
     acc0 = [v if c is None else c[0] * v for v, c in zip(leaves, coef)]
 
     def stage(i, carry):

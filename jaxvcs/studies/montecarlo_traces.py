@@ -37,7 +37,7 @@ import jax.numpy as jnp
 from jaxvcs.model import orientation as so3
 from jaxvcs.model.smallmat import from_list, mmul, mtrans, snorm, vsub
 from jaxvcs.model.task_space import space_of
-from jaxvcs.sim.closed_loop import (array_state, batched, final_error, grid_step,
+from jaxvcs.sim.closed_loop import (array_state, batched, final_error, grid_step, seed_state,
                                     initial_state, scalar_state, step_scalar)
 from jaxvcs.sim.freeze import mark_failed
 from jaxvcs.sim.params import Config, Params
@@ -148,8 +148,8 @@ def traced_metrics(template: Params, gains, scenario, config: Config,
     acc0 = dict(vlim=zeros(), ilim=zeros(), ilim_any=jnp.zeros((), dtype),
                 **({} if not pose else dict(cf_trans=jnp.zeros((), dtype),
                                             cf_rot=jnp.zeros((), dtype))))
-    (final, acc), traces = jax.lax.scan(segment, (scalar_state(state0), acc0), None,
-                                        length=n_seg)
+    carry0 = (seed_state(scalar_state(state0), params), acc0)  # vmap traces the step once
+    (final, acc), traces = jax.lax.scan(segment, carry0, None, length=n_seg)
     final = array_state(final, state0)
     st = final.stats
     out = dict(cf=mark_failed(final.cf, st.failed), v_cmd_peak=st.v_cmd_peak,
