@@ -72,6 +72,7 @@ import numpy as np
 
 from jaxvcs.control.controllers.common import jhat_inverse_apply_sf
 from jaxvcs.core.errors import InputError
+from jaxvcs.core.loop_seed import seeded
 from jaxvcs.model.drive_train import effects_of
 from jaxvcs.sim.closed_loop import initial_state, true_plant
 from jaxvcs.model.dynamics import inertials_sf, mass_matrix_sf, rnea_sf
@@ -329,6 +330,9 @@ def policy_rollout(u, params: Params, config: Config, knot_dt: float,
     dtype = x0.cf.dtype
     ks = _knot_steps(config, knot_dt)
     u = jnp.asarray(u, dtype)
+    # the start depends on u as every later state does (jaxvcs.core.loop_seed): the
+    # gradient's JVP then transforms the step once
+    x0 = seeded(x0, u)
     vmax = plant.motors["v_max"]
     kr = plant.motors["kr"]
 
