@@ -6,7 +6,8 @@ plug-in ``module:Class`` / ``path/to/file.py:Class``. A spec is no file name (it
 ``/`` and ``:``) and no label (a path says nothing of the law), so a run names each
 controller by its ``name`` attribute, or its class name when a plug-in has none, reduced to
 letters, digits, ``.``, ``_`` and ``-`` and made unique within the run (``task_pd``,
-``task_pd-2``, ...). The spec itself is kept in the results (JSON ``spec``).
+``task_pd-2``, ...); a plug-in's options follow its name (``OptionsPD-damping_False``).
+The spec itself is kept in the results (JSON ``spec``).
 """
 
 from __future__ import annotations
@@ -27,9 +28,13 @@ def controller_name(spec) -> str:
     """The file-system-safe name of the controller ``spec`` resolves to (its ``name``, or its
     class name when the attribute is empty or absent)."""
     from jaxvcs.control import controllers
+    from jaxvcs.control.controllers.base import plugin_options
     ctrl = controllers.get(spec)
     name = getattr(ctrl, "name", "") or ""
-    return safe(name if isinstance(name, str) and name.strip() else type(ctrl).__name__)
+    name = name if isinstance(name, str) and name.strip() else type(ctrl).__name__
+    # a law's own options (``FILE.py:Class(order=2)``) are part of its name
+    options = plugin_options(spec)[1] if isinstance(spec, str) else {}
+    return safe("-".join([name, *(f"{k}={v}" for k, v in options.items())]))
 
 
 def run_names(specs) -> dict:

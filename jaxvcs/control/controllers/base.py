@@ -25,6 +25,8 @@ into arrays and calls ``control``. Built-in controllers override ``control_sf`` 
 
 from __future__ import annotations
 
+import ast
+import re
 from typing import Any, ClassVar
 
 import jax
@@ -151,18 +153,56 @@ def register(cls):
     return cls
 
 
-def _load_plugin(spec: str) -> Controller:
-    """``module.path:Class`` or ``path/to/file.py:Class`` -> an instance, registered
-    under the spec itself (so Config.controller = spec works everywhere)."""
-    from jaxvcs.core.plugins import load_object
-    cls = load_object(spec, what="controller")
-    if not (isinstance(cls, type) and issubclass(cls, Controller)):
-        raise ValueError(f"controller {spec!r}: {spec.rpartition(':')[0]} has no Controller "
-                         f"subclass {spec.rpartition(':')[2]!r}")
+_OPTIONS = re.compile(r"^(?P<cls>.*:[A-Za-z_][A-Za-z0-9_]*)\((?P<args>.*)\)$", re.DOTALL)
+
+
+def plugin_options(spec: str) -> tuple[str, dict]:
+    """Split ``module:Class(key=value, ...)`` into ("module:Class", {key: value}).
+
+    The options are keyword arguments of the class's constructor: a law's own static
+    options (a frozen dataclass field, say), so that a law with options needs no edit
+    outside its file and the command line can still name it. Values are Python literals
+    (numbers, strings, booleans, None, tuples); anything else is one ValueError.
+    """
+    m = _OPTIONS.match(str(spec).strip())
+    if m is None:
+        return str(spec), {}
     try:
-        inst = cls()
+        call = ast.parse(f"f({m.group('args')})", mode="eval").body
+    except SyntaxError:
+        raise ValueError(f"controller {spec!r}: the options in (...) must be key=value "
+                         "pairs, e.g. 'FILE.py:Class(order=2, damping=True)'") from None
+    if call.args:
+        raise ValueError(f"controller {spec!r}: options must be named (key=value), "
+                         "not positional")
+    options = {}
+    for kw in call.keywords:
+        if kw.arg is None:
+            raise ValueError(f"controller {spec!r}: options must be key=value pairs")
+        try:
+            options[kw.arg] = ast.literal_eval(kw.value)
+        except ValueError:
+            raise ValueError(f"controller {spec!r}: option {kw.arg} = "
+                             f"{ast.unparse(kw.value)} is not a literal (a number, a "
+                             "string, True / False / None or a tuple of them)") from None
+    return m.group("cls"), options
+
+
+def _load_plugin(spec: str) -> Controller:
+    """``module.path:Class`` or ``path/to/file.py:Class``, optionally with the class's
+    options ``...:Class(key=value, ...)`` (:func:`plugin_options`) -> an instance,
+    registered under the spec itself (so Config.controller = spec works everywhere)."""
+    from jaxvcs.core.plugins import load_object
+    target, options = plugin_options(spec)
+    cls = load_object(target, what="controller")
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise ValueError(f"controller {spec!r}: {target.rpartition(':')[0]} has no Controller "
+                         f"subclass {target.rpartition(':')[2]!r}")
+    try:
+        inst = cls(**options)
     except Exception as e:  # noqa: BLE001 - the user's constructor: one line
-        raise ValueError(f"controller {spec!r}: {cls.__name__}() raised "
+        args = ", ".join(f"{k}={v!r}" for k, v in options.items())
+        raise ValueError(f"controller {spec!r}: {cls.__name__}({args}) raised "
                          f"{type(e).__name__}: {e}") from None
     REGISTRY[spec] = inst
     return inst
