@@ -44,9 +44,9 @@ def _with(sc, n, **fields):
 
 
 def _concat(batches):
-    from jaxvcs.sim.params import Scenario
-    return Scenario(*(np.concatenate([np.asarray(getattr(b, f)) for b in batches])
-                      for f in Scenario._fields))
+    import jax
+    return jax.tree_util.tree_map(lambda *leaves: np.concatenate([np.asarray(x) for x in leaves]),
+                                  *batches)
 
 
 def run_study(n: int, seed: int, quick: bool, controllers, dtype_name: str, progress=print):

@@ -346,61 +346,9 @@ def _whole_steps(what: str, span, dt):
                          "least 1")
 
 
-class Scenario(NamedTuple):
-    """One uncertainty scenario, all traced.
-
-    jhat_scale: the controller's Jacobian is jhat_scale * J_nominal(q).
-    krhat_scale: its K_r estimate is krhat_scale * Kr.
-    link_scale: (nl,) true link lengths a_i = link_scale_i * table a_i (kinematic error
-      the controller does not know).
-    r_scale, l_scale, km_scale: true R, L and Km = Kb relative to Table 3.
-    payload: point mass at the end effector, kg.
-    dist_amp (V), dist_onset (s): the step disturbance phi.
-    q0_offset: (n,) added to the initial joint position.
-    noise_x (m), noise_xd (m/s), noise_ia (A), noise_ia_dot (A/s): standard deviations of
-      white measurement noise, sampled once per integration step (Config.noise on).
-    key: (2,) uint32 PRNG key data for the noise.
-    fric_* ... thermal_alpha: the drive train's parameters (:mod:`jaxvcs.model.drive_train`),
-      read only by the effects Config.drive_train names.
-    encoder_counts: encoder counts per motor revolution seen by the sampled-data
-      controller (Config.control_period > 0), encoders on the motor shafts: joint
-      resolution 2 pi r / counts. 0 (default): ideal encoders. The continuous loop's
-      sensors are ideal (:func:`jaxvcs.validate` refuses counts > 0 there).
-    """
-
-    jhat_scale: jax.Array
-    krhat_scale: jax.Array
-    link_scale: jax.Array
-    r_scale: jax.Array
-    l_scale: jax.Array
-    km_scale: jax.Array
-    payload: jax.Array
-    dist_amp: jax.Array
-    dist_onset: jax.Array
-    q0_offset: jax.Array
-    noise_x: jax.Array
-    noise_xd: jax.Array
-    noise_ia: jax.Array
-    noise_ia_dot: jax.Array
-    key: jax.Array
-    # After key, with a default: the scenario sampler numbers its per-field random
-    # streams by field position, so the streams of the fields above stay as they were.
-    encoder_counts: jax.Array = 0.0
-    # [issue 23] the drive train (jaxvcs.model.drive_train: used only by the effects named in
-    # Config.drive_train), per joint (a scalar or an (n,) vector), motor side.
-    fric_coulomb: jax.Array = 0.0      # Coulomb friction Fc, N m
-    fric_static: jax.Array = 0.0       # static (breakaway) friction Fs >= Fc, N m
-    fric_stribeck: jax.Array = 10.0    # Stribeck velocity vs > 0, rad/s
-    fric_smooth: jax.Array = 1.0       # smoothing velocity of tanh(omega / eps), rad/s
-    lugre_stiffness: jax.Array = 0.0   # LuGre sigma0, N m/rad
-    lugre_damping: jax.Array = 0.0     # LuGre sigma1, N m s/rad
-    current_limit: jax.Array = 1000.0  # driver current limit Imax > 0, A (1000: none)
-    cogging_amp: jax.Array = 0.0       # cogging amplitude, N m
-    cogging_poles: jax.Array = 0.0     # cogging periods per motor revolution
-    cogging_phase: jax.Array = 0.0     # cogging phase, rad
-    thermal_rth: jax.Array = 0.0       # winding-to-ambient thermal resistance, K/W
-    thermal_tau: jax.Array = 60.0      # thermal time constant Rth C_th, s
-    thermal_alpha: jax.Array = 0.00393  # temperature coefficient of R, 1/K (copper)
+# One uncertainty scenario: sub-pytrees by concern (jaxvcs.sim.scenario), with today's
+# flat names through one table (Scenario.from_flat, sc.<flat name>, _replace).
+from jaxvcs.sim.scenario import Scenario  # noqa: E402  (re-exported here, as always)
 
 
 class Params(NamedTuple):

@@ -32,7 +32,7 @@ def true_plant(params: Params) -> tuple[Robot, Motors]:
     theta, d and the rotations stay the nominal ones, so the true and the nominal robot
     share one set of joint sines and cosines.
     """
-    sc = params.scenario
+    sc = params.scenario.plant
     robot = scale_links(params.robot, sc.link_scale)
     robot = with_payload(robot, sc.payload)
     m = params.motors
@@ -72,7 +72,7 @@ def prepare(params: Params, plant=None) -> Prepared:
         robot, motors = plant
         table_true, shared = dh_table(robot), False
     m = motor_lists(motors)
-    kr_hat = params.scenario.krhat_scale * params.motors.kr
+    kr_hat = params.scenario.knowledge.krhat_scale * params.motors.kr
     return Prepared(joint_types=robot.joint_types, table_true=table_true,
                      table_nom=table_nom, shared_trig=shared, inertials=inertials_sf(robot),
                      gravity=to_list(robot.gravity), motors=m, kr_true=m["kr"],
@@ -83,7 +83,7 @@ def noise_samples(config: Config, params: Params, k, n: int, dtype):
     """Measurement noise samples of step k as lists (None when Config.noise is off)."""
     if not config.noise:
         return None
-    sc = params.scenario
+    sc = params.scenario.sensors
     m = dimension(space_of(params.task))   # task coordinates (3: the paper's position)
     key = jax.random.fold_in(jax.random.wrap_key_data(sc.key), k)
     k1, k2, k3, k4 = jax.random.split(key, 4)

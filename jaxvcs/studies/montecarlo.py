@@ -542,8 +542,8 @@ def run_grid(params_template: Params, gains, scenarios: Scenario, config: Config
     g_count = int(np.shape(np.asarray(jax.tree_util.tree_leaves(gains)[0]))[0])
     s_count = batch_size(scenarios)
     pair_g = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), s_count, axis=0), gains)
-    pair_s = Scenario(*(np.tile(np.asarray(x), (g_count,) + (1,) * (np.ndim(x) - 1))
-                        for x in scenarios))
+    pair_s = jax.tree_util.tree_map(
+        lambda x: np.tile(np.asarray(x), (g_count,) + (1,) * (np.ndim(x) - 1)), scenarios)
     res = _run_pairs(params_template, pair_g, pair_s, config, chunk_size,
                      kwargs.pop("criteria", FailureCriteria()), kwargs.pop("resume_path", None),
                      kwargs.pop("max_chunks", None), kwargs.pop("progress", None),

@@ -72,7 +72,7 @@ import numpy as np
 
 from jaxvcs.control.controllers.common import jhat_inverse_apply_sf
 from jaxvcs.core.errors import InputError
-from jaxvcs.model.drive_train import effects_of
+from jaxvcs.model.drive_train import effects_in_values, effects_of
 from jaxvcs.sim.closed_loop import initial_state, true_plant
 from jaxvcs.model.dynamics import inertials_sf, mass_matrix_sf, rnea_sf
 from jaxvcs.sim.integrators import SCHEMES
@@ -479,10 +479,11 @@ DRIVE_TRAIN_REFUSAL = ("the optimal-control bound does not model the drive train
 
 def check_modelled(params: Params, config: Config) -> None:
     """InputError if the scenario or config asks for what the open-loop plant does not
-    model: a drive-train effect (Config.drive_train, or a scenario whose drive-train
-    fields are not the defaults, jaxvcs.model.drive_train.effects_of). The bound would
-    otherwise be that of the friction-free plant, silently."""
-    effects = tuple(config.drive_train) or effects_of(params.scenario)
+    model: a drive-train effect (Config.drive_train, the scenario's own effects, or
+    drive-train values that are not inert: jaxvcs.model.drive_train.effects_in_values).
+    The bound would otherwise be that of the friction-free plant, silently."""
+    effects = (tuple(config.drive_train) or effects_of(params.scenario)
+               or effects_in_values(params.scenario))
     if effects:
         raise InputError(f"{DRIVE_TRAIN_REFUSAL}, and this scenario has {list(effects)}; "
                          "drop those fields (or Config.drive_train) to bound the ideal "

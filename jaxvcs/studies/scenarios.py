@@ -22,7 +22,8 @@ Example (TOML)::
     q0_offset = {normal = [0.0, [0.01, 0.01, 0.005]]}
 
 Sampling is reproducible and *prefix-stable*: every field has its own NumPy stream
-seeded by ``(seed, field index)``, so the first ``n`` scenarios of a batch of ``N > n``
+seeded by ``(seed, field index)`` (its place in :data:`jaxvcs.sim.scenario.FLAT`, the
+numbering of the flat Scenario it replaced), so the first ``n`` scenarios of a batch of ``N > n``
 equal the batch of ``n`` (a run can be extended or resumed chunk by chunk).
 
 Rules checked (a ``ValueError`` names the field, the value and the rule): unknown field;
@@ -32,7 +33,9 @@ a negative payload, noise level, encoder count or disturbance onset; for the dri
 fields (:mod:`jaxvcs.model.drive_train`) negative friction, a static friction below the Coulomb
 level, a Stribeck or smoothing velocity, current limit or thermal time constant <= 0
 (for a normal spec the drawn values are checked, since a normal can leave the allowed
-range).
+range). The drive-train effects a sampled batch asks for (its
+``drive_train.effects``, static) are those whose fields the distribution names
+(:func:`jaxvcs.model.drive_train.effects_named`), with the base scenario's.
 """
 
 from __future__ import annotations
@@ -44,11 +47,18 @@ from typing import Mapping
 
 import numpy as np
 
+import jax
+
 from jaxvcs.model import drive_train
 from jaxvcs.core.errors import InputError
+from jaxvcs.model.drive_effects import (check_param, static_below_coulomb,
+                                        static_below_coulomb_line)
 from jaxvcs.sim.params import Scenario
+from jaxvcs.sim.scenario import FLAT
 
-FIELDS = tuple(f for f in Scenario._fields if f != "key")
+FIELDS = tuple(f for f in FLAT if f != "key")
+# each field's random stream: its place in FLAT (the flat Scenario's field order)
+STREAMS = {name: i for i, name in enumerate(FLAT)}
 SCALE_FIELDS = ("jhat_scale", "krhat_scale", "link_scale", "r_scale", "l_scale", "km_scale")
 NONNEGATIVE_FIELDS = ("payload", "dist_onset", "noise_x", "noise_xd", "noise_ia",
                       "noise_ia_dot", "encoder_counts")
@@ -321,12 +331,8 @@ def _check_range(name: str, values: np.ndarray, what: str) -> None:
     if name in NONNEGATIVE_FIELDS and np.any(values < 0):
         raise InputError(f"scenario field {name}: {what} {float(np.min(values)):g} is < 0; "
                          "it must be >= 0")
-    if name in drive_train.POSITIVE and np.any(values <= 0):
-        raise InputError(f"scenario field {name}: {what} {float(np.min(values)):g} is <= 0; "
-                         f"it must be > 0 ({drive_train.UNITS[name]})")
-    if name in drive_train.NONNEGATIVE and np.any(values < 0):
-        raise InputError(f"scenario field {name}: {what} {float(np.min(values)):g} is < 0; "
-                         f"it must be >= 0 ({drive_train.UNITS[name]})")
+    if name in drive_train.FIELDS:   # the effect's own rule and unit
+        check_param(drive_train.param(name), values, f"scenario field {name}: {what}")
 
 
 def validate_config(cfg: Mapping, n_links: int = 4, n_dof: int = 3) -> None:
@@ -358,10 +364,10 @@ def validate_config(cfg: Mapping, n_links: int = 4, n_dof: int = 3) -> None:
     consts = {k: _parse_spec(k, cfg[k], _field_shape(k, n_links, n_dof))
               for k in ("fric_coulomb", "fric_static") if k in cfg}
     if (len(consts) == 2 and all(c[0] == "const" for c in consts.values())
-            and np.any(consts["fric_static"][1] < consts["fric_coulomb"][1])):
-        raise InputError(f"scenario field fric_static = {cfg['fric_static']!r} is below "
-                         f"fric_coulomb = {cfg['fric_coulomb']!r}: the static (breakaway) "
-                         "friction must be >= the Coulomb level (N m)")
+            and static_below_coulomb(consts["fric_coulomb"][1],
+                                     consts["fric_static"][1]) is not None):
+        raise InputError(static_below_coulomb_line("scenario field ", cfg["fric_static"],
+                                                   cfg["fric_coulomb"]))
 
 
 def _widen(values: np.ndarray) -> np.ndarray:
@@ -441,8 +447,8 @@ def sample_scenarios(config: Mapping | str, n: int, seed: int | None = None,
     out = {}
     for name in FIELDS:
         shape = _field_shape(name, n_links, n_dof)
-        # stream = position in Scenario: a field added after key leaves the others' draws
-        rng = np.random.default_rng([int(seed), Scenario._fields.index(name)])
+        # stream = place in FLAT: a field added at its end leaves the others' draws
+        rng = np.random.default_rng([int(seed), STREAMS[name]])
         if name not in cfg:
             out[name] = np.broadcast_to(values[name], (n,) + shape).copy()
             continue
@@ -458,17 +464,18 @@ def sample_scenarios(config: Mapping | str, n: int, seed: int | None = None,
             _check_range(name, draw, f"normal {[float(m) for m in np.ravel(mean)]} "
                                      f"+- {[float(s) for s in np.ravel(std)]} drew")
         out[name] = draw.astype(float)
-    low = out["fric_static"] < out["fric_coulomb"]
-    if np.any(low):
-        i = int(np.argwhere(low)[0][0])
-        raise InputError(f"scenario fields fric_static / fric_coulomb: scenario {i} drew "
-                         f"static {out['fric_static'][i].tolist()} below Coulomb "
-                         f"{out['fric_coulomb'][i].tolist()} N m; the static (breakaway) "
-                         "friction must be >= the Coulomb level (give ranges that do not "
-                         "overlap)")
-    key_rng = np.random.default_rng([int(seed), Scenario._fields.index("key")])
+    low = static_below_coulomb(out["fric_coulomb"], out["fric_static"])
+    if low is not None:
+        i = low[0]
+        raise InputError(static_below_coulomb_line(
+            "scenario field ", out["fric_static"][i], out["fric_coulomb"][i],
+            f" (scenario {i} drew them; give ranges that do not overlap)"))
+    key_rng = np.random.default_rng([int(seed), STREAMS["key"]])
     out["key"] = key_rng.integers(0, 2 ** 32, size=(n, 2), dtype=np.uint32)
-    return Scenario(**out)
+    asked = drive_train.effects_named(cfg)
+    if base is not None:
+        asked = drive_train.merged(asked, base.drive_train.effects)
+    return Scenario.from_flat(out, effects=asked)
 
 
 def has_noise(scenarios: Scenario) -> bool:
@@ -482,18 +489,18 @@ def batch_size(scenarios: Scenario) -> int:
 
 def take(scenarios: Scenario, index) -> Scenario:
     """The scenarios at index (an int keeps no batch axis; a slice / array keeps it)."""
-    return Scenario(*(np.asarray(leaf)[index] for leaf in scenarios))
+    return jax.tree_util.tree_map(lambda leaf: np.asarray(leaf)[index], scenarios)
 
 
 def stack(scenarios: list[Scenario]) -> Scenario:
     """Stack single (unbatched) scenarios into a batch."""
-    return Scenario(*(np.stack([np.asarray(getattr(s, f)) for s in scenarios])
-                      for f in Scenario._fields))
+    return jax.tree_util.tree_map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]),
+                                  *scenarios)
 
 
 def to_columns(scenarios: Scenario) -> dict[str, list]:
     """{field: per-scenario values as (nested) lists} for a JSON results file."""
-    return {f: np.asarray(getattr(scenarios, f)).tolist() for f in Scenario._fields}
+    return {f: np.asarray(v).tolist() for f, v in scenarios.flat().items()}
 
 
 def describe(cfg: Mapping) -> str:
@@ -505,7 +512,7 @@ def describe(cfg: Mapping) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["FIELDS", "PRESETS", "SCALE_FIELDS", "batch_size", "check_table_size", "describe",
+__all__ = ["FIELDS", "PRESETS", "SCALE_FIELDS", "STREAMS", "batch_size", "check_table_size", "describe",
            "has_noise", "load_scenario_config", "load_table", "preset", "preset_names",
            "sample_scenarios", "size_for_motors", "stack", "stall_values", "take", "to_columns",
            "validate_config"]
