@@ -17,6 +17,12 @@ import contextvars
 import jax
 import jax.numpy as jnp
 
+# the one-value converters live with the tree-aware ones (jaxvcs.model.scalar_form);
+# imported here too, where the scalar form's arithmetic is
+from jaxvcs.model.scalar_form import as_scalar as as_scalar  # noqa: F401
+from jaxvcs.model.scalar_form import from_list as from_list  # noqa: F401
+from jaxvcs.model.scalar_form import to_list as to_list  # noqa: F401
+
 
 def _sum(terms):
     out = terms[0]
@@ -149,29 +155,6 @@ def ssum(terms):
     for t in terms:
         out = sadd(out, t)
     return out
-
-
-def to_list(x) -> list:
-    """(n,) array -> list of n scalars; (m, n) -> list of m rows."""
-    if x.ndim == 1:
-        return [x[i] for i in range(x.shape[0])]
-    if x.ndim == 2:
-        return [[x[i, j] for j in range(x.shape[1])] for i in range(x.shape[0])]
-    raise ValueError(f"to_list: expected a vector or a matrix, got shape {x.shape}")
-
-
-def from_list(v, dtype) -> jax.Array:
-    """Inverse of :func:`to_list` (Python numbers become constants of dtype)."""
-    if isinstance(v, (list, tuple)) and v and isinstance(v[0], (list, tuple)):
-        return jnp.stack([from_list(row, dtype) for row in v])
-    return jnp.stack([as_scalar(s, dtype) for s in v])
-
-
-def as_scalar(s, dtype):
-    """A list entry as an array (a folded Python constant becomes a 0-d array of dtype)."""
-    if isinstance(s, (int, float)):
-        return jnp.asarray(s, dtype)
-    return jnp.asarray(s)
 
 
 def vadd(u, v):

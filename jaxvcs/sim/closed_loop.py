@@ -35,7 +35,8 @@ from jaxvcs.sim.plant import acceleration_sf, integrate, kinematics_sf, task_kin
 from jaxvcs.sim.prepare import Prepared, det_measure, noise_samples, prepare, true_plant
 from jaxvcs.control.reference import desired, disturbance, disturbance_sf
 from jaxvcs.sim.nominal_cap import effective_params
-from jaxvcs.model.smallmat import (as_scalar, from_list, materialize_clock, smul, snorm, to_list, vadd, vsub)
+from jaxvcs.model.scalar_form import from_sf, to_list, to_sf
+from jaxvcs.model.smallmat import materialize_clock, smul, snorm, vadd, vsub
 
 
 class Continuous(NamedTuple):
@@ -79,36 +80,12 @@ class Rollout(NamedTuple):
 # ---------------------------------------------------------------------------------------
 # Scalar form. The hot path below works on lists of scalars (jaxvcs.model.smallmat): under vmap
 # every value is one length-B vector and XLA fuses whole expressions; arrays are built only
-# at the public boundaries (step, derivatives, rollout outputs).
+# at the public boundaries (step, derivatives, rollout outputs), by
+# jaxvcs.model.scalar_form's to_sf / from_sf.
 # ---------------------------------------------------------------------------------------
 
 def _plus(v: list, noise) -> list:
     return v if noise is None else vadd(v, noise)
-
-
-def _split(x):
-    """Array leaf -> scalar form (a vector becomes a list; scalars stay)."""
-    x = jnp.asarray(x)
-    return to_list(x) if x.ndim == 1 else x
-
-
-def _join(v, dtype=None):
-    return from_list(v, dtype) if isinstance(v, list) else v
-
-
-def _split_tree(tree):
-    return jax.tree_util.tree_map(_split, tree)
-
-
-def _join_tree(tree, like):
-    return jax.tree_util.tree_map(lambda ref, v: _join(v, jnp.result_type(ref)), like, tree)
-
-
-def _arrays(v, dtype):
-    """Scalar-form values -> arrays of dtype (folded Python constants included)."""
-    if isinstance(v, list):
-        return [as_scalar(s, dtype) for s in v]
-    return as_scalar(v, dtype)
 
 
 def _rhs_sf(config: Config, params: Params, prep: Prepared, x: Continuous, t,
@@ -168,14 +145,9 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
 
     qdd = acceleration_sf(prep, kin, x.qd, x.ia, drive.tau if effects else None)
     err = snorm(vsub(xd, pos))
-    arr = lambda v: _arrays(v, dtype)
-    x_dot_state = Continuous(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot),
-                             ctrl=jax.tree_util.tree_map(arr, ctrl_dot,
-                                                         is_leaf=lambda u: isinstance(u, list)),
-                             cf=arr(err),
-                             drive=jax.tree_util.tree_map(arr, drive.drive_dot,
-                                                          is_leaf=lambda u: isinstance(u, list))
-                             if effects else ())
+    arr = lambda v: to_sf(v, dtype)
+    x_dot_state = Continuous(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot), ctrl=arr(ctrl_dot),
+                             cf=arr(err), drive=arr(drive.drive_dot) if effects else ())
     samples = dict(x=arr(x_out), xd=arr(xd_out), v_cmd=arr(v_cmd), v=arr(v), ia_dot=arr(ia_dot),
                    err=arr(err), eta=arr(aux.get("eta", 0.0)), det_j=arr(det_measure(j_true)))
     return x_dot_state, samples
@@ -194,16 +166,14 @@ def derivatives(config: Config, params: Params, x: Continuous, t, ia_dot_meas, n
     if phi is None:
         sc = params.scenario
         phi = disturbance(sc.dist_amp, sc.dist_onset, t, n)
-    x_sf = Continuous(q=_split(x.q), qd=_split(x.qd), ia=_split(x.ia),
-                      ctrl=_split_tree(x.ctrl), cf=jnp.asarray(x.cf),
-                      drive=_split_tree(getattr(x, "drive", ())))
-    noise_sf = None if noise is None else tuple(_split(v) for v in noise)
-    xdot, s = _rhs_sf(config, params, prep, x_sf, t, _split(ia_dot_meas), noise_sf,
-                      _split(phi))
-    xdot = Continuous(q=_join(xdot.q), qd=_join(xdot.qd), ia=_join(xdot.ia),
-                      ctrl=_join_tree(xdot.ctrl, x.ctrl), cf=xdot.cf,
-                      drive=_join_tree(xdot.drive, getattr(x, "drive", ())))
-    return xdot, {k: _join(v) for k, v in s.items()}
+    x_sf = Continuous(q=to_sf(x.q), qd=to_sf(x.qd), ia=to_sf(x.ia), ctrl=to_sf(x.ctrl),
+                      cf=jnp.asarray(x.cf), drive=to_sf(getattr(x, "drive", ())))
+    noise_sf = None if noise is None else to_sf(tuple(noise))
+    xdot, s = _rhs_sf(config, params, prep, x_sf, t, to_sf(ia_dot_meas), noise_sf, to_sf(phi))
+    xdot = Continuous(q=from_sf(xdot.q), qd=from_sf(xdot.qd), ia=from_sf(xdot.ia),
+                      ctrl=from_sf(xdot.ctrl, like=x.ctrl), cf=xdot.cf,
+                      drive=from_sf(xdot.drive, like=getattr(x, "drive", ())))
+    return xdot, from_sf(s)
 
 
 def initial_state(params: Params, config: Config = Config()) -> State:
@@ -224,18 +194,17 @@ def initial_state(params: Params, config: Config = Config()) -> State:
 
 def _state_sf(state: State) -> State:
     """State arrays -> scalar form (vectors become lists)."""
-    return State(q=_split(state.q), qd=_split(state.qd), ia=_split(state.ia),
-                 ctrl=_split_tree(state.ctrl), cf=state.cf, ia_dot_meas=_split(state.ia_dot_meas),
-                 k=state.k, stats=state.stats, sampled=_split_tree(state.sampled),
-                 drive=_split_tree(state.drive))
+    return state._replace(q=to_sf(state.q), qd=to_sf(state.qd), ia=to_sf(state.ia),
+                          ctrl=to_sf(state.ctrl), ia_dot_meas=to_sf(state.ia_dot_meas),
+                          sampled=to_sf(state.sampled), drive=to_sf(state.drive))
 
 
 def _state_arrays(state: State, like: State) -> State:
-    return State(q=_join(state.q), qd=_join(state.qd), ia=_join(state.ia),
-                 ctrl=_join_tree(state.ctrl, like.ctrl), cf=state.cf,
-                 ia_dot_meas=_join(state.ia_dot_meas), k=state.k, stats=state.stats,
-                 sampled=_join_tree(state.sampled, like.sampled),
-                 drive=_join_tree(state.drive, like.drive))
+    return state._replace(q=from_sf(state.q), qd=from_sf(state.qd), ia=from_sf(state.ia),
+                          ctrl=from_sf(state.ctrl, like=like.ctrl),
+                          ia_dot_meas=from_sf(state.ia_dot_meas),
+                          sampled=from_sf(state.sampled, like=like.sampled),
+                          drive=from_sf(state.drive, like=like.drive))
 
 
 def _max_abs(v: list):
@@ -310,10 +279,10 @@ def _step_sf(config: Config, params: Params, prep: Prepared, state: State, t,
 
 def _outputs(state: State, s: dict, t, like_ctrl) -> Outputs:
     """Samples of a step (scalar form) as the Outputs row (arrays)."""
-    return Outputs(t=t, q=_join(state.q), qd=_join(state.qd), ia=_join(state.ia),
-                   ia_dot=_join(s["ia_dot"]), x=_join(s["x"]), xd=_join(s["xd"]),
-                   v_cmd=_join(s["v_cmd"]), v=_join(s["v"]), eta=s["eta"],
-                   ctrl=_join_tree(state.ctrl, like_ctrl), cf=state.cf)
+    return Outputs(t=t, q=from_sf(state.q), qd=from_sf(state.qd), ia=from_sf(state.ia),
+                   ia_dot=from_sf(s["ia_dot"]), x=from_sf(s["x"]), xd=from_sf(s["xd"]),
+                   v_cmd=from_sf(s["v_cmd"]), v=from_sf(s["v"]), eta=s["eta"],
+                   ctrl=from_sf(state.ctrl, like=like_ctrl), cf=state.cf)
 
 
 def step(params: Params, state: State, t, config: Config = Config()):

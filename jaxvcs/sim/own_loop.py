@@ -28,7 +28,8 @@ from jaxvcs.model.task_space import space_of
 from jaxvcs.sim.plant import kinematics_sf, task_kinematics_sf, task_model_sf
 from jaxvcs.sim.prepare import prepare
 from jaxvcs.sim.nominal_cap import effective_params
-from jaxvcs.model.smallmat import as_scalar, from_list, materialize_clock, smul, to_list
+from jaxvcs.model.scalar_form import as_scalar, from_sf, to_list, to_sf
+from jaxvcs.model.smallmat import materialize_clock, smul
 
 
 def _prepared(params: Params, prep):
@@ -37,14 +38,9 @@ def _prepared(params: Params, prep):
     return prepare(params)
 
 
-def _lists(x):
-    x = jnp.asarray(x)
-    return to_list(x) if x.ndim >= 1 else x
-
-
 def _model_sf(params: Params, prep, meas: Measurement) -> Model:
     """The Model in scalar form (lists) at meas.q, meas.t."""
-    q, qd = _lists(meas.q), _lists(meas.qd)
+    q, qd = to_sf(meas.q), to_sf(meas.qd)
     kin = kinematics_sf(prep, q, qd)
     sc = params.scenario
     xd, xd_dot, xd_ddot = (to_list(jnp.asarray(v)) for v in params.task.evaluate(meas.t))
@@ -70,7 +66,7 @@ def controller_model(params: Params, meas: Measurement, prep=None) -> Model:
     dtype = jnp.result_type(jnp.asarray(meas.q))
     with materialize_clock(jnp.asarray(meas.t, dtype)):
         m = _model_sf(params, prep, meas)
-    return Model(*(from_list(v, dtype) for v in m))
+    return from_sf(m, dtype)
 
 
 def control_law(config: Config, params: Params, ctrl_state, meas: Measurement, prep=None):
@@ -87,15 +83,15 @@ def control_law(config: Config, params: Params, ctrl_state, meas: Measurement, p
     t = jnp.asarray(meas.t, dtype)
     with materialize_clock(t):
         model = _model_sf(params, prep, meas)
-        ms = Measurement(*(m if i == 0 else _lists(m) for i, m in enumerate(meas)))
+        ms = to_sf(meas, matrices=True)
         law_params = effective_params(config, params, model, ms.x, meas.t)
-        state = jax.tree_util.tree_map(_lists, ctrl_state)
+        state = to_sf(ctrl_state, matrices=True)
         v_cmd, state_dot, aux = controller.control_sf(config, law_params, state, ms, model)
-    stack = lambda v: from_list(v, dtype) if isinstance(v, list) else as_scalar(v, dtype)
-    state_dot = jax.tree_util.tree_map(stack, state_dot, is_leaf=lambda u: isinstance(u, list))
-    state_dot = jax.tree_util.tree_map(lambda d, s: jnp.reshape(d, jnp.shape(s)), state_dot,
-                                       ctrl_state)
-    return from_list(v_cmd, dtype), state_dot, aux
+    # in the state's shapes; a folded Python constant becomes a 0-d array of dtype
+    state_dot = jax.tree_util.tree_map(
+        lambda d, s: jnp.reshape(as_scalar(d, dtype), jnp.shape(s)), from_sf(state_dot, dtype),
+        ctrl_state)
+    return from_sf(v_cmd, dtype), state_dot, aux
 
 
 __all__ = ["control_law", "controller_model"]

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.core.errors import InputError
+from jaxvcs.model.scalar_form import from_sf, to_list, to_sf
 from jaxvcs.model.task_space import dimension, space_of
 
 
@@ -181,9 +182,7 @@ def _law_context(params, config):
     the 3-D tip position in the paper's task. Noise off (the check is of the law, not
     of one noise draw); dIa/dt zero (the plant at rest, as the loop's first step sees it).
     """
-    from jaxvcs.control.controllers.common import model_to_lists
     from jaxvcs.model.drive_train import initial as drive_initial
-    from jaxvcs.model.smallmat import to_list
     from jaxvcs.sim.nominal_cap import effective_params
     from jaxvcs.sim.own_loop import controller_model
     from jaxvcs.sim.plant import PlantState, measure
@@ -202,7 +201,7 @@ def _law_context(params, config):
     model = controller_model(params, meas, prep)
     law_params = params
     if params.kp is not None or config.nominal_cap is not None:
-        law_params = effective_params(config, params, model_to_lists(model),
+        law_params = effective_params(config, params, to_sf(model, matrices=True),
                                       to_list(meas.x), t)
     return law_params, meas, model
 
@@ -212,7 +211,6 @@ def check_controller(params, config) -> None:
     InputError naming the piece, the field, what it got and what it needs."""
     from jaxvcs.control import controllers
     from jaxvcs.control.controllers.base import Controller
-    from jaxvcs.control.controllers.common import meas_to_lists, model_to_lists
     ctrl = controllers.get(config.controller)
     cls = type(ctrl)
     label = f"controller {piece_label(ctrl)}"
@@ -226,7 +224,7 @@ def check_controller(params, config) -> None:
     if cls.__module__.startswith("jaxvcs."):
         return   # a built-in law: tested in tests/, not re-checked on every run
     law_params, meas, model = _law_context(params, config)
-    meas_sf, model_sf = meas_to_lists(meas), model_to_lists(model)
+    meas_sf, model_sf = to_sf(meas, matrices=True), to_sf(model, matrices=True)
     try:
         state = ctrl.init(config, params)
     except Exception as e:   # noqa: BLE001 - init is the user's code
@@ -241,7 +239,7 @@ def check_controller(params, config) -> None:
     if cls.control is not Controller.control:
         call, form = (lambda: ctrl.control(config, law_params, state, meas, model)), "control"
     else:
-        call, form = (lambda: ctrl.control_sf(config, law_params, _split(state), meas_sf,
+        call, form = (lambda: ctrl.control_sf(config, law_params, to_sf(state), meas_sf,
                                               model_sf)), "control_sf"
     try:
         out = call()
@@ -253,24 +251,13 @@ def check_controller(params, config) -> None:
     _check_law_output(label, form, out, state, n)
     try:   # traced once (no compilation): the law must be JAX-traceable
         jax.eval_shape(lambda p, s, m, mo: ctrl.control_sf(config, p, s, m, mo),
-                       law_params, _split(state), meas_sf, model_sf)
+                       law_params, to_sf(state), meas_sf, model_sf)
     except InputError:
         raise
     except Exception as e:   # noqa: BLE001
         raise InputError(f"{label}: {form}(...) cannot be traced by JAX ({_first_line(e)}); "
                          "use jnp / jax.lax operations (jnp.where, lax.cond) on traced "
                          "values, no Python if or float() on them") from None
-
-
-def _split(tree):
-    from jaxvcs.model.smallmat import to_list
-    return jax.tree_util.tree_map(
-        lambda x: to_list(jnp.asarray(x)) if jnp.ndim(x) == 1 else x, tree)
-
-
-def _join(tree):
-    return jax.tree_util.tree_map(lambda v: jnp.stack(v) if isinstance(v, list) else v,
-                                  tree, is_leaf=lambda u: isinstance(u, list))
 
 
 def _check_law_output(label, form, out, state, n):
@@ -281,7 +268,7 @@ def _check_law_output(label, form, out, state, n):
                          + need)
     v_cmd, state_dot, aux = out
     if form == "control_sf":
-        v_cmd, state_dot = _join(v_cmd), _join(state_dot)
+        v_cmd, state_dot = from_sf((v_cmd, state_dot))
     v = _numbers(v_cmd)
     if v is None:
         raise InputError(f"{label}: {form}(...) v_cmd is {_describe(v_cmd)}; it must be an "

@@ -36,8 +36,8 @@ from jaxvcs.model.task_space import (TaskTerms, space_of, task_terms_sf)
 from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.sim.prepare import det_measure, noise_samples, prepare
-from jaxvcs.model.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec,
-                                   smul, snorm, to_list, vsub)
+from jaxvcs.model.scalar_form import from_sf, to_list, to_sf
+from jaxvcs.model.smallmat import materialize, materialize_clock, mvec, smul, snorm, vsub
 from jaxvcs.sim.vmap_layout import by_batching, split_static
 
 
@@ -125,12 +125,6 @@ def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None) ->
     return acceleration_solve_sf(m, d, ia, qd, bias, tau_load)
 
 
-def _arrays(v, dtype):
-    if isinstance(v, list):
-        return [as_scalar(s, dtype) for s in v]
-    return as_scalar(v, dtype)
-
-
 class Flow(NamedTuple):
     """The integrated part of the open loop: the plant state and the running cost
     Cf = int ||X~|| dt against params.task, in its space (m s; a pose's m s and rad s,
@@ -172,9 +166,8 @@ def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list, effects: t
             task = task_kinematics_sf(prep, space, kin, x.q, x.qd, xd, to_list(ref[1]))
             err = snorm(vsub(task.xd, task.x))
             x_out, j_task = task.x_out, task.j_true
-        arr = lambda u: _arrays(u, dtype)
-        drive_dot = jax.tree_util.tree_map(arr, drive_dot, is_leaf=lambda u: isinstance(u, list))
-        return (Flow(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot), cf=arr(err), drive=drive_dot),
+        arr = lambda u: to_sf(u, dtype)
+        return (Flow(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot), cf=arr(err), drive=arr(drive_dot)),
                 dict(x=arr(x_out), xd=arr(xd), err=arr(err), ia_dot=arr(ia_dot),
                      det_j=arr(det_measure(j_task))))
 
@@ -262,10 +255,6 @@ def _phi(params: Params, t, n: int):
     return disturbance_sf(sc.dist_amp, sc.dist_onset, t, n)
 
 
-def _list(x):
-    return to_list(jnp.asarray(x))
-
-
 def check_shapes(fn: str, params: Params, plant_state, v, effects=()) -> None:
     """InputError unless q, qdot, Ia and the voltage v all have shape (n,), n the
     robot's joint count, and plant_state.drive is the drive state the effects need
@@ -321,15 +310,6 @@ def quoted_shape(x) -> str:
         return ""
 
 
-def _drive_lists(drive):
-    return jax.tree_util.tree_map(_list, drive)
-
-
-def _drive_arrays(drive, dtype):
-    return jax.tree_util.tree_map(lambda v: from_list(v, dtype), drive,
-                                  is_leaf=lambda u: isinstance(u, list))
-
-
 def plant_derivatives(params: Params, plant_state: PlantState, v, t, phi=None,
                       prep=None, effects: tuple = ()) -> PlantState:
     """d/dt (q, qdot, Ia[, drive]) of the true plant under the applied voltage v (n,), V
@@ -340,27 +320,27 @@ def plant_derivatives(params: Params, plant_state: PlantState, v, t, phi=None,
     prep = _prepare(params, prep)
     q = jnp.asarray(plant_state.q)
     n = q.shape[0]
-    phi = _phi(params, t, n) if phi is None else _list(phi)
-    v = saturate_sf(_list(v), prep.v_max)
-    x = Flow(q=_list(q), qd=_list(plant_state.qd), ia=_list(plant_state.ia),
-             cf=jnp.zeros((), q.dtype), drive=_drive_lists(plant_state.drive))
+    phi = _phi(params, t, n) if phi is None else to_sf(jnp.asarray(phi))
+    v = saturate_sf(to_sf(jnp.asarray(v)), prep.v_max)
+    x = Flow(q=to_sf(q), qd=to_sf(jnp.asarray(plant_state.qd)),
+             ia=to_sf(jnp.asarray(plant_state.ia)), cf=jnp.zeros((), q.dtype),
+             drive=to_sf(plant_state.drive))
     d, _ = flow_rhs_sf(params, prep, x, t, v, phi, tuple(effects))
-    return PlantState(q=from_list(d.q, q.dtype), qd=from_list(d.qd, q.dtype),
-                      ia=from_list(d.ia, q.dtype), drive=_drive_arrays(d.drive, q.dtype))
+    return PlantState(*from_sf((d.q, d.qd, d.ia, d.drive), q.dtype))
 
 
 def _step_arrays(config: Config, params: Params, prep, plant_state: PlantState, v, t,
                  stage_carry: str) -> PlantState:
     q = jnp.asarray(plant_state.q)
     n = q.shape[0]
-    x = Flow(q=_list(q), qd=_list(plant_state.qd), ia=_list(plant_state.ia),
-             cf=jnp.zeros((), q.dtype), drive=_drive_lists(plant_state.drive))
-    v = saturate_sf(_list(v), prep.v_max)
+    x = Flow(q=to_sf(q), qd=to_sf(jnp.asarray(plant_state.qd)),
+             ia=to_sf(jnp.asarray(plant_state.ia)), cf=jnp.zeros((), q.dtype),
+             drive=to_sf(plant_state.drive))
+    v = saturate_sf(to_sf(jnp.asarray(v)), prep.v_max)
     x_next, _ = step_sf(config, params, prep, x, v, t, _phi(params, t + 0.5 * config.dt, n),
                         stage_carry)
-    return PlantState(q=from_list(x_next.q, q.dtype), qd=from_list(x_next.qd, q.dtype),
-                      ia=from_list(x_next.ia, q.dtype),
-                      drive=_drive_arrays(x_next.drive, q.dtype))
+    return PlantState(*from_sf((x_next.q, x_next.qd, x_next.ia, x_next.drive),
+                                q.dtype))
 
 
 def plant_step(params: Params, plant_state: PlantState, v, t, config: Config = Config(),
@@ -422,11 +402,11 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
     prep = _prepare(params, prep)
     q = jnp.asarray(plant_state.q)
     n = q.shape[0]
-    qd, ia = _list(plant_state.qd), _list(plant_state.ia)
-    v = saturate_sf(_list(v), prep.v_max)
+    qd, ia = to_sf(jnp.asarray(plant_state.qd)), to_sf(jnp.asarray(plant_state.ia))
+    v = saturate_sf(to_sf(jnp.asarray(v)), prep.v_max)
     phi = _phi(params, t, n)
-    ia_dot, _ = drive_current_rate_sf(config, params, prep, _list(q), qd, ia,
-                                      _drive_lists(plant_state.drive), v, phi)
+    ia_dot, _ = drive_current_rate_sf(config, params, prep, to_sf(q), qd, ia,
+                                      to_sf(plant_state.drive), v, phi)
     noise = None
     if config.noise:
         if k is None:
@@ -435,12 +415,11 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
     space = space_of(params.task)
     with materialize_clock(jnp.asarray(t, q.dtype)):
         if space == "position":
-            meas, _ = sense_sf(config, params, prep, _list(q), qd, ia, ia_dot, noise, t)
+            meas, _ = sense_sf(config, params, prep, to_sf(q), qd, ia, ia_dot, noise, t)
         else:
-            meas = _sense_task_sf(config, params, prep, space, _list(q), qd, ia, ia_dot,
+            meas = _sense_task_sf(config, params, prep, space, to_sf(q), qd, ia, ia_dot,
                                   noise, t)
-    return Measurement(*(m if i == 0 else from_list(m, q.dtype)
-                         for i, m in enumerate(meas)))
+    return from_sf(meas, q.dtype)
 
 
 def _sense_task_sf(config, params, prep, space, q, qd, ia, ia_dot, noise, t) -> Measurement:

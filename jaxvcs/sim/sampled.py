@@ -65,7 +65,8 @@ from jaxvcs.model.task_space import dimension, space_of
 from jaxvcs.sim.plant import (Flow, drive_current_rate_sf, quantize_sf, sense_sf, step_sf,
                               task_measurement_sf, task_model_sf)
 from jaxvcs.sim.nominal_cap import effective_params
-from jaxvcs.model.smallmat import as_scalar, materialize_clock, smul, to_list
+from jaxvcs.model.scalar_form import to_list, to_sf
+from jaxvcs.model.smallmat import materialize_clock, smul
 
 
 class Reading(NamedTuple):
@@ -147,14 +148,6 @@ def init(config: Config, params: Params):
     return Held(v_cmd=z(n), eta=z(()), line=(reading,) * (config.control_delay + 1))
 
 
-def _arrays(tree, dtype):
-    def conv(v):
-        if isinstance(v, list):
-            return [as_scalar(s, dtype) for s in v]
-        return as_scalar(v, dtype)
-    return jax.tree_util.tree_map(conv, tree, is_leaf=lambda u: isinstance(u, list))
-
-
 def _rows(flat: list, n: int) -> list:
     return [flat[i * n:(i + 1) * n] for i in range(len(flat) // n)]
 
@@ -163,7 +156,7 @@ def _read_position(config, params, prep, state, ia_dot, noise, t, dtype) -> Read
     """The sensors at t_j for the position task (:func:`sense_sf`; task terms at the
     reading)."""
     meas, kin = sense_sf(config, params, prep, state.q, state.qd, state.ia, ia_dot, noise, t)
-    return _arrays(Reading(q=meas.q, qd=meas.qd, x=meas.x, x_dot=meas.x_dot, ia=meas.ia,
+    return to_sf(Reading(q=meas.q, qd=meas.qd, x=meas.x, x_dot=meas.x_dot, ia=meas.ia,
                            ia_dot=meas.ia_dot, j_true=[v for row in kin.j_true for v in row],
                            j_nom=[v for row in kin.j_nom for v in row]), dtype)
 
@@ -186,7 +179,7 @@ def _read_task(config, params, prep, state, ia_dot, noise, t, dtype, m_task: int
     q_meas = quantize_sf(prep, state.q, params.scenario.encoder_counts)
     n_x, n_xd, n_ia, n_iad = noise if noise is not None else ([0.0] * m_task,) * 2 + (None,) * 2
     plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
-    return _arrays(TaskReading(q=q_meas, qd=state.qd, ia=plus(state.ia, n_ia),
+    return to_sf(TaskReading(q=q_meas, qd=state.qd, ia=plus(state.ia, n_ia),
                                ia_dot=plus(ia_dot, n_iad), noise_x=n_x, noise_x_dot=n_xd),
                    dtype)
 
@@ -244,11 +237,11 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
                                                          model)
             # forward Euler of the controller's ODE over one period
             ctrl = jax.tree_util.tree_map(lambda c, d: c + period * d, state.ctrl, ctrl_dot)
-            return _arrays((Held(v_cmd=v_cmd, eta=aux.get("eta", 0.0), line=line), ctrl),
+            return to_sf((Held(v_cmd=v_cmd, eta=aux.get("eta", 0.0), line=line), ctrl),
                            dtype)
 
     def hold(_):
-        return _arrays((held, state.ctrl), dtype)
+        return to_sf((held, state.ctrl), dtype)
 
     held, ctrl = jax.lax.cond(state.k % config.control_period == 0, sample, hold, None)
     v = saturate_sf(held.v_cmd, prep.v_max)
@@ -259,7 +252,7 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
     if config.drive_train:   # recorded: the bridge's voltage at t, as the continuous loop's
         _, v = drive_current_rate_sf(config, params, prep, state.q, state.qd, state.ia,
                                      state.drive, v, phi)
-    s = dict(s, v_cmd=held.v_cmd, v=_arrays(v, dtype), eta=held.eta)
+    s = dict(s, v_cmd=held.v_cmd, v=to_sf(v, dtype), eta=held.eta)
     return x_next, ctrl, s, held
 
 

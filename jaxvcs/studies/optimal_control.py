@@ -82,8 +82,9 @@ from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, motor_lis
 from jaxvcs.model.task_space import space_of, task_error_sf, task_point_sf, task_terms_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.control.reference import desired_sf, disturbance_sf
-from jaxvcs.model.smallmat import (as_scalar, from_list, mmul, mtrans, mtvec, scho_solve_spd,
-                                   snorm, ssum, to_list, vadd, vscale, vsub)
+from jaxvcs.model.scalar_form import as_scalar, from_list, from_sf, to_list, to_sf
+from jaxvcs.model.smallmat import (mmul, mtrans, mtvec, scho_solve_spd, snorm, ssum, vadd,
+                                   vscale, vsub)
 
 HOLDS = ("zoh", "linear")
 DEFAULT_SMOOTHING = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
@@ -182,11 +183,11 @@ def _rhs(plant: _Plant, task, x: PlantState, t, v: list, phi: list, eps):
 def plant_derivatives(params: Params, x: PlantState, t, v, phi, eps=0.0) -> PlantState:
     """d/dt of the open-loop plant state (arrays) of the scenario's true plant under the
     applied voltage v (n,) V and the disturbance phi (n,) V; eps smooths the cost rate."""
-    xs = PlantState(*(to_list(a) if jnp.ndim(a) == 1 else a for a in x))
+    xs = to_sf(x)
     dx = _rhs(_plant(params), params.task, xs, t, to_list(jnp.asarray(v)),
               to_list(jnp.asarray(phi)), eps)
     dtype = jnp.result_type(x.cf)
-    return PlantState(*(from_list(a, dtype) if isinstance(a, list) else a for a in dx))
+    return from_sf(dx, dtype)
 
 
 def _start(params: Params, config: Config) -> PlantState:
@@ -244,7 +245,7 @@ def _row(x: PlantState, t, s: _Sample, v, dtype):
 
 
 def _trajectory(final: PlantState, out, dtype) -> OpenLoopTrajectory:
-    fin = PlantState(*(from_list(a, dtype) if isinstance(a, list) else a for a in final))
+    fin = from_sf(final, dtype)
     return OpenLoopTrajectory(*out, cf_final=final.cf, final=fin)
 
 

@@ -31,22 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvcs.model.smallmat import as_scalar, from_list, materialize, to_list
-
-
-def _stack(v, dtype):
-    return from_list(v, dtype) if isinstance(v, list) else v
-
-
-def _unstack(x):
-    x = jnp.asarray(x)
-    return to_list(x) if x.ndim == 1 else x
-
-
-def _arrays(v, dtype):
-    if isinstance(v, list):
-        return [as_scalar(s, dtype) for s in v]
-    return as_scalar(v, dtype)
+from jaxvcs.model.scalar_form import from_sf, to_sf
+from jaxvcs.model.smallmat import materialize
 
 
 class Controller:
@@ -102,12 +88,8 @@ class Controller:
     def control_sf(self, config, params, state, meas, model):
         """Scalar form of :meth:`control` (lists in, lists out); default via arrays."""
         dtype = jnp.result_type(meas.t)
-        stack = lambda v: jax.tree_util.tree_map(lambda u: _stack(u, dtype), v,
-                                                 is_leaf=lambda u: isinstance(u, list))
-        v_cmd, state_dot, aux = self.control(config, params, stack(state),
-                                             type(meas)(*(stack(m) for m in meas)),
-                                             type(model)(*(stack(m) for m in model)))
-        return to_list(jnp.asarray(v_cmd)), jax.tree_util.tree_map(_unstack, state_dot), aux
+        v_cmd, state_dot, aux = self.control(config, params, *from_sf((state, meas, model), dtype))
+        return to_sf(jnp.asarray(v_cmd)), to_sf(state_dot), aux
 
     def solve_algebraic_sf(self, config, params, state, meas, model, response,
                            ia_dot_guess: list, ia_dot_noise):
@@ -128,8 +110,8 @@ class Controller:
             return v_cmd, v, state_dot, aux, ia_dot
 
         r = jax.lax.fori_loop(0, config.ia_dot_iterations,
-                              lambda _, r: _arrays(materialize(close_loop(r)[-1]), dtype),
-                              _arrays(ia_dot_guess, dtype))
+                              lambda _, r: to_sf(materialize(close_loop(r)[-1]), dtype),
+                              to_sf(ia_dot_guess, dtype))
         return close_loop(r)
 
 

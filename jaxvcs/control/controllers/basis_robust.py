@@ -18,9 +18,10 @@ import jax.numpy as jnp
 from jaxvcs.control.bases import basis_sf
 from jaxvcs.control.controllers.base import Controller, register
 from jaxvcs.control.controllers.common import (Measurement, Model, check_positive_gains,
-                                               meas_to_lists, model_to_lists, mu_vector_sf,
-                                               nominal_voltage_sf, paper_kp, robust_term_sf)
-from jaxvcs.model.smallmat import from_list, snorm, to_list, vadd, vdot, vscale
+                                               mu_vector_sf, nominal_voltage_sf, paper_kp,
+                                               robust_term_sf)
+from jaxvcs.model.scalar_form import from_list, to_list, to_sf
+from jaxvcs.model.smallmat import snorm, vadd, vdot, vscale
 
 NEEDS_IA_DOT = False
 
@@ -57,8 +58,8 @@ def control_sf(config, params, coeffs: list, meas: Measurement, model: Model):
 
 
 def control(config, params, coeffs, meas: Measurement, model: Model):
-    v_cmd, coeffs_dot, aux = control_sf(config, params, to_list(coeffs), meas_to_lists(meas),
-                                        model_to_lists(model))
+    v_cmd, coeffs_dot, aux = control_sf(config, params, to_list(coeffs), to_sf(meas, matrices=True),
+                                        to_sf(model, matrices=True))
     return jnp.stack(v_cmd), from_list(coeffs_dot, coeffs.dtype), aux
 
 

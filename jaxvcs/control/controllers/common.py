@@ -12,7 +12,7 @@ from jaxvcs.core.errors import InputError
 from jaxvcs.core.named import named_leaves
 from jaxvcs.model.smallmat import (mmul, mtrans, mtvec, mvec, sadjugate3, scho_factor,
                                    scho_solve_factored, scho_solve_spd, sdet3,
-                                   sinv3, snorm, to_list, vadd, vscale, vsub)
+                                   sinv3, snorm, vadd, vscale, vsub)
 
 # n != 3 joints (docs/redundancy.md): Jhat^+ = Jhat^T (Jhat Jhat^T + rho^2 I)^-1, the damped
 # least-squares inverse; rho (m) keeps it bounded near singular poses at a relative error
@@ -169,15 +169,6 @@ def robust_term_sf(mu: list, eta, lam, beta, t) -> list:
     y = vscale(eta, mu)
     den = snorm(y) + lam * jnp.exp(-beta * t)
     return [v * eta / den for v in y]
-
-
-def meas_to_lists(meas: Measurement) -> Measurement:
-    """Array Measurement -> scalar form."""
-    return Measurement(*(m if jnp.ndim(m) == 0 else to_list(m) for m in meas))
-
-
-def model_to_lists(model: Model) -> Model:
-    return Model(*(m if jnp.ndim(m) == 0 else to_list(m) for m in model))
 
 
 def check_positive_gains(gains) -> None:

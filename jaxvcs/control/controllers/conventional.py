@@ -18,9 +18,10 @@ import jax.numpy as jnp
 
 from jaxvcs.control.controllers.base import Controller, register
 from jaxvcs.control.controllers.common import (Measurement, Model, check_positive_gains,
-                                               jhat_inverse_sf, meas_to_lists, model_to_lists, mu_vector_sf,
+                                               jhat_inverse_sf, mu_vector_sf,
                                                nominal_voltage_sf, paper_kp, robust_term_sf)
 from jaxvcs.model.linalg import spectral_norm_lists
+from jaxvcs.model.scalar_form import to_sf
 from jaxvcs.model.smallmat import (materialize, smul, snorm,
                                    sspectral_norm3, vadd, vsub)
 
@@ -87,8 +88,8 @@ def control_sf(config, params, ctrl_state, meas: Measurement, model: Model):
 
 def control(config, params, ctrl_state, meas: Measurement, model: Model):
     """Returns (v_cmd (n,), d ctrl_state/dt, aux dict)."""
-    v_cmd, _, aux = control_sf(config, params, ctrl_state, meas_to_lists(meas),
-                               model_to_lists(model))
+    v_cmd, _, aux = control_sf(config, params, ctrl_state, to_sf(meas, matrices=True),
+                               to_sf(model, matrices=True))
     return jnp.stack(v_cmd), (), aux
 
 

@@ -13,8 +13,8 @@ import jax.numpy as jnp
 
 from jaxvcs.control.controllers.base import Controller, register
 from jaxvcs.control.controllers.common import (Measurement, Model, check_positive_gains,
-                                               meas_to_lists, model_to_lists, nominal_voltage_sf,
-                                               paper_kp)
+                                               nominal_voltage_sf, paper_kp)
+from jaxvcs.model.scalar_form import to_sf
 
 NEEDS_IA_DOT = False
 
@@ -36,8 +36,8 @@ def control_sf(config, params, ctrl_state, meas: Measurement, model: Model):
 
 
 def control(config, params, ctrl_state, meas: Measurement, model: Model):
-    v_cmd, _, aux = control_sf(config, params, ctrl_state, meas_to_lists(meas),
-                               model_to_lists(model))
+    v_cmd, _, aux = control_sf(config, params, ctrl_state, to_sf(meas, matrices=True),
+                               to_sf(model, matrices=True))
     return jnp.stack(v_cmd), (), aux
 
 
