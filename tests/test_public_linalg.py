@@ -172,3 +172,35 @@ def test_spectral_norm_has_no_custom_call():
     a = jnp.ones((4, 7, 6))
     text = jax.jit(jax.vmap(L.spectral_norm)).lower(a).as_text()
     assert "custom_call" not in text
+
+
+# ------------------------------------------------------------------ one kernel each
+# (one 3x3 determinant, smallmat.sdet3; one spectral norm, linalg.spectral_norm_lists, the
+# conventional law's bound in every task space)
+
+def test_the_one_determinant_and_spectral_norm_match_numpy():
+    from jaxvcs.model.smallmat import mmul, mtrans, sdet3, snorm_from_gram3
+    rng = np.random.default_rng(29)
+    for shape in ((3, 3), (7, 3), (3, 7), (2, 5), (6, 6)):
+        a = rng.normal(size=shape)
+        a[0, 1] = 0.0
+        # scalar form with a structural zero (a Python float, folded at trace time)
+        al = [[0.0 if (i, j) == (0, 1) else jnp.asarray(a[i, j]) for j in range(shape[1])]
+              for i in range(shape[0])]
+        s = np.linalg.svd(a, compute_uv=False)[0]
+        got = float(L.spectral_norm_lists(al))
+        assert abs(got / s - 1) < (1e-13 if min(shape) <= 3 else 1.1e-3) and got >= s * (1 - 1e-13)
+        if shape[1] == 3:   # m = 3: the closed form on M^T M, the paper's arithmetic
+            assert got == float(snorm_from_gram3(mmul(mtrans(al), al)))
+        if shape == (3, 3):
+            assert abs(float(sdet3(al)) / np.linalg.det(a) - 1) < 1e-13
+            assert float(L.det(a)) == float(sdet3(al))
+
+
+@pytest.mark.parametrize("n", (4, 6))
+def test_det_of_a_singular_matrix_is_zero(n):
+    """det (n > 3) is det_lists, the manipulability's: a zero pivot gives 0, not NaN."""
+    a = np.ones((n, n))
+    assert float(L.det(a)) == 0.0
+    b = np.random.default_rng(n).normal(size=(n, n))
+    assert abs(float(L.det(b)) / np.linalg.det(b) - 1) < 1e-12

@@ -29,8 +29,9 @@ import jax
 import jax.numpy as jnp
 
 from jaxvcs.core.errors import InputError
-from jaxvcs.model.smallmat import (as_scalar, from_list, mmul, mtrans, mvec, sadjugate3, sdet3,
-                                   snorm_from_gram3, to_list)
+from jaxvcs.model.scalar_form import as_scalar, from_list, to_list
+from jaxvcs.model.smallmat import (mmul, mtrans, mvec, sadjugate3, sdet3, smul, snorm_from_gram3,
+                                   ssum)
 
 
 def _real(x, name: str, what: str):
@@ -86,11 +87,10 @@ def _eliminate(a: list, b: list):
     """Gaussian elimination with partial pivoting, unrolled (a: n x n lists, b: n rows of
     k scalars). The pivot search swaps each lower row into place when its entry is larger
     in magnitude (a where per entry: no data-dependent control flow). Returns (the upper
-    triangle, the transformed b, det a)."""
+    triangle, the transformed b); the determinant is :func:`det_lists`'s."""
     n = len(a)
     a = [list(r) for r in a]
     b = [list(r) for r in b]
-    sign = 1.0
     for k in range(n):
         for i in range(k + 1, n):
             swap = jnp.abs(a[i][k]) > jnp.abs(a[k][k])
@@ -98,15 +98,11 @@ def _eliminate(a: list, b: list):
                           [jnp.where(swap, w, u) for u, w in zip(a[i], a[k])])
             b[k], b[i] = ([jnp.where(swap, u, w) for u, w in zip(b[i], b[k])],
                           [jnp.where(swap, w, u) for u, w in zip(b[i], b[k])])
-            sign = jnp.where(swap, -sign, sign)
         for i in range(k + 1, n):
             f = a[i][k] / a[k][k]
             a[i] = [a[i][j] - f * a[k][j] if j > k else 0.0 for j in range(n)]
             b[i] = [u - f * w for u, w in zip(b[i], b[k])]
-    det = sign
-    for k in range(n):
-        det = det * a[k][k]
-    return a, b, det
+    return a, b
 
 
 def det_lists(a: list):
@@ -156,7 +152,7 @@ def solve_lists(a: list, b: list) -> list:
         adj = _adjugate(a)
         cols = [mvec(adj, [r[j] for r in b]) for j in range(len(b[0]))]
         return [[cols[j][i] / det for j in range(len(cols))] for i in range(n)]
-    u, y, _ = _eliminate(a, b)
+    u, y = _eliminate(a, b)
     return _back_substitute(u, y)
 
 
@@ -192,12 +188,9 @@ def inv(a) -> jax.Array:
 
 
 def det(a) -> jax.Array:
-    """det a for a (n, n)."""
+    """det a for a (n, n) (:func:`det_lists`: a singular a gives 0)."""
     a = _square(a, "det")
-    al = to_list(a)
-    if a.shape[0] <= 3:
-        return jnp.asarray(_det_closed(al), a.dtype)
-    return jnp.asarray(_eliminate(al, [[0.0]] * len(al))[2], a.dtype)
+    return jnp.asarray(det_lists(to_list(a)), a.dtype)
 
 
 def dpinv(a, damping=0.0) -> jax.Array:
@@ -231,15 +224,17 @@ def dpinv(a, damping=0.0) -> jax.Array:
 
 
 def _gram_sym(a: list) -> list:
-    """The smaller Gram matrix of a list matrix (a^T a or a a^T, k x k, k = min(m, n)),
-    each off-diagonal entry computed once (the two are the same scalar)."""
-    if len(a) > len(a[0]):
+    """The smaller Gram matrix of a list matrix, k x k, k = min(m, n): a^T a (m >= n) or
+    a a^T (m < n), each off-diagonal entry computed once (the two are the same scalar;
+    the products and their order are mmul(mtrans(a), a)'s, so the value is too), with
+    smallmat's folding of structural zeros."""
+    if len(a) >= len(a[0]):
         a = mtrans(a)
     k = len(a)
     g = [[None] * k for _ in range(k)]
     for i in range(k):
         for j in range(i, k):
-            g[i][j] = g[j][i] = sum(u * v for u, v in zip(a[i], a[j]))
+            g[i][j] = g[j][i] = ssum([smul(u, v) for u, v in zip(a[i], a[j])])
     return g
 
 

@@ -56,47 +56,6 @@ def dot(x: jax.Array, y: jax.Array) -> jax.Array:
     return _sum([x[k] * y[k] for k in range(x.shape[0])])
 
 
-def det3(a: jax.Array) -> jax.Array:
-    return (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
-            - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
-            + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
-
-
-def adjugate3(a: jax.Array) -> jax.Array:
-    """Adjugate of a 3x3 matrix: inv(a) = adjugate3(a) / det3(a)."""
-    c = [[None] * 3 for _ in range(3)]
-    for i in range(3):
-        for j in range(3):
-            r = [k for k in range(3) if k != i]
-            s = [k for k in range(3) if k != j]
-            minor = a[r[0], s[0]] * a[r[1], s[1]] - a[r[0], s[1]] * a[r[1], s[0]]
-            c[j][i] = minor if (i + j) % 2 == 0 else -minor  # transpose of cofactors
-    return jnp.stack([jnp.stack(row) for row in c])
-
-
-def spectral_norm3(a: jax.Array) -> jax.Array:
-    """Largest singular value of a 3x3 matrix, from the closed-form eigenvalues of a^T a.
-
-    Uses the trigonometric solution of the symmetric 3x3 eigenproblem; the
-    degenerate case a^T a = c I (all singular values equal) is handled without NaN
-    in value or gradient.
-    """
-    m = matmul(a.T, a)
-    q = (m[0, 0] + m[1, 1] + m[2, 2]) / 3.0
-    p1 = m[0, 1] ** 2 + m[0, 2] ** 2 + m[1, 2] ** 2
-    p2 = (m[0, 0] - q) ** 2 + (m[1, 1] - q) ** 2 + (m[2, 2] - q) ** 2 + 2.0 * p1
-    tiny = jnp.finfo(m.dtype).tiny ** 0.5
-    degenerate = p2 <= tiny * (1.0 + q * q)
-    p = jnp.sqrt(jnp.where(degenerate, 1.0, p2) / 6.0)
-    b = (m - q * jnp.eye(3, dtype=m.dtype)) / p
-    eps = jnp.finfo(m.dtype).eps
-    r = jnp.clip(det3(b) / 2.0, -1.0 + eps, 1.0 - eps)
-    lam_max = q + 2.0 * p * jnp.cos(jnp.arccos(r) / 3.0)
-    lam_max = jnp.where(degenerate, q, lam_max)
-    positive = lam_max > tiny  # a = 0: norm 0 with a finite (zero) gradient
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, lam_max, 1.0)), 0.0)
-
-
 # ---------------------------------------------------------------------------------------
 # Scalar form: vectors as Python lists of scalars, matrices as lists of rows.
 #
@@ -214,6 +173,8 @@ def snorm(v):
 
 
 def sdet3(a):
+    """det of a 3x3 list matrix (the one 3x3 determinant: the arrays' det is
+    jaxvcs.model.linalg.det, built on it)."""
     return ssum([smul(a[0][0], ssub(smul(a[1][1], a[2][2]), smul(a[1][2], a[2][1]))),
                  sneg(smul(a[0][1], ssub(smul(a[1][0], a[2][2]), smul(a[1][2], a[2][0])))),
                  smul(a[0][2], ssub(smul(a[1][0], a[2][1]), smul(a[1][1], a[2][0])))])
@@ -268,15 +229,12 @@ def scho_solve_spd(a, b):
     return scho_solve_factored(scho_factor(a), b)
 
 
-def sspectral_norm3(a):
-    """Largest singular value of a 3x3 list matrix (see :func:`spectral_norm3`)."""
-    return snorm_from_gram3(mmul(mtrans(a), a))
-
-
 def snorm_from_gram3(m):
     """sqrt(lambda_max(m)) of a symmetric positive semi-definite 3x3 list matrix m (a
     Gram matrix a^T a: the largest singular value of a), by the trigonometric solution
-    of its characteristic cubic; 0 for m = 0."""
+    of its characteristic cubic; 0 for m = 0. The degenerate case m = c I (all singular
+    values equal) gives no NaN in value or gradient. The closed-form step of the one
+    spectral norm, jaxvcs.model.linalg.spectral_norm_lists."""
     dtype = jnp.result_type(*[v for row in m for v in row if not isinstance(v, float)])
     q = (m[0][0] + m[1][1] + m[2][2]) / 3.0
     p1 = m[0][1] ** 2 + m[0][2] ** 2 + m[1][2] ** 2

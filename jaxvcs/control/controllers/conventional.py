@@ -22,8 +22,7 @@ from jaxvcs.control.controllers.common import (Measurement, Model, check_positiv
                                                nominal_voltage_sf, paper_kp, robust_term_sf)
 from jaxvcs.model.linalg import spectral_norm_lists
 from jaxvcs.model.scalar_form import to_sf
-from jaxvcs.model.smallmat import (materialize, smul, snorm,
-                                   sspectral_norm3, vadd, vsub)
+from jaxvcs.model.smallmat import materialize, smul, snorm, vadd, vsub
 
 NEEDS_IA_DOT = True
 
@@ -49,14 +48,14 @@ def init_state(config, params):
 
 def kinematic_mismatch_bound_sf(config, model: Model):
     """||Kr J^-1 - Krhat Jhat^-1||, V s/m (Config.kinematic_bound says how); lists."""
-    # n != 3: the (damped) pseudo-inverses; the spectral norm of an n x 3 matrix M is
-    # sqrt(lambda_max(M^T M)), M^T M 3 x 3, which sspectral_norm3 computes for any n.
-    # A planar or pose task (m = 2, 6): jaxvcs.model.linalg.spectral_norm_lists, exact
-    # for m = 2, a bound within 1e-3 (10 squarings) for m = 6, with no eigensolver: a
-    # batched LAPACK eigh in every stage made the 6-D law 100-200x slower.
+    # n != 3: the (damped) pseudo-inverses; the spectral norm of the n x m matrix M
+    # (jaxvcs.model.linalg.spectral_norm_lists) is sqrt(lambda_max) of its smaller Gram
+    # matrix (M^T M, m x m, for n >= m): in closed form for m = 3 (the paper's task) and
+    # m = 2, a bound within 1e-3 (10 squarings) for m = 6, with no eigensolver: a batched
+    # LAPACK eigh in every stage made the 6-D law 100-200x slower.
     nominal = [[smul(k, v) for v in row] for k, row in zip(model.krhat,
                                                            jhat_inverse_sf(model.jhat))]
-    norm = sspectral_norm3 if len(model.jhat) == 3 else spectral_norm_lists
+    norm = spectral_norm_lists
     if config.kinematic_bound == "triangle":
         return 2.0 * norm(nominal)
     true = [[smul(k, v) for v in row] for k, row in zip(model.kr_true,
