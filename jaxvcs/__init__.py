@@ -36,11 +36,14 @@ from jaxvcs.control.reference import (Circle, FromFunction, Lissajous, Polyline,
                                       figure_eight, line)
 from jaxvcs.control.schedules import Smoothstep
 from jaxvcs.sim import sampled
-from jaxvcs.sim.closed_loop import (GradedStep, Outputs, Rollout, array_state, cost,
-                                    derivatives, grid_step, initial_state, rollout,
-                                    scalar_state, scan_steps, step, step_scalar)
-from jaxvcs.sim.prepare import Prepared, prepare, true_plant
-from jaxvcs.sim.params import Config, Params, Scenario, State, Stats
+from jaxvcs.sim.closed_loop import Outputs, Rollout, cost, initial_state, rollout, step
+from jaxvcs.sim.prepare import prepare, true_plant
+from jaxvcs.sim.params import Config, Params, Scenario, State
+# internals, kept importable for existing code (not in __all__; their modules are the place)
+from jaxvcs.sim.closed_loop import (GradedStep, array_state, derivatives,  # noqa: F401
+                                    grid_step, scalar_state, scan_steps, step_scalar)
+from jaxvcs.sim.params import Stats  # noqa: F401
+from jaxvcs.sim.prepare import Prepared  # noqa: F401
 from jaxvcs.sim.plant import PlantState, measure, plant_derivatives, plant_step
 from jaxvcs.sim.own_loop import control_law, controller_model
 from jaxvcs.sim.validation import simulate, validate
@@ -48,18 +51,35 @@ from jaxvcs.studies import loaders, montecarlo, scenarios
 from jaxvcs.studies.urdf import robot_from_urdf
 from jaxvcs.studies.paper import paper_circle, paper_gains, paper_params, paper_scenario, random_p0
 
+# The user API: what the README, docs/ and examples/ call. The hot path's stepping
+# internals (step_scalar, scan_steps, grid_step, scalar_state, array_state, GradedStep,
+# the array-form right-hand side derivatives, the Stats and Prepared records) stay
+# importable here for existing code but live in their modules
+# (jaxvcs.sim.closed_loop, jaxvcs.sim.params, jaxvcs.sim.prepare), not in __all__.
 __all__ = [
-    "AdaptiveJacobianParams", "Circle", "Config", "Controller", "ConventionalGains",
-    "FromFunction", "InputError", "LegendreGains", "Lissajous", "Measurement", "Model",
-    "GradedStep", "Motors", "NominalGains", "Outputs", "Params", "PlantState", "Polyline", "Prepared", "Robot", "Rollout",
-    "Scenario", "Smoothstep", "Spline", "State", "Stats", "array_state", "bias_forces",
-    "control_law", "controller_model", "controllers", "cost", "derivatives", "drive_train", "loaders", "figure_eight", "forward_kinematics",
-    "gravity_forces", "grid_step", "initial_state", "inverse_dynamics", "inverse_kinematics", "jacobian",
-    "kinetic_energy", "leaf_names", "line", "linalg", "link_frames", "make_motors", "make_robot",
-    "mass_matrix", "measure", "montecarlo", "named_leaves", "paper_circle", "paper_gains",
-    "paper_params", "paper_scenario", "plant_derivatives", "plant_step", "potential_energy",
-    "prepare", "puma560", "random_p0", "reference", "register", "replace_named", "rollout",
-    "sampled", "scalar_state", "scan_steps", "scara", "scenarios",
-    "schedules", "simulate", "step", "step_scalar", "true_plant", "validate",
-    "with_payload", "JointLimits", "as_joint_frames", "geometric_jacobian", "robot_from_urdf",
+    # set-up: configuration, parameters, the paper's case
+    "Config", "Params", "Scenario", "InputError", "paper_circle", "paper_gains",
+    "paper_params", "paper_scenario", "random_p0",
+    # simulate and differentiate
+    "Rollout", "Outputs", "State", "cost", "initial_state", "rollout", "simulate", "step",
+    "validate",
+    # the plant and the law, one call each
+    "PlantState", "control_law", "controller_model", "measure", "plant_derivatives",
+    "plant_step", "prepare", "true_plant",
+    # controllers and their gains
+    "AdaptiveJacobianParams", "Controller", "ConventionalGains", "LegendreGains",
+    "Measurement", "Model", "NominalGains", "register",
+    # trajectories and schedules
+    "Circle", "FromFunction", "Lissajous", "Polyline", "Spline", "Smoothstep", "figure_eight",
+    "line",
+    # robots, motors and their physics
+    "JointLimits", "Motors", "Robot", "as_joint_frames", "bias_forces", "forward_kinematics",
+    "geometric_jacobian", "gravity_forces", "inverse_dynamics", "inverse_kinematics",
+    "jacobian", "kinetic_energy", "link_frames", "make_motors", "make_robot", "mass_matrix",
+    "potential_energy", "puma560", "robot_from_urdf", "scara", "with_payload",
+    # gains as named leaves (tuning)
+    "leaf_names", "named_leaves", "replace_named",
+    # modules
+    "controllers", "drive_train", "linalg", "loaders", "montecarlo", "reference", "sampled",
+    "scenarios", "schedules",
 ]

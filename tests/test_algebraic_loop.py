@@ -11,6 +11,7 @@ import numpy as np
 
 import jaxvcs
 from experiments.cases import CASES
+from jaxvcs.sim import closed_loop
 from jaxvcs.sim.closed_loop import Continuous
 
 BASE = jaxvcs.Config(controller="conventional")
@@ -27,7 +28,7 @@ def evaluator(config):
     """jit(vmap) of the loop's samples (eta, v, dIa/dt) at given states and guesses."""
     def one(p, q, qd, ia, t, guess):
         x = Continuous(q, qd, ia, (), jnp.zeros((), q.dtype))
-        xdot, s = jaxvcs.derivatives(config, p, x, t, guess, None)
+        xdot, s = closed_loop.derivatives(config, p, x, t, guess, None)
         return s["eta"], s["v"], xdot.ia
     return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, 0, 0)))
 

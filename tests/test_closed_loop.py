@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import jaxvcs
+from jaxvcs.sim import closed_loop
 from jaxvcs.sim.closed_loop import _rollout
 from jaxvcs.control.reference import kp_schedule
 
@@ -127,7 +128,7 @@ def test_adaptation_law_one_evaluation():
     x = jaxvcs.sim.closed_loop.Continuous(state.q, state.qd, state.ia, state.ctrl, state.cf)
     t = 0.37
     noise = (jnp.zeros(3),) * 2 + (jnp.zeros(3),) * 2
-    xdot, _ = jaxvcs.derivatives(cfg, p, x, t, state.ia_dot_meas, noise)
+    xdot, _ = closed_loop.derivatives(cfg, p, x, t, state.ia_dot_meas, noise)
     xd, _ = jaxvcs.control.reference.desired(p.task, t)
     err = np.asarray(xd) - np.asarray(jaxvcs.forward_kinematics(p.robot, p.q0))
     jhat = 0.8 * np.asarray(jaxvcs.jacobian(p.robot, p.q0))

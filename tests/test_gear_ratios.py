@@ -18,6 +18,7 @@ from scipy.integrate import solve_ivp
 
 import jaxvcs
 from jaxvcs.studies import optimal_control
+from jaxvcs.sim import closed_loop
 from jaxvcs.sim.closed_loop import Continuous
 from jaxvcs.model.robot import LOCKED, REVOLUTE
 
@@ -143,7 +144,7 @@ def test_closed_loop_acceleration_matches_pinocchio(case):
     params, oracle = case
     cfg = jaxvcs.Config(controller="legendre")
     x0 = jaxvcs.initial_state(params, cfg)
-    fn = jax.jit(lambda x: jaxvcs.derivatives(cfg, params, x, 0.3, jnp.zeros(3), None)[0])
+    fn = jax.jit(lambda x: closed_loop.derivatives(cfg, params, x, 0.3, jnp.zeros(3), None)[0])
     for q, qd, ia, _ in zip(*_states(np.random.default_rng(2), 5)):
         x = Continuous(q=jnp.asarray(q), qd=jnp.asarray(qd), ia=jnp.asarray(ia),
                        ctrl=x0.ctrl, cf=jnp.zeros(()))
