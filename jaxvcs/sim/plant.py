@@ -126,9 +126,10 @@ def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None) ->
 
 
 class Flow(NamedTuple):
-    """The integrated part of the open loop: the plant state and the running cost
-    Cf = int ||X~|| dt against params.task, in its space (m s; a pose's m s and rad s,
-    docs/task_spaces.md)."""
+    """The integrated part of the open loop: the plant state (:class:`PlantState`'s q, qd,
+    ia, drive) and the running cost Cf = int ||X~|| dt against params.task, in its space
+    (m s; a pose's m s and rad s, docs/task_spaces.md). Scalar form inside the loops;
+    arrays in jaxvcs.studies.optimal_control (its ``PlantState``, the same type)."""
 
     q: list
     qd: list

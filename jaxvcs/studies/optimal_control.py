@@ -81,6 +81,7 @@ from jaxvcs.model.kinematics import (dh_table, jacobian_sf, joint_trig, origins_
 from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, motor_lists
 from jaxvcs.model.task_space import space_of, task_error_sf, task_point_sf, task_terms_sf
 from jaxvcs.sim.params import Config, Params
+from jaxvcs.sim.plant import Flow
 from jaxvcs.control.reference import desired_sf, disturbance_sf
 from jaxvcs.model.scalar_form import as_scalar, from_list, from_sf, to_list, to_sf
 from jaxvcs.model.smallmat import (mmul, mtrans, mtvec, scho_solve_spd, snorm, ssum, vadd,
@@ -90,13 +91,10 @@ HOLDS = ("zoh", "linear")
 DEFAULT_SMOOTHING = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
 
 
-class PlantState(NamedTuple):
-    """State of the open-loop plant: q, qd (n,), Ia (n,) A, running cost cf, m s."""
-
-    q: jax.Array
-    qd: jax.Array
-    ia: jax.Array
-    cf: jax.Array
+# The open-loop plant's state: q, qd (n,), Ia (n,) A and the running cost cf, m s -- the
+# loops' integrated plant state (jaxvcs.sim.plant.Flow; drive () here), one type, under
+# the name this module has always given it.
+PlantState = Flow
 
 
 class OpenLoopTrajectory(NamedTuple):
