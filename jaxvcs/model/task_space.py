@@ -23,10 +23,18 @@ without one is ``position``, so every 3-D path of earlier versions is unchanged)
 
 The controllers read only X~ = xd - x (through ``Model.xd`` and ``Measurement.x``), J and
 Xd_dot. For the pose the loop hands them x = (p, -e) and xd = (p_d, 0): the same X~.
+
+Each space is one static, hashable object (:class:`Position`, :class:`Planar` with its
+axes, :class:`Pose`; by name in :data:`TASK_SPACES`, a trajectory's by
+:func:`task_space`) that owns its dimension m, its scalar-form terms, natural coordinates
+and error, and their array forms. Every loop reads the space through it (the law's inputs:
+:mod:`jaxvcs.sim.law_inputs`), so no caller branches on a space's name; the position
+task's terms are the loop's kinematics themselves, so its program is the paper's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -35,49 +43,12 @@ import numpy as np
 
 from jaxvcs.core.errors import InputError
 from jaxvcs.model import orientation as so3
-from jaxvcs.model.kinematics import forward_kinematics, frames_sf, jacobian_sf
+from jaxvcs.model.kinematics import (forward_kinematics, frames_sf, inverse_kinematics,
+                                     jacobian, jacobian_sf)
 from jaxvcs.model.robot import LOCKED, REVOLUTE, Robot
 from jaxvcs.model.smallmat import from_list, mcol, mmul, mtrans, mvec, to_list, vsub
 
-SPACES = {"planar": 2, "planar_xz": 2, "planar_yz": 2, "position": 3, "pose": 6}  # -> m
-# the two position coordinates of a planar space (base frame): x, y / x, z / y, z
-PLANE_AXES = {"planar": (0, 1), "planar_xz": (0, 2), "planar_yz": (1, 2)}
-
-
-def space_of(task) -> str:
-    """The task space a trajectory names (its class attribute ``space``; default
-    ``position``). Raises InputError for an unknown name."""
-    space = getattr(task, "space", "position")
-    if space not in SPACES:
-        raise InputError(f"task {type(task).__name__}: space = {space!r} must be one of "
-                         f"{list(SPACES)}")
-    return space
-
-
-def dimension(space: str) -> int:
-    """Task dimension m of a space (2, 3 or 6)."""
-    return SPACES[space]
-
-
-def check_joints(space: str, n_dof: int, robot_name: str | None = None) -> None:
-    """A space of dimension m needs n >= m joints (the task Jacobian of full row rank);
-    the InputError names the robot when robot_name is given."""
-    m = SPACES[space]
-    if n_dof < m:
-        what = {"position": "a 3-D task position",
-                "pose": "a 6-D pose task (position and orientation)"
-                }.get(space, "a planar (2-D) task position")
-        who = f"robot {robot_name!r}: n_dof" if robot_name else "robot.n_dof"
-        raise InputError(f"{who} = {n_dof}: {what} needs at least {m} joints")
-
-
-def angular_jacobian_sf(joint_types: tuple, rots: list) -> list:
-    """Angular rows of the geometric Jacobian (3 x n list): omega = J_w qdot, rad/s,
-    base coordinates (z_{i-1} for a revolute joint, 0 for a prismatic one)."""
-    cols = [mcol(rots[i], 2) if jt == REVOLUTE else [0.0, 0.0, 0.0]
-            for i, jt in enumerate(joint_types) if jt != LOCKED]
-    return mtrans(cols)
-
+# ------------------------------------------------------------------ the space objects
 
 class TaskTerms(NamedTuple):
     """The task as the controller sees it (scalar form, m the space's dimension).
@@ -99,100 +70,323 @@ class TaskTerms(NamedTuple):
     xd_out: list
 
 
-def task_terms_sf(space: str, joint_types: tuple, rot_tip: list, rots_true: list,
-                  rots_nom: list, pos: list, j_true_lin: list, j_nom_lin: list, qd: list,
-                  xd: list, xd_dot: list) -> TaskTerms:
-    """The :class:`TaskTerms` of ``planar`` or ``pose`` from the kinematics of the loop
-    (tip rotation, frame rotations of the true and the nominal robot, tip position pos,
-    position Jacobians) and the trajectory's xd, xd_dot (the pose's: (p_d, r_d) and
-    (p_d_dot, omega_d))."""
-    if space in PLANE_AXES:
-        rows = PLANE_AXES[space]
+@dataclasses.dataclass(frozen=True)
+class TaskSpace:
+    """A task space: what the controller tracks (static and hashable, so a jitted
+    function may take one as a static argument, and every branch on it is resolved at
+    trace time: a position task costs the ops it always did).
+
+    name: the spelling of trajectories, files and records (``space = "pose"``). dim: m,
+    the task coordinates (2, 3 or 6). orientation: the space reads the tip's orientation
+    (its terms need the frames' rotations of the true and the nominal robot). The
+    methods are the space's terms (:meth:`terms_sf`), natural coordinates
+    (:meth:`point_sf`) and error X~ (:meth:`error_sf`) in scalar form, and their array
+    forms at a joint position (:meth:`value`, :meth:`error`, :meth:`jacobian`,
+    :meth:`inverse_kinematics`)."""
+
+    name: str
+    dim: int
+    orientation: bool = False
+
+    # -- scalar form (lists of scalars, jaxvcs.model.smallmat): the loops' hot path
+    def terms_sf(self, joint_types: tuple, rots_true: list, rots_nom: list | None,
+                 pos: list, j_true_lin: list, j_nom_lin: list, x_dot_lin: list, qd: list,
+                 xd: list, xd_dot: list) -> TaskTerms:
+        """The :class:`TaskTerms` from the kinematics of the loop at a joint reading:
+        the frame rotations of the true robot (rots_true[-1] the tip's) and of the
+        nominal one (None where the space does not read them: ``orientation`` False),
+        the tip position pos (m), the position Jacobians (3 x n) of the true and
+        the nominal robot, the true tip velocity x_dot_lin = J qdot (3,) m/s, qd, and
+        the trajectory's xd, xd_dot (m,)."""
+        raise NotImplementedError
+
+    def point_sf(self, rot_tip: list, pos: list) -> list:
+        """Natural task coordinates of the tip (rotation rot_tip, origin pos m), (m,):
+        what a record (x, xd) holds."""
+        raise NotImplementedError
+
+    def error_sf(self, rot_tip: list, pos: list, xd: list) -> list:
+        """X~ (m,) of the tip against the desired task coordinates xd; its norm is the
+        running cost of Cf in any space."""
+        return vsub(xd, self.point_sf(rot_tip, pos))
+
+    # -- array form at a joint position q (concrete or traced)
+    def value(self, robot: Robot, q: jax.Array) -> jax.Array:
+        """Task coordinates of the tip at q, (m,)."""
+        rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
+        return from_list(self.point_sf(rots[-1], origins[-1]), robot.dh.dtype)
+
+    def error(self, robot: Robot, q: jax.Array, xd: jax.Array) -> jax.Array:
+        """X~ (m,) at q against the desired task coordinates xd."""
+        return jnp.asarray(xd) - self.value(robot, q)
+
+    def jacobian(self, robot: Robot, q: jax.Array, xd: jax.Array | None = None
+                 ) -> jax.Array:
+        """Task Jacobian (m, n) at q (xd: the reference, where the Jacobian depends on
+        the error against it)."""
+        raise NotImplementedError
+
+    def inverse_kinematics(self, robot: Robot, xd, q_guess, tol: float | None = None,
+                           max_iter: int = 100) -> np.ndarray:
+        """Joint position with zero task error against xd from q_guess (Newton steps,
+        least squares; concrete values). ValueError if it does not converge."""
+        return _newton_inverse_kinematics(robot, self, xd, q_guess, tol, max_iter)
+
+    def coordinate_names(self) -> list[str]:
+        """Names of the task coordinates, in the record's order."""
+        raise NotImplementedError
+
+    def joints_needed(self) -> str:
+        """What the space's n >= m joint rule says it needs (for messages)."""
+        raise NotImplementedError
+
+
+_XYZ = ("x", "y", "z")
+
+
+@dataclasses.dataclass(frozen=True)
+class Position(TaskSpace):
+    """``position`` (m = 3, n >= 3): X = the tip's origin, m; J = the position Jacobian
+    (the paper's task, :mod:`jaxvcs.model.kinematics`). Its terms are the loop's
+    kinematics themselves: no op is added to the paper's program."""
+
+    name: str = "position"
+    dim: int = 3
+
+    def terms_sf(self, joint_types, rots_true, rots_nom, pos, j_true_lin, j_nom_lin,
+                 x_dot_lin, qd, xd, xd_dot) -> TaskTerms:
+        return TaskTerms(x=pos, xd=xd, xd_dot=xd_dot, j_true=j_true_lin, j_nom=j_nom_lin,
+                         x_dot=x_dot_lin, x_out=pos, xd_out=xd)
+
+    def point_sf(self, rot_tip, pos):
+        return list(pos)
+
+    def error_sf(self, rot_tip, pos, xd):
+        return vsub(xd, pos)
+
+    def value(self, robot, q):
+        return forward_kinematics(robot, q)
+
+    def jacobian(self, robot, q, xd=None):
+        return jacobian(robot, q)
+
+    def inverse_kinematics(self, robot, xd, q_guess, tol=None, max_iter=100):
+        return inverse_kinematics(robot, xd, q_guess, tol=tol, max_iter=max_iter)
+
+    def coordinate_names(self):
+        return list(_XYZ)
+
+    def joints_needed(self):
+        return "a 3-D task position"
+
+
+@dataclasses.dataclass(frozen=True)
+class Planar(TaskSpace):
+    """``planar`` (m = 2, n >= 2): X = two position coordinates of the tip in the base
+    frame, m (axes: (0, 1) x, y; (0, 2) x, z; (1, 2) y, z, for an arm that moves in a
+    vertical plane); J = those rows of the position Jacobian."""
+
+    name: str = "planar"
+    dim: int = 2
+    axes: tuple = (0, 1)
+
+    def terms_sf(self, joint_types, rots_true, rots_nom, pos, j_true_lin, j_nom_lin,
+                 x_dot_lin, qd, xd, xd_dot) -> TaskTerms:
+        rows = self.axes
         j_true, j_nom = [j_true_lin[i] for i in rows], [j_nom_lin[i] for i in rows]
         x = [pos[i] for i in rows]
         return TaskTerms(x=x, xd=xd, xd_dot=xd_dot, j_true=j_true, j_nom=j_nom,
                          x_dot=mvec(j_true, qd), x_out=x, xd_out=xd)
-    if space != "pose":
-        raise ValueError(f"task_terms_sf: space {space!r} (position takes the 3-D path)")
-    r_d = so3.exp_sf(xd[3:])
-    e = so3.log_sf(mmul(r_d, mtrans(rot_tip)))
-    jr_inv = so3.right_jacobian_inverse_sf(e)
-    j_true = j_true_lin + mmul(jr_inv, angular_jacobian_sf(joint_types, rots_true))
-    j_nom = j_nom_lin + mmul(jr_inv, angular_jacobian_sf(joint_types, rots_nom))
-    rate = xd_dot[:3] + mvec(so3.left_jacobian_inverse_sf(e), xd_dot[3:])
-    return TaskTerms(x=pos + [-v for v in e], xd=xd[:3] + [0.0, 0.0, 0.0], xd_dot=rate,
-                     j_true=j_true, j_nom=j_nom, x_dot=mvec(j_true, qd),
-                     x_out=pos + so3.log_sf(rot_tip), xd_out=xd)
+
+    def point_sf(self, rot_tip, pos):
+        return [pos[i] for i in self.axes]
+
+    def value(self, robot, q):
+        _, origins = frames_sf(robot, to_list(jnp.asarray(q)))
+        return from_list([origins[-1][i] for i in self.axes], robot.dh.dtype)
+
+    def jacobian(self, robot, q, xd=None):
+        rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
+        lin = jacobian_sf(robot.joint_types, rots, origins)
+        return from_list([lin[i] for i in self.axes], robot.dh.dtype)
+
+    def coordinate_names(self):
+        return [_XYZ[i] for i in self.axes]
+
+    def joints_needed(self):
+        return "a planar (2-D) task position"
 
 
-def task_point_sf(space: str, rot_tip: list, pos: list) -> list:
+@dataclasses.dataclass(frozen=True)
+class Pose(TaskSpace):
+    """``pose`` (m = 6, n >= 6): position and orientation. The desired pose is
+    (p_d, r_d), r_d the rotation vector of R_d (rad); X~ = (p_d - p, e), e =
+    log(R_d R^T)^vee (rad); the terms are the module docstring's exact ones: x = (p, -e),
+    xd = (p_d, 0), J = [J_v; J_r(e)^-1 J_w], Xd_dot = (p_d_dot, J_l(e)^-1 omega_d)."""
+
+    name: str = "pose"
+    dim: int = 6
+    orientation: bool = True
+
+    def terms_sf(self, joint_types, rots_true, rots_nom, pos, j_true_lin, j_nom_lin,
+                 x_dot_lin, qd, xd, xd_dot) -> TaskTerms:
+        rot_tip = rots_true[-1]
+        r_d = so3.exp_sf(xd[3:])
+        e = so3.log_sf(mmul(r_d, mtrans(rot_tip)))
+        jr_inv = so3.right_jacobian_inverse_sf(e)
+        j_true = j_true_lin + mmul(jr_inv, angular_jacobian_sf(joint_types, rots_true))
+        j_nom = j_nom_lin + mmul(jr_inv, angular_jacobian_sf(joint_types, rots_nom))
+        rate = xd_dot[:3] + mvec(so3.left_jacobian_inverse_sf(e), xd_dot[3:])
+        return TaskTerms(x=pos + [-v for v in e], xd=xd[:3] + [0.0, 0.0, 0.0],
+                         xd_dot=rate, j_true=j_true, j_nom=j_nom, x_dot=mvec(j_true, qd),
+                         x_out=pos + so3.log_sf(rot_tip), xd_out=xd)
+
+    def point_sf(self, rot_tip, pos):
+        return list(pos) + so3.log_sf(rot_tip)
+
+    def error_sf(self, rot_tip, pos, xd):
+        return vsub(xd[:3], pos) + so3.log_sf(mmul(so3.exp_sf(xd[3:]), mtrans(rot_tip)))
+
+    def error(self, robot, q, xd):
+        rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
+        return from_list(self.error_sf(rots[-1], origins[-1], to_list(jnp.asarray(xd))),
+                         robot.dh.dtype)
+
+    def jacobian(self, robot, q, xd=None):
+        rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
+        lin = jacobian_sf(robot.joint_types, rots, origins)
+        ang = angular_jacobian_sf(robot.joint_types, rots)
+        if xd is not None:
+            e = so3.log_sf(mmul(so3.exp_sf(to_list(jnp.asarray(xd))[3:]), mtrans(rots[-1])))
+            ang = mmul(so3.right_jacobian_inverse_sf(e), ang)
+        return from_list(lin + ang, robot.dh.dtype)
+
+    def coordinate_names(self):
+        return list(_XYZ) + ["rx", "ry", "rz"]
+
+    def joints_needed(self):
+        return "a 6-D pose task (position and orientation)"
+
+
+# the spaces by name: the spelling of trajectories (``space``), files and records
+TASK_SPACES = {"planar": Planar(), "planar_xz": Planar(name="planar_xz", axes=(0, 2)),
+               "planar_yz": Planar(name="planar_yz", axes=(1, 2)), "position": Position(),
+               "pose": Pose()}
+SPACES = {name: s.dim for name, s in TASK_SPACES.items()}  # -> m (as before)
+# the two position coordinates of a planar space (base frame): x, y / x, z / y, z
+PLANE_AXES = {name: s.axes for name, s in TASK_SPACES.items() if isinstance(s, Planar)}
+
+
+def resolve(space) -> TaskSpace:
+    """The :class:`TaskSpace` of a name (``"pose"``) or a space object itself."""
+    if isinstance(space, TaskSpace):
+        return space
+    try:
+        return TASK_SPACES[space]
+    except (KeyError, TypeError):
+        raise InputError(f"task space {space!r} must be one of {list(TASK_SPACES)}"
+                         ) from None
+
+
+def task_space(task) -> TaskSpace:
+    """The :class:`TaskSpace` a trajectory names (its class attribute ``space``, a name
+    or a space object; default ``position``). Raises InputError for an unknown name."""
+    space = getattr(task, "space", "position")
+    if isinstance(space, TaskSpace):
+        return space
+    if space not in TASK_SPACES:
+        raise InputError(f"task {type(task).__name__}: space = {space!r} must be one of "
+                         f"{list(TASK_SPACES)}")
+    return TASK_SPACES[space]
+
+
+def space_of(task) -> str:
+    """The name of the task space a trajectory names (:func:`task_space`'s ``name``;
+    default ``position``). Raises InputError for an unknown name."""
+    return task_space(task).name
+
+
+def dimension(space) -> int:
+    """Task dimension m of a space (2, 3 or 6; a name or a space object)."""
+    return resolve(space).dim
+
+
+def check_joints(space, n_dof: int, robot_name: str | None = None) -> None:
+    """A space of dimension m needs n >= m joints (the task Jacobian of full row rank);
+    the InputError names the robot when robot_name is given."""
+    space = resolve(space)
+    if n_dof < space.dim:
+        who = f"robot {robot_name!r}: n_dof" if robot_name else "robot.n_dof"
+        raise InputError(f"{who} = {n_dof}: {space.joints_needed()} needs at least "
+                         f"{space.dim} joints")
+
+
+def angular_jacobian_sf(joint_types: tuple, rots: list) -> list:
+    """Angular rows of the geometric Jacobian (3 x n list): omega = J_w qdot, rad/s,
+    base coordinates (z_{i-1} for a revolute joint, 0 for a prismatic one)."""
+    cols = [mcol(rots[i], 2) if jt == REVOLUTE else [0.0, 0.0, 0.0]
+            for i, jt in enumerate(joint_types) if jt != LOCKED]
+    return mtrans(cols)
+
+
+# ------------------------------------------------------------------ the functions by space
+# (a name or a space object; kept for their callers: each is the space's method)
+
+def task_terms_sf(space, joint_types: tuple, rot_tip: list, rots_true: list,
+                  rots_nom: list, pos: list, j_true_lin: list, j_nom_lin: list, qd: list,
+                  xd: list, xd_dot: list) -> TaskTerms:
+    """The :class:`TaskTerms` of a space from the kinematics of the loop (tip rotation,
+    frame rotations of the true and the nominal robot, tip position pos, position
+    Jacobians) and the trajectory's xd, xd_dot (the pose's: (p_d, r_d) and
+    (p_d_dot, omega_d)): :meth:`TaskSpace.terms_sf` with x_dot = J qdot."""
+    return resolve(space).terms_sf(joint_types, rots_true, rots_nom, pos, j_true_lin,
+                                   j_nom_lin, mvec(j_true_lin, qd), qd, xd, xd_dot)
+
+
+def task_point_sf(space, rot_tip: list, pos: list) -> list:
     """Natural task coordinates of the tip (scalar form, m,): planar the plane's two
     position coordinates, m; position the tip's origin pos, m; pose (pos m, rotation
     vector of rot_tip rad). These are what a record (x, xd) holds."""
-    if space == "position":
-        return list(pos)
-    if space in PLANE_AXES:
-        return [pos[i] for i in PLANE_AXES[space]]
-    return list(pos) + so3.log_sf(rot_tip)
+    return resolve(space).point_sf(rot_tip, pos)
 
 
-def task_error_sf(space: str, rot_tip: list, pos: list, xd: list) -> list:
+def task_error_sf(space, rot_tip: list, pos: list, xd: list) -> list:
     """X~ (scalar form, m,) of the tip (rotation rot_tip, origin pos) against the desired
     task coordinates xd: planar / position xd - X, m; pose (p_d - p m, log(R_d R^T) rad),
     xd = (p_d, r_d). Its norm is the running cost of Cf in any space."""
-    if space != "pose":
-        return vsub(xd, task_point_sf(space, rot_tip, pos))
-    return vsub(xd[:3], pos) + so3.log_sf(mmul(so3.exp_sf(xd[3:]), mtrans(rot_tip)))
+    return resolve(space).error_sf(rot_tip, pos, xd)
 
 
-# ------------------------------------------------------------------ array forms (any space)
-
-def task_value(robot: Robot, q: jax.Array, space: str) -> jax.Array:
+def task_value(robot: Robot, q: jax.Array, space) -> jax.Array:
     """Task coordinates of the tip at q, (m,): planar (x, y) m; position X m; pose
     (X m, rotation vector of the tip's rotation rad)."""
-    if space == "position":
-        return forward_kinematics(robot, q)
-    rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
-    dtype = robot.dh.dtype
-    if space in PLANE_AXES:
-        return from_list([origins[-1][i] for i in PLANE_AXES[space]], dtype)
-    return from_list(origins[-1] + so3.log_sf(rots[-1]), dtype)
+    return resolve(space).value(robot, q)
 
 
-def task_error(robot: Robot, q: jax.Array, space: str, xd: jax.Array) -> jax.Array:
+def task_error(robot: Robot, q: jax.Array, space, xd: jax.Array) -> jax.Array:
     """X~ (m,) at q against the desired task coordinates xd (the pose: (p_d, r_d)):
     planar / position xd - X; pose (p_d - p, log(R_d R^T))."""
-    if space != "pose":
-        return jnp.asarray(xd) - task_value(robot, q, space)
-    rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
-    return from_list(task_error_sf(space, rots[-1], origins[-1], to_list(jnp.asarray(xd))),
-                     robot.dh.dtype)
+    return resolve(space).error(robot, q, xd)
 
 
-def task_jacobian(robot: Robot, q: jax.Array, space: str, xd: jax.Array | None = None
+def task_jacobian(robot: Robot, q: jax.Array, space, xd: jax.Array | None = None
                   ) -> jax.Array:
     """Task Jacobian (m, n) at q: planar rows x, y of the position Jacobian; position the
     position Jacobian; pose [J_v; J_r(e)^-1 J_w] at the error e against xd (None: e = 0,
     the geometric Jacobian)."""
-    rots, origins = frames_sf(robot, to_list(jnp.asarray(q)))
-    lin = jacobian_sf(robot.joint_types, rots, origins)
-    dtype = robot.dh.dtype
-    if space in PLANE_AXES:
-        return from_list([lin[i] for i in PLANE_AXES[space]], dtype)
-    if space == "position":
-        return from_list(lin, dtype)
-    ang = angular_jacobian_sf(robot.joint_types, rots)
-    if xd is not None:
-        e = so3.log_sf(mmul(so3.exp_sf(to_list(jnp.asarray(xd))[3:]), mtrans(rots[-1])))
-        ang = mmul(so3.right_jacobian_inverse_sf(e), ang)
-    return from_list(lin + ang, dtype)
+    return resolve(space).jacobian(robot, q, xd)
 
 
-def task_inverse_kinematics(robot: Robot, space: str, xd, q_guess, tol: float | None = None,
+def task_inverse_kinematics(robot: Robot, space, xd, q_guess, tol: float | None = None,
                             max_iter: int = 100) -> np.ndarray:
     """Joint position with zero task error X~ against xd, by Newton steps on X~ with the
     task Jacobian (least squares: the smallest step for n > m), on concrete values; the
     branch is the one q_guess lies in. Raises ValueError if it does not converge."""
+    return _newton_inverse_kinematics(robot, resolve(space), xd, q_guess, tol, max_iter)
+
+
+def _newton_inverse_kinematics(robot: Robot, space: TaskSpace, xd, q_guess, tol, max_iter
+                               ) -> np.ndarray:
     err_fn = jax.jit(task_error, static_argnums=2)
     jac_fn = jax.jit(task_jacobian, static_argnums=2)
     q = np.asarray(q_guess, float)
@@ -201,11 +395,13 @@ def task_inverse_kinematics(robot: Robot, space: str, xd, q_guess, tol: float | 
         tol = 50 * float(jnp.finfo(robot.dh.dtype).eps) * max(1.0, np.abs(xd).max())
     err = np.inf
     for _ in range(max_iter):
-        r = np.asarray(err_fn(robot, q, space, xd))
+        r = np.asarray(err_fn(robot, q, space.name, xd))
         err = float(np.linalg.norm(r))
         if err < tol:
             return q
-        q = q + np.linalg.lstsq(np.asarray(jac_fn(robot, q, space, xd)), r, rcond=None)[0]
-    raise ValueError(f"inverse kinematics ({space} task): no solution for {xd.tolist()} from "
-                     f"q_guess = {np.asarray(q_guess).tolist()} (residual {err:.3g}); is the "
-                     "target inside the workspace and away from singularities?")
+        q = q + np.linalg.lstsq(np.asarray(jac_fn(robot, q, space.name, xd)), r,
+                                rcond=None)[0]
+    raise ValueError(f"inverse kinematics ({space.name} task): no solution for "
+                     f"{xd.tolist()} from q_guess = {np.asarray(q_guess).tolist()} (residual "
+                     f"{err:.3g}); is the target inside the workspace and away from "
+                     "singularities?")
