@@ -120,6 +120,14 @@ class TaskSpace:
         """X~ (m,) at q against the desired task coordinates xd."""
         return jnp.asarray(xd) - self.value(robot, q)
 
+    def error_against(self, robot, q: jax.Array, reference) -> jax.Array:
+        """:meth:`error` at q with the robot and xd given as functions (robot() the
+        Robot, reference() xd), so that the space chooses the order they are traced in:
+        every space keeps the order its program has always had (the position reads its
+        tip before the reference, the others after), so each program is unchanged."""
+        xd = reference()
+        return self.error(robot(), q, xd)
+
     def jacobian(self, robot: Robot, q: jax.Array, xd: jax.Array | None = None
                  ) -> jax.Array:
         """Task Jacobian (m, n) at q (xd: the reference, where the Jacobian depends on
@@ -166,6 +174,10 @@ class Position(TaskSpace):
 
     def value(self, robot, q):
         return forward_kinematics(robot, q)
+
+    def error_against(self, robot, q, reference):
+        x = self.value(robot(), q)
+        return jnp.asarray(reference()) - x
 
     def jacobian(self, robot, q, xd=None):
         return jacobian(robot, q)

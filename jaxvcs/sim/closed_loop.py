@@ -25,17 +25,17 @@ from jaxvcs.control import controllers
 from jaxvcs.model import drive_train
 
 from jaxvcs.sim import sampled
-from jaxvcs.control.controllers.common import Measurement, Model, safe_norm
+from jaxvcs.control.controllers.common import safe_norm
 from jaxvcs.sim.freeze import guard_step, mark_failed
-from jaxvcs.model.kinematics import forward_kinematics
-from jaxvcs.model.task_space import space_of, task_error
+from jaxvcs.model.task_space import task_space
 from jaxvcs.model.motor import current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params, State, Stats
-from jaxvcs.sim.plant import acceleration_sf, integrate, kinematics_sf, task_kinematics_sf
+from jaxvcs.sim.law_inputs import law_inputs_sf
+from jaxvcs.sim.plant import acceleration_sf, integrate, kinematics_sf
 from jaxvcs.sim.prepare import Prepared, det_measure, noise_samples, prepare, true_plant
 from jaxvcs.control.reference import desired, disturbance, disturbance_sf
 from jaxvcs.sim.nominal_cap import effective_params
-from jaxvcs.model.smallmat import (as_scalar, from_list, materialize_clock, smul, snorm, to_list, vadd, vsub)
+from jaxvcs.model.smallmat import (as_scalar, from_list, materialize_clock, snorm, to_list, vadd, vsub)
 
 
 class Continuous(NamedTuple):
@@ -122,21 +122,14 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     dtype = jnp.result_type(x.cf)
     controller = controllers.get(config.controller)
     kin = kinematics_sf(prep, x.q, x.qd)
-    pos, j_true, x_dot, j_nom = kin.pos, kin.j_true, kin.x_dot, kin.j_nom
-    xd, xd_dot, xd_ddot = (to_list(v) for v in params.task.evaluate(t))
-    x_out, xd_out = pos, xd
-    space = space_of(params.task)
-    if space != "position":   # planar / pose (docs/task_spaces.md); position: as it was
-        task = task_kinematics_sf(prep, space, kin, x.q, x.qd, xd, xd_dot)
-        pos, j_true, x_dot, j_nom = task.x, task.j_true, task.x_dot, task.j_nom
-        xd, xd_dot, x_out, xd_out = task.xd, task.xd_dot, task.x_out, task.xd_out
+    ref = [to_list(v) for v in params.task.evaluate(t)]
     sc = params.scenario
-    model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in j_nom],
-                  krhat=prep.krhat, j_true=j_true, kr_true=prep.kr_true, xd=xd,
-                  xd_dot=xd_dot, xd_ddot=xd_ddot)
     n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
-    meas = Measurement(t=t, q=x.q, qd=x.qd, x=_plus(pos, n_x), x_dot=_plus(x_dot, n_xd),
-                       ia=_plus(x.ia, n_ia), ia_dot=None)
+    # the law's inputs in the task's space (jaxvcs.sim.law_inputs: one builder for every
+    # loop); dIa/dt is filled in below, where the loop closes
+    meas, model, task = law_inputs_sf(params, prep, task_space(params.task), kin, t, x.q,
+                                      x.qd, x.ia, None, ref, (n_x, n_xd, n_ia, None))
+    pos, j_true, xd = task.x, task.j_true, task.xd
     # a Kp schedule override (params.kp) and the saturation-aware nominal term
     # (Config.nominal_cap) act through the gains' schedule the controller reads
     params = effective_params(config, params, model, meas.x, t)
@@ -176,7 +169,7 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
                              drive=jax.tree_util.tree_map(arr, drive.drive_dot,
                                                           is_leaf=lambda u: isinstance(u, list))
                              if effects else ())
-    samples = dict(x=arr(x_out), xd=arr(xd_out), v_cmd=arr(v_cmd), v=arr(v), ia_dot=arr(ia_dot),
+    samples = dict(x=arr(task.x_out), xd=arr(task.xd_out), v_cmd=arr(v_cmd), v=arr(v), ia_dot=arr(ia_dot),
                    err=arr(err), eta=arr(aux.get("eta", 0.0)), det_j=arr(det_measure(j_true)))
     return x_dot_state, samples
 
@@ -330,13 +323,9 @@ def step(params: Params, state: State, t, config: Config = Config()):
 def final_error(params: Params, config: Config, final: State) -> jax.Array:
     """||Xd(horizon) - X(q(horizon))||, m: the task error at the end of a rollout (a
     planar or pose task: the norm of its X~, docs/task_spaces.md)."""
-    space = space_of(params.task)
-    if space != "position":
-        xd_end = params.task.evaluate(jnp.asarray(config.horizon, final.cf.dtype))[0]
-        return safe_norm(task_error(true_plant(params)[0], final.q, space, xd_end))
-    x_end = forward_kinematics(true_plant(params)[0], final.q)
-    xd_end, _ = desired(params.task, jnp.asarray(config.horizon, final.cf.dtype))
-    return safe_norm(xd_end - x_end)
+    reference = lambda: desired(params.task, jnp.asarray(config.horizon, final.cf.dtype))[0]
+    return safe_norm(task_space(params.task).error_against(lambda: true_plant(params)[0],
+                                                           final.q, reference))
 
 
 def checkpoint_segment(n_steps: int) -> int:

@@ -24,11 +24,12 @@ import jax.numpy as jnp
 from jaxvcs.control import controllers
 from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.sim.params import Config, Params
-from jaxvcs.model.task_space import space_of
-from jaxvcs.sim.plant import kinematics_sf, task_kinematics_sf, task_model_sf
+from jaxvcs.model.task_space import task_space
+from jaxvcs.sim.law_inputs import model_sf, terms_sf
+from jaxvcs.sim.plant import kinematics_sf
 from jaxvcs.sim.prepare import prepare
 from jaxvcs.sim.nominal_cap import effective_params
-from jaxvcs.model.smallmat import as_scalar, from_list, materialize_clock, smul, to_list
+from jaxvcs.model.smallmat import as_scalar, from_list, materialize_clock, to_list
 
 
 def _prepared(params: Params, prep):
@@ -43,29 +44,24 @@ def _lists(x):
 
 
 def _model_sf(params: Params, prep, meas: Measurement) -> Model:
-    """The Model in scalar form (lists) at meas.q, meas.t."""
+    """The Model in scalar form (lists) at meas.q, meas.t, in the task's space: the
+    loops' own builder (:mod:`jaxvcs.sim.law_inputs`)."""
     q, qd = _lists(meas.q), _lists(meas.qd)
     kin = kinematics_sf(prep, q, qd)
-    sc = params.scenario
     xd, xd_dot, xd_ddot = (to_list(jnp.asarray(v)) for v in params.task.evaluate(meas.t))
-    space = space_of(params.task)
-    if space != "position":   # the task's Jacobians and reference (docs/task_spaces.md)
-        task = task_kinematics_sf(prep, space, kin, q, qd, xd, xd_dot)
-        return task_model_sf(params, prep, task, xd_ddot)
-    return Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in kin.j_nom],
-                 krhat=prep.krhat, j_true=kin.j_true, kr_true=prep.kr_true, xd=xd,
-                 xd_dot=xd_dot, xd_ddot=xd_ddot)
+    task = terms_sf(prep, task_space(params.task), kin, q, qd, xd, xd_dot)
+    return model_sf(params, prep, task, xd_ddot)
 
 
 def controller_model(params: Params, meas: Measurement, prep=None) -> Model:
     """The :class:`~jaxvcs.control.controllers.common.Model` a controller sees at ``meas``
-    (arrays): jhat (3, n) the controller's Jacobian at meas.q, m/rad (m/m for a
-    prismatic joint), krhat (n,) its Kr estimate, V s/rad, j_true (3, n) and kr_true (n,)
-    the true plant's, xd (3,) m, xd_dot (3,) m/s, xd_ddot (3,) m/s^2 the reference at
-    meas.t. A planar or pose task: the task's (m, n) Jacobians and its xd, xd_dot (m,)
-    as the built-in loops hand them (the pose: xd = (p_d, 0) and the exact rate of the
-    error, docs/task_spaces.md); xd_ddot is the trajectory's. prep: ``jaxvcs.prepare(params)`` to reuse (built if None). Pure; jit, vmap,
-    grad apply."""
+    (arrays), m the task space's coordinates (3 for the paper's position, 2 planar, 6
+    pose): jhat (m, n) the controller's task Jacobian at meas.q (the position's m/rad, m/m
+    for a prismatic joint), krhat (n,) its Kr estimate, V s/rad, j_true (m, n) and
+    kr_true (n,) the true plant's, xd, xd_dot (m,) the task's reference at meas.t as the
+    built-in loops hand it (the position's m, m/s; the pose: xd = (p_d, 0) and the exact
+    rate of the error, docs/task_spaces.md), xd_ddot the trajectory's. prep:
+    ``jaxvcs.prepare(params)`` to reuse (built if None). Pure; jit, vmap, grad apply."""
     prep = _prepared(params, prep)
     dtype = jnp.result_type(jnp.asarray(meas.q))
     with materialize_clock(jnp.asarray(meas.t, dtype)):

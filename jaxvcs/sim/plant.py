@@ -32,12 +32,13 @@ from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.model.dynamics import mass_matrix_sf, rnea_sf
 from jaxvcs.sim.integrators import SCHEMES, etdrk4
 from jaxvcs.model.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf
-from jaxvcs.model.task_space import (TaskTerms, space_of, task_terms_sf)
+from jaxvcs.model.task_space import TaskTerms, resolve, task_space
+from jaxvcs.sim.law_inputs import measurement_sf, model_sf, terms_sf
 from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, saturate_sf
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.sim.prepare import det_measure, noise_samples, prepare
 from jaxvcs.model.smallmat import (as_scalar, from_list, materialize, materialize_clock, mvec,
-                                   smul, snorm, to_list, vsub)
+                                   snorm, to_list, vsub)
 from jaxvcs.sim.vmap_layout import by_batching, split_static
 
 
@@ -88,27 +89,18 @@ def kinematics_sf(prep, q: list, qd: list) -> Kinematics:
                       j_nom=j_nom)
 
 
-def task_kinematics_sf(prep, space: str, kin: Kinematics, q: list, qd: list, xd: list,
+def task_kinematics_sf(prep, space, kin: Kinematics, q: list, qd: list, xd: list,
                        xd_dot: list) -> TaskTerms:
-    """The task terms of a ``planar`` or ``pose`` space (:class:`TaskTerms`, m-sized)
-    from the kinematics kin at q (joint readings, rad or m) and qd, against the
-    trajectory's xd, xd_dot at the law's time (the pose: (p_d, r_d), (p_d_dot, omega_d);
-    its Jacobian and Xd_dot depend on the error against them). The nominal robot's
-    rotations are the true ones when the trig is shared (link lengths do not rotate)."""
-    rots_nom = (kin.rots if prep.shared_trig else
-                rotations_sf(prep.table_nom, joint_trig(prep.joint_types, prep.table_nom, q)))
-    return task_terms_sf(space, prep.joint_types, kin.rots[-1], kin.rots, rots_nom, kin.pos,
-                         kin.j_true, kin.j_nom, qd, xd, xd_dot)
+    """The task terms of a space (a name or a :class:`~jaxvcs.model.task_space.TaskSpace`;
+    :class:`TaskTerms`, m-sized) from the kinematics kin at q and qd against the
+    trajectory's xd, xd_dot: :func:`jaxvcs.sim.law_inputs.terms_sf`."""
+    return terms_sf(prep, resolve(space), kin, q, qd, xd, xd_dot)
 
 
 def task_model_sf(params: Params, prep, task: TaskTerms, xd_ddot: list) -> Model:
-    """The controller's :class:`Model` of a planar / pose task from its task terms: Jhat
-    = jhat_scale times the nominal task Jacobian, the true one, Krhat, and the task's
-    reference (xd, its rate; xd_ddot the trajectory's)."""
-    sc = params.scenario
-    return Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in task.j_nom],
-                 krhat=prep.krhat, j_true=task.j_true, kr_true=prep.kr_true, xd=task.xd,
-                 xd_dot=task.xd_dot, xd_ddot=xd_ddot)
+    """The controller's :class:`Model` from a task's terms:
+    :func:`jaxvcs.sim.law_inputs.model_sf`."""
+    return model_sf(params, prep, task, xd_ddot)
 
 
 def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None) -> list:
@@ -162,16 +154,12 @@ def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list, effects: t
         qdd = acceleration_sf(prep, kin, x.qd, x.ia, tau)
         ref = params.task.evaluate(t)
         xd = to_list(ref[0])
-        space = space_of(params.task)
-        if space == "position":   # the paper's 3-D task: as it was
-            err = snorm(vsub(xd, kin.pos))
-            x_out, j_task = kin.pos, kin.j_true
-        else:   # planar / pose: X~ = xd - x of the task terms (the pose: (p_d - p, e)),
-            # the record's natural coordinates and the task Jacobian of the space (the
-            # nominal half of the terms is not used here: traced, then dropped by XLA)
-            task = task_kinematics_sf(prep, space, kin, x.q, x.qd, xd, to_list(ref[1]))
-            err = snorm(vsub(task.xd, task.x))
-            x_out, j_task = task.x_out, task.j_true
+        # X~ = xd - x of the space's terms (the pose: (p_d - p, e)), the record's natural
+        # coordinates and the task Jacobian (the nominal half of the terms is not used
+        # here: traced, then dropped; a position's terms are kin's own)
+        task = terms_sf(prep, task_space(params.task), kin, x.q, x.qd, xd, to_list(ref[1]))
+        err = snorm(vsub(task.xd, task.x))
+        x_out, j_task = task.x_out, task.j_true
         arr = lambda u: _arrays(u, dtype)
         drive_dot = jax.tree_util.tree_map(arr, drive_dot, is_leaf=lambda u: isinstance(u, list))
         return (Flow(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot), cf=arr(err), drive=drive_dot),
@@ -391,18 +379,18 @@ def plant_step(params: Params, plant_state: PlantState, v, t, config: Config = C
 
 def sense_sf(config: Config, params: Params, prep, q: list, qd: list, ia: list,
              ia_dot: list, noise, t) -> tuple[Measurement, Kinematics]:
-    """What the sensors give at (q, qd, ia) with the current rate ia_dot (scalar form):
-    encoders quantized (Scenario.encoder_counts), X and its rate from the true
-    kinematics at the encoder reading, noise (``jaxvcs.sim.prepare.noise_samples`` or
-    None) added to x, x_dot, ia, ia_dot. Returns (Measurement, Kinematics at the reading).
+    """What the sensors give at (q, qd, ia) with the current rate ia_dot (scalar form), in
+    the task's space: encoders quantized (Scenario.encoder_counts), X and its rate (m,)
+    from the true kinematics at the encoder reading against Xd(t)
+    (:func:`jaxvcs.sim.law_inputs.measurement_sf`; the pose: x = (p, -e)), noise
+    (``jaxvcs.sim.prepare.noise_samples`` or None) added to x, x_dot, ia, ia_dot.
+    Returns (Measurement, Kinematics at the reading).
     """
     q_meas = quantize_sf(prep, q, params.scenario.encoder_counts)
     kin = kinematics_sf(prep, q_meas, qd)
-    n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
-    plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
-    return Measurement(t=t, q=q_meas, qd=qd, x=plus(kin.pos, n_x),
-                       x_dot=plus(kin.x_dot, n_xd), ia=plus(ia, n_ia),
-                       ia_dot=plus(ia_dot, n_iad)), kin
+    xd, xd_dot, _ = (to_list(v) for v in params.task.evaluate(t))
+    task = terms_sf(prep, task_space(params.task), kin, q_meas, qd, xd, xd_dot)
+    return measurement_sf(task, t, q_meas, qd, ia, ia_dot, noise), kin
 
 
 def measure(params: Params, plant_state: PlantState, v, t, config: Config = Config(),
@@ -432,42 +420,24 @@ def measure(params: Params, plant_state: PlantState, v, t, config: Config = Conf
         if k is None:
             k = jnp.round(jnp.asarray(t) / config.dt).astype(jnp.int32)
         noise = noise_samples(config, params, k, n, q.dtype)
-    space = space_of(params.task)
     with materialize_clock(jnp.asarray(t, q.dtype)):
-        if space == "position":
-            meas, _ = sense_sf(config, params, prep, _list(q), qd, ia, ia_dot, noise, t)
-        else:
-            meas = _sense_task_sf(config, params, prep, space, _list(q), qd, ia, ia_dot,
-                                  noise, t)
+        meas, _ = sense_sf(config, params, prep, _list(q), qd, ia, ia_dot, noise, t)
     return Measurement(*(m if i == 0 else from_list(m, q.dtype)
                          for i, m in enumerate(meas)))
 
 
-def _sense_task_sf(config, params, prep, space, q, qd, ia, ia_dot, noise, t) -> Measurement:
-    """:func:`sense_sf` of a planar / pose task: encoders quantized, X and its rate in the
-    task's coordinates against Xd(t) (:func:`task_measurement_sf`), noise added."""
-    q_meas = quantize_sf(prep, q, params.scenario.encoder_counts)
-    xd, xd_dot, _ = (to_list(v) for v in params.task.evaluate(t))
-    n_x, n_xd, n_ia, n_iad = noise if noise is not None else (None,) * 4
-    plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
-    meas, _ = task_measurement_sf(prep, space, q_meas, qd, plus(ia, n_ia),
-                                  plus(ia_dot, n_iad), t, xd, xd_dot, n_x, n_xd)
-    return meas
-
-
-def task_measurement_sf(prep, space: str, q_meas: list, qd: list, ia: list, ia_dot: list, t,
+def task_measurement_sf(prep, space, q_meas: list, qd: list, ia: list, ia_dot: list, t,
                         xd: list, xd_dot: list, noise_x=None, noise_x_dot=None
                         ) -> tuple[Measurement, TaskTerms]:
-    """What a law sees of a planar / pose task at a joint reading (scalar form): the
-    kinematics at the encoder reading q_meas, its task terms against the reference xd,
-    xd_dot (:func:`task_kinematics_sf`; the pose: x = (p, -e), e against xd), and the
+    """What a law sees of a task (any space: a name or a space object) at a joint reading
+    (scalar form): the kinematics at the encoder reading q_meas, its task terms against
+    the reference xd, xd_dot (:func:`task_kinematics_sf`; the pose: x = (p, -e)), and the
     Measurement with the m-sized noise samples (or None) added to X and its rate; ia,
     ia_dot as read (A, A/s, their noise included). Returns (Measurement, TaskTerms)."""
     kin = kinematics_sf(prep, q_meas, qd)
-    task = task_kinematics_sf(prep, space, kin, q_meas, qd, xd, xd_dot)
-    plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
-    return Measurement(t=t, q=q_meas, qd=qd, x=plus(task.x, noise_x),
-                       x_dot=plus(task.x_dot, noise_x_dot), ia=ia, ia_dot=ia_dot), task
+    task = terms_sf(prep, resolve(space), kin, q_meas, qd, xd, xd_dot)
+    return measurement_sf(task, t, q_meas, qd, ia, ia_dot, (noise_x, noise_x_dot, None, None)
+                          ), task
 
 
 __all__ = ["Flow", "Kinematics", "PlantState", "acceleration_sf", "check_shapes",

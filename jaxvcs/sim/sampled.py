@@ -5,9 +5,8 @@ Chosen by ``Config.control_period = N`` (integration steps per control period, T
 loop (``rollout``, Monte-Carlo ``run_batch``, the tuner) then runs this one. At each
 sample instant t_j = j T (the steps k with k mod N = 0):
 
-1. **Sense.** The sensors read the plant at t_j (:func:`jaxvcs.sim.plant.sense_sf`): the
-   encoders quantized (``Scenario.encoder_counts`` per motor revolution, 0 = ideal), X
-   and its rate through the true kinematics at that reading, Ia, and dIa/dt as the
+1. **Sense.** The sensors read the plant at t_j: the encoders quantized
+   (``Scenario.encoder_counts`` per motor revolution, 0 = ideal), qdot, Ia, and dIa/dt as the
    plant has it at t_j under the voltage held *before* the sample (a causal reading: no
    algebraic loop, so ``Config.ia_dot`` is not used), measurement noise of that step
    when ``Config.noise`` is on.
@@ -21,16 +20,14 @@ sample instant t_j = j T (the steps k with k mod N = 0):
    steps of the period while :func:`jaxvcs.sim.plant.step_sf` integrates the plant and Cf
    (``Config.integrator``; the disturbance phi at each step's midpoint).
 
-**Task spaces** (docs/task_spaces.md). In the ``position`` task (the paper's) a reading
-(:class:`Reading`) holds X, its rate and both Jacobians, evaluated at the reading. In a
-``planar`` or ``pose`` task the delay line holds only the joint-side reading
-(:class:`TaskReading`: quantized q, qdot, Ia, dIa/dt) and the m-sized noise samples of X
-and its rate drawn with it; at t_j the law's task terms are built from that reading
-against Xd(t_j) exactly as the continuous loop builds them
-(:func:`jaxvcs.sim.plant.task_kinematics_sf`): for the pose the error e = log(R_d(t_j)
-R(q_{j-K})^T), the Jacobian [J_v; J_r(e)^-1 J_w] and Xd_dot = (p_d_dot, J_l(e)^-1
-omega_d) all take the current reference and the (possibly old) reading. The plant's
-running cost is ||X~|| of the space and det_j the task Jacobian's measure
+**Task spaces** (docs/task_spaces.md). One path for every space: the delay line holds
+the joint-side reading (:class:`Reading`: quantized q, qdot, Ia, dIa/dt) and the m-sized
+noise samples of X and its rate drawn with it; at t_j the law's inputs are built from that
+reading against Xd(t_j) by the builder every loop uses (:mod:`jaxvcs.sim.law_inputs`):
+a position's X and J are the kinematics at the (possibly old) reading; for the pose the
+error e = log(R_d(t_j) R(q_{j-K})^T), the Jacobian [J_v; J_r(e)^-1 J_w] and Xd_dot =
+(p_d_dot, J_l(e)^-1 omega_d) all take the current reference and that reading. The
+plant's running cost is ||X~|| of the space and det_j the task Jacobian's measure
 (:func:`jaxvcs.sim.plant.flow_rhs_sf`); the record holds the natural coordinates
 (a pose's (p, log R) and (p_d, r_d)), as the continuous loop's does.
 
@@ -58,39 +55,23 @@ import jax
 import jax.numpy as jnp
 
 from jaxvcs.control import controllers
-from jaxvcs.control.controllers.common import Measurement, Model
 from jaxvcs.model.motor import saturate_sf
 from jaxvcs.sim.params import Config, Params
-from jaxvcs.model.task_space import dimension, space_of
-from jaxvcs.sim.plant import (Flow, drive_current_rate_sf, quantize_sf, sense_sf, step_sf,
-                              task_measurement_sf, task_model_sf)
+from jaxvcs.model.task_space import task_space
+from jaxvcs.sim.law_inputs import law_inputs_sf
+from jaxvcs.sim.plant import Flow, drive_current_rate_sf, kinematics_sf, quantize_sf, step_sf
 from jaxvcs.sim.nominal_cap import effective_params
-from jaxvcs.model.smallmat import as_scalar, materialize_clock, smul, to_list
+from jaxvcs.model.smallmat import as_scalar, materialize_clock, to_list
 
 
 class Reading(NamedTuple):
-    """One sample of the sensors in the ``position`` task, as the law will see it (noise
-    included): q (n,) encoder reading, qd (n,), x (3,) m, x_dot (3,) m/s, ia (n,) A,
-    ia_dot (n,) A/s, and the true and nominal Jacobians at the reading, flattened
-    row-major (3 n,)."""
-
-    q: jax.Array
-    qd: jax.Array
-    x: jax.Array
-    x_dot: jax.Array
-    ia: jax.Array
-    ia_dot: jax.Array
-    j_true: jax.Array
-    j_nom: jax.Array
-
-
-class TaskReading(NamedTuple):
-    """One sample of the sensors in a ``planar`` or ``pose`` task: the joint-side reading
-    only, q (n,) encoder reading, qd (n,), ia (n,) A, ia_dot (n,) A/s (their noise
-    included), and the task-sized noise samples of x and x_dot (m,) drawn at the reading
-    (zeros with Config.noise off). Its task terms are built when the law uses it, at
-    the sample instant t_j, against Xd(t_j): a pose's Jacobian and Xd_dot depend on the
-    error against the current reference, not the one of the reading's time."""
+    """One sample of the sensors, in any task space: the joint-side reading q (n,)
+    encoder reading, qd (n,), ia (n,) A, ia_dot (n,) A/s (their noise included), and the
+    task-sized noise samples of x and x_dot (m,) drawn at the reading (zeros with
+    Config.noise off). Its task terms are built when the law uses it, at the sample
+    instant t_j, against Xd(t_j) (:mod:`jaxvcs.sim.law_inputs`): a pose's Jacobian and
+    Xd_dot depend on the error against the current reference, not the one of the
+    reading's time; a position's X and J are the kinematics at the reading."""
 
     q: jax.Array
     qd: jax.Array
@@ -98,6 +79,9 @@ class TaskReading(NamedTuple):
     ia_dot: jax.Array
     noise_x: jax.Array
     noise_x_dot: jax.Array
+
+
+TaskReading = Reading   # the name of before for a planar / pose task's reading
 
 
 class Held(NamedTuple):
@@ -136,14 +120,8 @@ def init(config: Config, params: Params):
     q = jnp.asarray(params.q0)
     n, dtype = q.shape[0], q.dtype
     z = lambda m: jnp.zeros(m, dtype)
-    space = space_of(params.task)
-    if space == "position":
-        reading = Reading(q=z(n), qd=z(n), x=z(3), x_dot=z(3), ia=z(n), ia_dot=z(n),
-                          j_true=z(3 * n), j_nom=z(3 * n))
-    else:
-        m = dimension(space)
-        reading = TaskReading(q=z(n), qd=z(n), ia=z(n), ia_dot=z(n), noise_x=z(m),
-                              noise_x_dot=z(m))
+    m = task_space(params.task).dim
+    reading = Reading(q=z(n), qd=z(n), ia=z(n), ia_dot=z(n), noise_x=z(m), noise_x_dot=z(m))
     return Held(v_cmd=z(n), eta=z(()), line=(reading,) * (config.control_delay + 1))
 
 
@@ -155,51 +133,14 @@ def _arrays(tree, dtype):
     return jax.tree_util.tree_map(conv, tree, is_leaf=lambda u: isinstance(u, list))
 
 
-def _rows(flat: list, n: int) -> list:
-    return [flat[i * n:(i + 1) * n] for i in range(len(flat) // n)]
-
-
-def _read_position(config, params, prep, state, ia_dot, noise, t, dtype) -> Reading:
-    """The sensors at t_j for the position task (:func:`sense_sf`; task terms at the
-    reading)."""
-    meas, kin = sense_sf(config, params, prep, state.q, state.qd, state.ia, ia_dot, noise, t)
-    return _arrays(Reading(q=meas.q, qd=meas.qd, x=meas.x, x_dot=meas.x_dot, ia=meas.ia,
-                           ia_dot=meas.ia_dot, j_true=[v for row in kin.j_true for v in row],
-                           j_nom=[v for row in kin.j_nom for v in row]), dtype)
-
-
-def _law_inputs_position(params, prep, seen: Reading, n: int, xd, xd_dot, xd_ddot, t):
-    """(Model, Measurement) of the position task from the seen reading."""
-    sc = params.scenario
-    model = Model(jhat=[[smul(sc.jhat_scale, v) for v in row] for row in _rows(seen.j_nom, n)],
-                  krhat=prep.krhat, j_true=_rows(seen.j_true, n), kr_true=prep.kr_true,
-                  xd=xd, xd_dot=xd_dot, xd_ddot=xd_ddot)
-    m = Measurement(t=t, q=seen.q, qd=seen.qd, x=seen.x, x_dot=seen.x_dot, ia=seen.ia,
-                    ia_dot=seen.ia_dot)
-    return model, m
-
-
-def _read_task(config, params, prep, state, ia_dot, noise, t, dtype, m_task: int
-               ) -> TaskReading:
-    """The joint-side sensors at t_j for a planar / pose task, and the task-sized noise
-    samples of that step (:func:`jaxvcs.sim.prepare.noise_samples`; zeros without noise)."""
+def _read(params, prep, state, ia_dot, noise, dtype, m_task: int) -> Reading:
+    """The joint-side sensors at t_j and the task-sized noise samples of that step
+    (:func:`jaxvcs.sim.prepare.noise_samples`; zeros without noise)."""
     q_meas = quantize_sf(prep, state.q, params.scenario.encoder_counts)
     n_x, n_xd, n_ia, n_iad = noise if noise is not None else ([0.0] * m_task,) * 2 + (None,) * 2
     plus = lambda a, b: a if b is None else [u + w for u, w in zip(a, b)]
-    return _arrays(TaskReading(q=q_meas, qd=state.qd, ia=plus(state.ia, n_ia),
-                               ia_dot=plus(ia_dot, n_iad), noise_x=n_x, noise_x_dot=n_xd),
-                   dtype)
-
-
-def _law_inputs_task(config, params, prep, space: str, seen: TaskReading, xd, xd_dot,
-                     xd_ddot, t):
-    """(Model, Measurement) of a planar / pose task from the seen reading: its task terms
-    against the reference at t (the sample instant), as the continuous loop builds them,
-    the reading's noise added to X and its rate (:func:`task_measurement_sf`)."""
-    noise = (seen.noise_x, seen.noise_x_dot) if config.noise else (None, None)
-    m, task = task_measurement_sf(prep, space, seen.q, seen.qd, seen.ia, seen.ia_dot, t, xd,
-                                  xd_dot, *noise)
-    return task_model_sf(params, prep, task, xd_ddot), m
+    return _arrays(Reading(q=q_meas, qd=state.qd, ia=plus(state.ia, n_ia),
+                           ia_dot=plus(ia_dot, n_iad), noise_x=n_x, noise_x_dot=n_xd), dtype)
 
 
 def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
@@ -212,33 +153,29 @@ def advance_sf(config: Config, params: Params, prep, state, t, noise, phi: list,
     """
     controller = controllers.get(config.controller)
     dtype = jnp.result_type(state.cf)
-    n = len(state.q)
     held = state.sampled
     period = config.control_period * config.dt
-    space = space_of(params.task)
+    space = task_space(params.task)
 
     def sample(_):
         with materialize_clock(t):
             v_before = saturate_sf(held.v_cmd, prep.v_max)
             ia_dot, _ = drive_current_rate_sf(config, params, prep, state.q, state.qd,
                                               state.ia, state.drive, v_before, phi)
-            if space == "position":
-                new = _read_position(config, params, prep, state, ia_dot, noise, t, dtype)
-            else:
-                new = _read_task(config, params, prep, state, ia_dot, noise, t, dtype,
-                                 dimension(space))
+            new = _read(params, prep, state, ia_dot, noise, dtype, space.dim)
             # The first sample has no past: it fills the whole line.
             first = state.k == 0
             older = tuple(jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), new, r)
                           for r in held.line[:-1])
             line = (new,) + older
             seen = line[-1]
-            xd, xd_dot, xd_ddot = (to_list(v) for v in params.task.evaluate(t))
-            if space == "position":
-                model, m = _law_inputs_position(params, prep, seen, n, xd, xd_dot, xd_ddot, t)
-            else:
-                model, m = _law_inputs_task(config, params, prep, space, seen, xd, xd_dot,
-                                            xd_ddot, t)
+            # the law's inputs from the seen reading against the reference at t_j, as
+            # every loop builds them (jaxvcs.sim.law_inputs), its noise added to X, X_dot
+            ref = [to_list(v) for v in params.task.evaluate(t)]
+            kin = kinematics_sf(prep, seen.q, seen.qd)
+            noise_law = (seen.noise_x, seen.noise_x_dot, None, None) if config.noise else None
+            m, model, _ = law_inputs_sf(params, prep, space, kin, t, seen.q, seen.qd,
+                                        seen.ia, seen.ia_dot, ref, noise_law)
             law_params = effective_params(config, params, model, m.x, t)
             v_cmd, ctrl_dot, aux = controller.control_sf(config, law_params, state.ctrl, m,
                                                          model)
