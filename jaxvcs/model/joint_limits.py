@@ -24,14 +24,12 @@ from __future__ import annotations
 
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.core.errors import InputError
-from jaxvcs.model.kinematics import forward_kinematics, inverse_kinematics, jacobian
 from jaxvcs.model.robot import Robot
-from jaxvcs.model.task_space import task_error, task_inverse_kinematics, task_jacobian
+from jaxvcs.model.task_space import resolve
 
 # Starts drawn inside the limits after the guess (each a projected Newton run of at most
 # MAX_ITER steps, ~ms each on a 7-joint arm); a bounded, deterministic search.
@@ -82,17 +80,11 @@ def outside(q, lower, upper) -> list:
 
 
 def newton_functions(robot: Robot, space: str, xd):
-    """(q -> X~, q -> task Jacobian) as NumPy-in callables, jitted; for the position task
+    """(q -> X~, q -> task Jacobian) as NumPy-in callables, jitted: the space's
+    (:meth:`jaxvcs.model.task_space.TaskSpace.newton_functions`; for the position task
     the functions :func:`jaxvcs.model.kinematics.inverse_kinematics` jits, so their
-    compiled programs are shared (a 7-joint Jacobian takes ~10 s to compile on a CPU)."""
-    xd = jnp.asarray(xd)
-    if space == "position":
-        fk, jac = jax.jit(forward_kinematics), jax.jit(jacobian)
-        return (lambda q: xd - fk(robot, jnp.asarray(q)),
-                lambda q: jac(robot, jnp.asarray(q)))
-    err, jac = jax.jit(task_error, static_argnums=2), jax.jit(task_jacobian, static_argnums=2)
-    return (lambda q: err(robot, jnp.asarray(q), space, xd),
-            lambda q: jac(robot, jnp.asarray(q), space, xd))
+    compiled programs are shared)."""
+    return resolve(space).newton_functions(robot, xd)
 
 
 def projected_newton(robot: Robot, space: str, xd, q0, lower, upper, tol: float,
@@ -146,16 +138,15 @@ def start_inside_limits(robot: Robot, space: str, xd, q_guess, tol: float | None
     """Joint position with zero task error against xd (the task's start Xd(0)) inside the
     robot's joint limits (see the module docstring), on concrete values.
 
-    space: "position" (:func:`jaxvcs.model.kinematics.inverse_kinematics`) or a task
-    space of :mod:`jaxvcs.model.task_space`. The plain solver's answer from q_guess is
+    space: a task space of :mod:`jaxvcs.model.task_space` (a name or a space object;
+    the position's solver is :func:`jaxvcs.model.kinematics.inverse_kinematics`). The plain solver's answer from q_guess is
     kept where it lies inside the limits. Raises ValueError where the plain solver fails
     and the robot has no limits (as before), InputError where no solution inside the limits
     is found, naming the joint and its limit."""
     xd = np.asarray(xd, float)
     if tol is None:   # the plain solvers' own default
         tol = 50 * float(jnp.finfo(robot.dh.dtype).eps) * max(1.0, np.abs(xd).max())
-    solve = (inverse_kinematics if space == "position"
-             else lambda r, x, g, tol: task_inverse_kinematics(r, space, x, g, tol=tol))
+    solve = resolve(space).inverse_kinematics   # the position's: kinematics.inverse_kinematics
     limits = limit_arrays(robot)
     if limits is None:
         return solve(robot, xd, q_guess, tol=tol)

@@ -134,6 +134,15 @@ class TaskSpace:
         the error against it)."""
         raise NotImplementedError
 
+    def newton_functions(self, robot: Robot, xd):
+        """(q -> X~, q -> task Jacobian) against xd as NumPy-in callables, jitted (for
+        Newton steps on concrete values)."""
+        xd = jnp.asarray(xd)
+        err = jax.jit(task_error, static_argnums=2)
+        jac = jax.jit(task_jacobian, static_argnums=2)
+        return (lambda q: err(robot, jnp.asarray(q), self.name, xd),
+                lambda q: jac(robot, jnp.asarray(q), self.name, xd))
+
     def inverse_kinematics(self, robot: Robot, xd, q_guess, tol: float | None = None,
                            max_iter: int = 100) -> np.ndarray:
         """Joint position with zero task error against xd from q_guess (Newton steps,
@@ -181,6 +190,14 @@ class Position(TaskSpace):
 
     def jacobian(self, robot, q, xd=None):
         return jacobian(robot, q)
+
+    def newton_functions(self, robot, xd):
+        # the functions inverse_kinematics jits, so their compiled programs are shared
+        # (a 7-joint Jacobian takes ~10 s to compile on a CPU)
+        xd = jnp.asarray(xd)
+        fk, jac = jax.jit(forward_kinematics), jax.jit(jacobian)
+        return (lambda q: xd - fk(robot, jnp.asarray(q)),
+                lambda q: jac(robot, jnp.asarray(q)))
 
     def inverse_kinematics(self, robot, xd, q_guess, tol=None, max_iter=100):
         return inverse_kinematics(robot, xd, q_guess, tol=tol, max_iter=max_iter)

@@ -20,16 +20,12 @@ field, what it got and what it needs.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.core.errors import InputError
-from jaxvcs.model.kinematics import inverse_kinematics, jacobian
-from jaxvcs.model.task_space import (check_joints, dimension, space_of,
-                                     task_inverse_kinematics, task_jacobian)
+from jaxvcs.model.task_space import check_joints, dimension, space_of, task_space
 from jaxvcs.control import controllers
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.sim.pieces import check_controller, check_gains_leaves, check_trajectory, piece_label
@@ -136,61 +132,33 @@ def validate_scenario(sc, prefix="scenario", effects: tuple = (), n_links=None, 
     check_scenario(sc, effects, prefix)
 
 
-@functools.lru_cache(maxsize=8)
-def _jitted_jacobian():
-    return jax.jit(jacobian)
-
-
 def validate_path(params: Params, config: Config):
-    """Inverse kinematics along Xd(t), warm-started sample to sample from q0: the path
-    must be reachable and stay away from singular Jacobians."""
-    space = space_of(params.task)
-    if space != "position":
-        return _validate_task_space_path(params, config, space)
-    jac = _jitted_jacobian()
+    """Inverse kinematics of X~ = 0 along Xd(t), warm-started sample to sample from q0,
+    in the task's space (its solver and Jacobian, jaxvcs.model.task_space): the path must
+    be reachable and stay away from singular task Jacobians (smallest singular value above
+    MIN_SINGULAR_VALUE)."""
+    space = task_space(params.task)
     q = np.asarray(params.q0, float)
     # the forward kinematics run in the robot's precision: 1e-9 m is out of float32's reach
     eps = float(jnp.finfo(params.robot.dh.dtype).eps)
     for t in np.linspace(0.0, config.horizon, PATH_SAMPLES):
         x = np.asarray(params.task.evaluate(jnp.asarray(t))[0], float)
         _require(bool(np.all(np.isfinite(x))), "task", x, "the path must be finite")
+        shown = f"Xd(t={t:.3f} s) = {x.round(4).tolist()} ({space.name} task)"
         try:
-            q = inverse_kinematics(params.robot, x, q,
-                                   tol=max(1e-9, 50 * eps) * max(1.0, np.abs(x).max()))
+            q = space.inverse_kinematics(params.robot, x, q,
+                                         tol=max(1e-9, 50 * eps) * max(1.0, np.abs(x).max()))
         except ValueError:
-            raise InputError(f"task: Xd(t={t:.3f} s) = {x.round(4).tolist()} m is outside "
-                             "the workspace (inverse kinematics from the previous path "
-                             "point does not reach it); move or shrink the path") from None
-        smin = np.linalg.svd(np.asarray(jac(params.robot, q)), compute_uv=False)[-1]
+            raise InputError(f"task: {shown} is outside the workspace (inverse kinematics "
+                             "from the previous path point does not reach it); move or "
+                             "shrink the path") from None
+        _, jac = space.newton_functions(params.robot, x)
+        smin = np.linalg.svd(np.asarray(jac(q)), compute_uv=False)[-1]
         if smin < MIN_SINGULAR_VALUE:
-            raise InputError(f"task: Xd(t={t:.3f} s) = {x.round(4).tolist()} m passes near "
-                             f"a singular Jacobian (smallest singular value {smin:.3g} < "
-                             f"{MIN_SINGULAR_VALUE}); Assumption 2 requires J nonsingular")
-
-
-def _validate_task_space_path(params: Params, config: Config, space: str):
-    """validate_path for a planar or pose task: inverse kinematics of X~ = 0 along the
-    path (jaxvcs.model.task_space), the task Jacobian's smallest singular value above
-    MIN_SINGULAR_VALUE."""
-    q = np.asarray(params.q0, float)
-    eps = float(jnp.finfo(params.robot.dh.dtype).eps)
-    for t in np.linspace(0.0, config.horizon, PATH_SAMPLES):
-        x = np.asarray(params.task.evaluate(jnp.asarray(t))[0], float)
-        _require(bool(np.all(np.isfinite(x))), "task", x, "the path must be finite")
-        try:
-            q = task_inverse_kinematics(params.robot, space, x, q,
-                                        tol=max(1e-9, 50 * eps) * max(1.0, np.abs(x).max()))
-        except ValueError:
-            raise InputError(f"task ({space}): Xd(t={t:.3f} s) = {x.round(4).tolist()} is "
-                             "outside the workspace (inverse kinematics from the previous "
-                             "path point does not reach it); move or shrink the path") from None
-        smin = np.linalg.svd(np.asarray(task_jacobian(params.robot, jnp.asarray(q), space)),
-                             compute_uv=False)[-1]
-        if smin < MIN_SINGULAR_VALUE:
-            raise InputError(f"task ({space}): Xd(t={t:.3f} s) = {x.round(4).tolist()} passes "
-                             f"near a singular task Jacobian (smallest singular value "
-                             f"{smin:.3g} < {MIN_SINGULAR_VALUE}); Assumption 2 requires it "
-                             "of full row rank")
+            raise InputError(f"task: {shown} passes near a singular Jacobian (smallest "
+                             f"singular value {smin:.3g} < {MIN_SINGULAR_VALUE}); Assumption "
+                             "2 requires the task Jacobian of full row rank (nonsingular "
+                             "where n = m)")
 
 
 def stable_step(params: Params, config: Config) -> float:

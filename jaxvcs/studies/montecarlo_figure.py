@@ -24,6 +24,7 @@ import os
 
 import numpy as np
 
+from jaxvcs.model.task_space import resolve
 from jaxvcs.studies.figure_style import colors, new_figure
 
 
@@ -230,7 +231,7 @@ def montecarlo_figure(body: dict):
         fig.suptitle(_title(body))
         return fig
     pairs = projections(paths)
-    pose = paths["space"] == "pose"
+    pose = resolve(paths["space"]).orientation
     n_top = len(pairs) + pose
     fig, ax = new_figure(figsize=SIZES[n_top], mosaic=MOSAICS[n_top],
                          **({"height_ratios": (1.25, 1)} if n_top > 1 else {}))

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxvcs.model.task_space import PLANE_AXES, space_of
+from jaxvcs.model.task_space import resolve, space_of
 from jaxvcs.sim.params import Config, Params, Scenario, tree_astype
 
 PATH_POINTS = 300      # points per stored path: smooth at figure size, small in JSON
@@ -44,12 +44,7 @@ def coordinate_names(space: str) -> list[str]:
     """Names of the task coordinates of a space, in the record's order: planar the
     plane's two axes (x, y / x, z / y, z), position x, y, z, pose x, y, z and rx, ry, rz
     (the rotation vector's components)."""
-    xyz = ("x", "y", "z")
-    if space in PLANE_AXES:
-        return [xyz[i] for i in PLANE_AXES[space]]
-    if space == "position":
-        return list(xyz)
-    return list(xyz) + ["rx", "ry", "rz"]
+    return resolve(space).coordinate_names()
 
 
 def representative(cf, failed) -> list[tuple[str, int]]:

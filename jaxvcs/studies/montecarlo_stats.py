@@ -36,6 +36,7 @@ import math
 
 import numpy as np
 
+from jaxvcs.model.task_space import resolve
 from jaxvcs.studies.montecarlo_paths import compact
 
 QUANTILES = (("p05", 5.0), ("p50", 50.0), ("p95", 95.0))
@@ -106,7 +107,7 @@ def trace_statistics(traces: dict, metrics: dict, failed, reasons: dict, config,
     v, ia = np.asarray(traces["v"], float), np.asarray(traces["ia"], float)
     n_j = v.shape[-1] if v.ndim == 3 else len(np.atleast_1d(v_max))
     steps = float(config.steps_of_dt)
-    pose = space == "pose"
+    pose = resolve(space).orientation   # ||X~|| mixes m and rad
     error = dict(norm=dict(unit="m, rad (||X~|| of a pose)" if pose else "m",
                            **bands(err[ok], dtype)))
     if pose:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxvcs.model.task_space import resolve
 from jaxvcs.studies import montecarlo_figure as mf
 from jaxvcs.studies.figure_style import colors
 
@@ -215,11 +216,11 @@ def _draw(body: dict, traces: dict, figure_cls, canvas_cls):
     names = list(body["controllers"])
     palette = dict(zip(names, colors(len(names))))
     first = next(iter(traces.values()))
-    pose = first["space"] == "pose"
+    pose = resolve(first["space"]).orientation   # a rotation to draw
     n_j = len(first["joints"])
     paths = mf.workspace_paths(body)
     pairs = mf.projections(paths) if paths else []
-    n_ws = len(pairs) + (1 if paths and paths["space"] == "pose" else 0)
+    n_ws = len(pairs) + (1 if paths and resolve(paths["space"]).orientation else 0)
     n_cf = 3 if pose else 2
     cols_top = (3 if pose else 1) + 1
     width = max(14.0, 2.3 * n_j, 3.6 * (n_cf + n_ws), 4.2 * cols_top)
@@ -256,7 +257,7 @@ def _draw(body: dict, traces: dict, figure_cls, canvas_cls):
         mf.cf_panels(body, bottom[0], bottom[1], palette)
     for k, pair in enumerate(pairs):
         mf.draw_projection(bottom[n_cf + k], paths, pair, palette)
-    if paths and paths["space"] == "pose":
+    if paths and resolve(paths["space"]).orientation:
         mf.draw_orientation(bottom[-1], paths, palette)
     if paths:
         bottom[-1].legend(loc="best", fontsize=6)

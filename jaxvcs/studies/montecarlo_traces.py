@@ -36,7 +36,7 @@ import jax.numpy as jnp
 
 from jaxvcs.model import orientation as so3
 from jaxvcs.model.smallmat import from_list, mmul, mtrans, snorm, vsub
-from jaxvcs.model.task_space import space_of
+from jaxvcs.model.task_space import task_space
 from jaxvcs.sim.closed_loop import (array_state, batched, final_error, grid_step,
                                     initial_state, scalar_state, step_scalar)
 from jaxvcs.sim.freeze import mark_failed
@@ -92,7 +92,7 @@ def traced_metrics(template: Params, gains, scenario, config: Config,
     n_steps = config.n_steps
     seg, n_seg = segments(n_steps, n_points)
     padded = seg * n_seg != n_steps
-    pose = space_of(params.task) == "pose"
+    pose = task_space(params.task).orientation
     limited = "current_limit" in config.drive_train
     n = len(prep.v_max)
     zeros = lambda: [jnp.zeros((), dtype) for _ in range(n)]

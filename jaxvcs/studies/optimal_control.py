@@ -79,11 +79,11 @@ from jaxvcs.sim.integrators import SCHEMES
 from jaxvcs.model.kinematics import (dh_table, jacobian_sf, joint_trig, origins_sf,
                                      rotations_sf)
 from jaxvcs.model.motor import acceleration_solve_sf, current_rate_sf, motor_lists
-from jaxvcs.model.task_space import space_of, task_error_sf, task_point_sf, task_terms_sf
+from jaxvcs.model.task_space import resolve, space_of, task_space
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.control.reference import desired_sf, disturbance_sf
 from jaxvcs.model.smallmat import (as_scalar, from_list, mmul, mtrans, mtvec, scho_solve_spd,
-                                   snorm, ssum, to_list, vadd, vscale, vsub)
+                                   snorm, ssum, to_list, vadd, vscale)
 
 HOLDS = ("zoh", "linear")
 DEFAULT_SMOOTHING = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
@@ -159,9 +159,7 @@ def _frames(plant: _Plant, q: list):
 def _task_error(space: str, rots: list, origins: list, xd: list) -> list:
     """X~ of the tip against xd (scalar form): the position's as it always was, the other
     spaces' by :func:`jaxvcs.model.task_space.task_error_sf` (the closed loop's X~)."""
-    if space == "position":
-        return vsub(xd, origins[-1])
-    return task_error_sf(space, rots[-1], origins[-1], xd)
+    return resolve(space).error_sf(rots[-1], origins[-1], xd)
 
 
 def _rhs(plant: _Plant, task, x: PlantState, t, v: list, phi: list, eps):
@@ -224,14 +222,12 @@ def _sample(plant, params, x, t) -> _Sample:
     rots, origins = _frames(plant, x.q)
     xd, xd_dot = desired_sf(params.task, t)
     jac = jacobian_sf(plant.joint_types, rots, origins)
-    space = space_of(params.task)
-    if space == "position":
-        pos = origins[-1]
-        return _Sample(x=pos, xd=xd, err=vsub(xd, pos), xd_dot=xd_dot, jac=jac)
-    # the true robot is the only one here: it is the "nominal" of task_terms_sf too
-    terms = task_terms_sf(space, plant.joint_types, rots[-1], rots, rots, origins[-1], jac,
-                          jac, x.qd, xd, xd_dot)
-    return _Sample(x=task_point_sf(space, rots[-1], origins[-1]), xd=xd,
+    space = task_space(params.task)
+    # the true robot is the only one here: it is the "nominal" of the terms too (a
+    # position's terms are its kinematics, x_dot unused)
+    terms = space.terms_sf(plant.joint_types, rots, rots, origins[-1], jac, jac, None, x.qd,
+                           xd, xd_dot)
+    return _Sample(x=space.point_sf(rots[-1], origins[-1]), xd=xd,
                    err=_task_error(space, rots, origins, xd), xd_dot=terms.xd_dot,
                    jac=terms.j_true)
 
