@@ -337,8 +337,9 @@ def bound_figure(path: str, body: dict) -> None:
         ax_e.semilogy(tc, np.maximum(ec, 1e-12), lw=0.9, label=f"{name} ({gains})")
         ax_c.plot(tc, np.concatenate([[0.0], np.cumsum(ec[:-1] * np.diff(tc))]), lw=0.9,
                   label=f"{name}: {c['cf']:.4g} ({c['ratio']:.2f}x)")
+    from jaxvcs.model.task_space import resolve
     space = body.get("task_space", "position")
-    pose = space == "pose"   # its X~ = (p_d - p, e) mixes m and rad
+    pose = resolve(space).orientation   # its X~ = (p_d - p, e) mixes m and rad
     ax_e.set(xlabel="t (s)", ylabel="‖X̃‖ (m, rad)" if pose else "‖X̃‖ (m)",
              title="task error" if space == "position" else f"task error ({space})")
     ax_e.legend(fontsize=8)

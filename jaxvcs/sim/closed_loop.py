@@ -57,8 +57,8 @@ class Outputs(NamedTuple):
     qd: jax.Array       # (n,)
     ia: jax.Array       # (n,) A
     ia_dot: jax.Array   # (n,) A/s
-    x: jax.Array        # (3,) task position, m
-    xd: jax.Array       # (3,) desired task position, m
+    x: jax.Array        # (m,) task coordinates (the position's m; a pose's (p, log R))
+    xd: jax.Array       # (m,) desired task coordinates (a pose's (p_d, r_d))
     v_cmd: jax.Array    # (n,) commanded voltage, V
     v: jax.Array        # (n,) applied (saturated) voltage, V
     eta: jax.Array      # uncertainty bound (conventional) or its estimate, V

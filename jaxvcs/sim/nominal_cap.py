@@ -18,7 +18,7 @@ def nominal_rate_factor_sf(model, x: list, v_cap, kp):
     """The factor a of :func:`jaxvcs.control.schedules.limit_task_rate` in the closed loop's scalar form: the
     Kp X~ share of the nominal voltage Krhat Jhat^-1 (Xd_dot + Kp X~) is scaled by a so
     every motor's nominal voltage stays within v_cap (Config.nominal_cap); kp: Kp(t), 1/s
-    (a scalar or the (3,) per-axis diagonal: one factor a scales every axis, so the
+    (a scalar or the (m,) per-axis diagonal: one factor a scales every axis, so the
     direction of the feedback rate is kept)."""
     base = jhat_inverse_apply_sf(model.jhat, model.xd_dot)
     fb = jhat_inverse_apply_sf(model.jhat, kp_apply_sf(kp, vsub(model.xd, x)))

@@ -416,7 +416,7 @@ class Params(NamedTuple):
     kp: None (Kp(t) is the controller's own ``gains.kp``) or a schedule pytree with
     evaluate(t), 1/s (e.g. :class:`jaxvcs.control.schedules.MonotoneSpline`) that replaces it:
     issue 14's override, used by ``jaxvcs tune --schedule spline:M``. evaluate(t) is a
-    scalar (Kp = k I) or a (3,) array, the diagonal of a per-task-axis Kp
+    scalar (Kp = k I) or an (m,) array, the diagonal of a per-task-axis Kp
     (``--schedule spline:M:axis``).
     """
 

@@ -91,8 +91,8 @@ def validate_gains(params: Params, config: Config):
 
 
 def validate_task(task, horizon: float):
-    """The trajectory is a pytree with ``evaluate(t)`` giving finite (3,) values that
-    traces under JAX (:func:`jaxvcs.sim.pieces.check_trajectory`)."""
+    """The trajectory is a pytree with ``evaluate(t)`` giving finite (m,) values (m the
+    task space's dimension) that traces under JAX (:func:`jaxvcs.sim.pieces.check_trajectory`)."""
     check_trajectory(task, horizon)
 
 

@@ -28,8 +28,10 @@ class Measurement(NamedTuple):
     In the scalar form (``control_sf``) the same fields hold lists of scalars.
 
     t: s. q (n,): encoders. qd (n,): joint rates (only the adaptive Jacobian controller
-    uses them). x, x_dot (3,): task position, m, and velocity, m/s (a task-space
-    sensor). ia (n,), ia_dot (n,): motor currents, A, and their rate, A/s.
+    uses them). x, x_dot (m,): task coordinates and their rate, m the task space's
+    dimension (the paper's position: (3,) m and m/s; planar 2, pose 6 with x = (p, -e),
+    docs/task_spaces.md), a task-space sensor. ia (n,), ia_dot (n,): motor currents, A,
+    and their rate, A/s. Every loop builds it in one place (jaxvcs.sim.law_inputs).
     """
 
     t: jax.Array
@@ -44,11 +46,13 @@ class Measurement(NamedTuple):
 class Model(NamedTuple):
     """The controller's knowledge and the reference at time t.
 
-    jhat (3, n): nominal Jacobian Jhat(q). krhat (n,): diagonal of the Kr estimate.
-    j_true (3, n), kr_true (n,): the true values, used only where docs/model.md says the
-    controller is told them (the conventional bound's kinematic term). xd, xd_dot (3,):
-    desired task position (m) and velocity (m/s), xd_ddot (3,) acceleration (m/s^2): the
-    trajectory's ``evaluate`` at t. In the scalar form (``control_sf``) vectors are lists
+    jhat (m, n): nominal task Jacobian Jhat(q), m the task space's dimension (3 for the
+    paper's position). krhat (n,): diagonal of the Kr estimate. j_true (m, n), kr_true
+    (n,): the true values, used only where docs/model.md says the controller is told them
+    (the conventional bound's kinematic term). xd, xd_dot (m,): desired task coordinates
+    and rate (the position's m, m/s; the pose's (p_d, 0) and exact rate), xd_ddot (m,) the
+    trajectory's acceleration (m/s^2): from its ``evaluate`` at t. Every loop builds it in
+    one place (jaxvcs.sim.law_inputs). In the scalar form (``control_sf``) vectors are lists
     and matrices lists of rows.
     """
 
@@ -126,7 +130,7 @@ def jhat_inverse_apply_sf(jhat: list, w: list) -> list:
 
 
 def kp_apply_sf(kp, x_err: list) -> list:
-    """Kp X~ (3,) list, 1/s x m: kp a scalar (Kp = k I, the paper's (46)) or a (3,)
+    """Kp X~ (m,) list, 1/s x m: kp a scalar (Kp = k I, the paper's (46)) or an (m,)
     array, the diagonal of a per-task-axis Kp (jaxvcs.control.schedules.MonotoneSpline per
     axis). Any other shape is an InputError (raised while tracing, before any run)."""
     shape = jnp.shape(kp)
@@ -141,7 +145,7 @@ def kp_apply_sf(kp, x_err: list) -> list:
 
 def nominal_voltage_sf(model: Model, x: list, kp, qd: list | None = None) -> list:
     """Krhat Jhat^{-1} (Xd_dot + Kp X~): the nominal part of (17) and (43), V; kp (1/s)
-    a scalar, Kp = kp I, or the (3,) diagonal of a per-task-axis Kp (:func:`kp_apply_sf`).
+    a scalar, Kp = kp I, or the (m,) diagonal of a per-task-axis Kp (:func:`kp_apply_sf`).
 
     n != 3: Jhat^+ in place of Jhat^-1; for n > 3 and qd (rad/s) given, plus the
     null-space damping -k_N (I - Jhat^+ Jhat) qd (qd is not read when n = 3).
