@@ -67,7 +67,7 @@ def main(argv=None):
             # time, and a trace cache (ours or an inner jit's) would hand the second form
             # the first one's program
             jax.clear_caches()
-            fn = jax.jit(jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg)["cf"],
+            fn = jax.jit(jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg).cf,
                                   in_axes=(None, 0, 0)))
             t0 = time.perf_counter()
             comp = fn.lower(tpl, g, sc).compile()

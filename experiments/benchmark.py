@@ -885,7 +885,7 @@ class _Bench:
         import numpy as np
         from jaxvcs.studies.montecarlo import pair_metrics
 
-        fn = jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg)["cf"], in_axes=(None, 0, 0))
+        fn = jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg).cf, in_axes=(None, 0, 0))
         if n_dev > 1:
             mesh = Mesh(np.array(jax.devices()[:n_dev]), ("s",))
             fn = jax.shard_map(fn, mesh=mesh, in_specs=(P(), P("s"), P("s")),

@@ -34,7 +34,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -45,6 +44,7 @@ from jaxvcs.sim.closed_loop import (array_state, batched, checkpoint_segment, fi
                                     grid_step, initial_state, prepare, scalar_state, scan_steps,
                                     step_scalar)
 from jaxvcs.sim.params import Config, Params, Scenario
+from jaxvcs.studies import metrics as metrics_type
 from tuning.params import GainSpace
 
 RISKS = ("mean", "cvar", "worst")
@@ -121,20 +121,9 @@ class ObjectiveSpec:
         return dataclasses.replace(self, **changes)
 
 
-class Metrics(NamedTuple):
-    """Per-scenario results of one rollout (scalars; a leading axis B when batched)."""
-
-    cf: jax.Array                   # m s
-    v_soft: jax.Array               # soft peak of |v_cmd|, V (>= v_cmd_peak)
-    v_cmd_peak: jax.Array           # max |v_cmd|, V
-    v_limit_peak: jax.Array         # max v_limit |v_cmd_j| / v_max_j, V (= v_cmd_peak
-                                    # when the joints share one limit)
-    v_peak: jax.Array               # max |v| applied, V
-    saturated_fraction: jax.Array   # steps with a motor saturated / steps
-    final_error: jax.Array          # ||X~(horizon)||, m
-    err_peak: jax.Array             # max ||X~||, m
-    det_min: jax.Array              # min |det J|, m^2
-    non_finite: jax.Array           # 1 if the core froze a non-finite step
+# the per-scenario record of Monte Carlo and tuning (its flag ``frozen``, the core's freeze
+# code, was ``non_finite`` here); the objective fills v_soft and v_limit_peak too
+Metrics = metrics_type.Metrics
 
 
 def voltage_weights(joint_limits: tuple | None, v_limit: float):
@@ -186,11 +175,9 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
     final, m, s, h = carry
     final = array_state(final, state0)
     st = final.stats
-    return Metrics(cf=final.cf, v_soft=(m + jnp.log(s)) / kappa, v_cmd_peak=st.v_cmd_peak,
-                   v_limit_peak=st.v_cmd_peak if weights is None else h,
-                   v_peak=st.v_peak, saturated_fraction=st.saturated_steps / config.steps_of_dt,
-                   final_error=final_error(params, config, final), err_peak=st.err_peak,
-                   det_min=st.det_min, non_finite=st.failed)
+    return metrics_type.from_final(final.cf, final_error(params, config, final), st,
+                                   config.steps_of_dt, v_soft=(m + jnp.log(s)) / kappa,
+                                   v_limit_peak=st.v_cmd_peak if weights is None else h)
 
 
 def batch_metrics(z, space: GainSpace, template: Params, scenarios: Scenario,
@@ -205,7 +192,7 @@ def batch_metrics(z, space: GainSpace, template: Params, scenarios: Scenario,
 
 def failed_mask(m: Metrics, spec: ObjectiveSpec) -> jax.Array:
     """The Monte-Carlo failure criteria, per scenario (bool)."""
-    non_finite = (m.non_finite > 0) | ~jnp.isfinite(m.cf) | ~jnp.isfinite(m.v_soft)
+    non_finite = (m.frozen > 0) | ~jnp.isfinite(m.cf) | ~jnp.isfinite(m.v_soft)
     singular = jnp.isfinite(m.det_min) & (m.det_min < spec.det_threshold)
     err = ~jnp.isfinite(m.err_peak) | (m.err_peak > spec.err_bound)
     return non_finite | singular | err

@@ -38,17 +38,14 @@ def add_task_robot_options(p) -> None:
 
 
 def task_and_robot(args) -> dict:
-    """paper_params keywords for --task / --robot (ValueError on a bad file)."""
-    from jaxvcs.studies.loaders import load_robot_with_source, load_task
-    out = {}
-    motors = getattr(args, "motors", None)
-    args._motors_source = dict(kind="paper", path=None, rule_fields=[])
-    if args.robot or motors:
-        out["robot"], out["motors"], out["q_guess"], args._motors_source = \
-            load_robot_with_source(args.robot or "scara", motors)
-    if args.task:
-        out["task"] = load_task(args.task)
-    return out
+    """paper_params keywords for --task / --robot / --motors (ValueError on a bad file):
+    :func:`jaxvcs.studies.spec.load_plant`; where the motors came from is kept in
+    ``args._motors_source`` (for :func:`motors_note` and the results' inputs)."""
+    from jaxvcs.studies.spec import StudySpec, load_plant
+    plant = load_plant(StudySpec(robot=args.robot, task=args.task,
+                                 motors=getattr(args, "motors", None)))
+    args._motors_source = plant.motors_source
+    return plant.kwargs
 
 
 def motors_note(args) -> str | None:
@@ -193,32 +190,17 @@ def add_sampling_options(p) -> None:
 
 
 def sampling_config(args, config):
-    """config with the sampled-data options of args applied (ValueError if misused)."""
-    rate = getattr(args, "control_rate", None)
-    if rate is None:
-        if args.control_delay or args.encoder_counts:
-            raise ValueError("--control-delay and --encoder-counts need --control-rate HZ "
-                             "(sampled-data control)")
-        return config
-    from jaxvcs.sim.sampled import period_steps
-    try:
-        period = period_steps(rate, config.dt)
-    except ValueError as e:
-        raise ValueError(f"--control-rate: {e}") from None
-    try:
-        return config.replace(control_period=period, control_delay=args.control_delay)
-    except ValueError as e:   # Config's rule, in the options' words
-        raise ValueError(f"--control-rate {rate:g} / --control-delay {args.control_delay}: "
-                         f"{e}") from None
+    """config with the sampled-data options of args applied (ValueError if misused):
+    :func:`jaxvcs.studies.spec.sampled_config`."""
+    from jaxvcs.studies.spec import sampled_config
+    return sampled_config(config, getattr(args, "control_rate", None), args.control_delay,
+                          args.encoder_counts)
 
 
 def with_encoder_counts(args, scenarios):
     """The scenarios with --encoder-counts set on every one (unchanged when 0)."""
-    if not getattr(args, "encoder_counts", 0):
-        return scenarios
-    import numpy as np
-    n = int(np.shape(scenarios.jhat_scale)[0])
-    return scenarios._replace(encoder_counts=np.full(n, float(args.encoder_counts)))
+    from jaxvcs.studies import spec
+    return spec.with_encoder_counts(scenarios, getattr(args, "encoder_counts", 0))
 
 
 def sampling_text(config, args) -> str:
@@ -246,56 +228,8 @@ def add_output_options(p, command: str) -> None:
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
 
 
-def gains_overrides(path, controller, run_controllers=(), label=None):
-    """{gain: value} for controller from a gains file (top-level numbers for all, a table
-    named after a controller, by its spec or its run name ``label``, for that one)."""
-    if path is None:
-        return {}
-    from jaxvcs.control import controllers
-    from jaxvcs.studies.scenarios import load_table
-    data = load_table(path, what="gains")
-    out = {}
-    known = list(dict.fromkeys(list(run_controllers) + controllers.names()))
-    for key, value in data.items():
-        if isinstance(value, dict):
-            if key not in known:
-                raise ValueError(f"gains file {path!r}: table {key!r} is not a controller "
-                                 f"{known}")
-            continue
-        out[key] = value
-    out.update(data.get(controller, {}))
-    if label is not None and label != controller:
-        out.update(data.get(label, {}))
-    # [issue 14] what `jaxvcs tune --schedule spline:M --nominal-cap V` writes beside the
-    # gains: the schedule's knots and the nominal cap (read by schedule_options)
-    out.pop("kp_spline", None)
-    out.pop("nominal_cap", None)
-    out.pop("v_max", None)   # the motors' limit the gains were tuned under: a record
-    for key, value in out.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"gains file {path!r}: {key} = {value!r} must be a number")
-    return out
-
-
-def schedule_options(path, controller, label=None) -> tuple:
-    """[issue 14] (MonotoneSpline or None, nominal cap or None) of a gains file's table
-    (named by the controller's spec or its run name ``label``)."""
-    if path is None:
-        return None, None
-    from jaxvcs.studies.scenarios import load_table
-    data = load_table(path, what="gains")
-    table = data.get(controller, data.get(label, {}))
-    spline, cap = table.get("kp_spline"), table.get("nominal_cap")
-    if spline is not None:
-        from jaxvcs.control.schedules import MonotoneSpline
-        if not (isinstance(spline, dict) and "knots" in spline and "T" in spline):
-            raise ValueError(f"gains file {path!r}: kp_spline must be a table with knots "
-                             "and T")
-        spline = MonotoneSpline.from_knots(spline["knots"], spline["T"])
-    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, (int, float))
-                            or not cap > 0):
-        raise ValueError(f"gains file {path!r}: nominal_cap = {cap!r} must be a number > 0")
-    return spline, cap
+# the gains files are read by the study spec; their readers keep these public names here
+from jaxvcs.studies.gains_files import gains_overrides, schedule_options  # noqa: E402,F401
 
 
 def fmt(x, spec=".5g"):

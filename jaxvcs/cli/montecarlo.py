@@ -11,10 +11,8 @@ import time
 
 from jaxvcs.cli.common import (CONTROLLER_HELP, EXIT_FAILURE, EXIT_OK, HelpFormatter,
                                UsageError, add_output_options, add_sampling_options,
-                               add_task_robot_options, check_controllers, fmt,
-                               gains_overrides, output_paths, sampling_config,
-                               sampling_text, schedule_options, task_and_robot,
-                               with_encoder_counts, positive_int, nonnegative_int, positive_float)
+                               add_task_robot_options, fmt, output_paths, sampling_text,
+                               positive_int, nonnegative_int, positive_float)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -289,7 +287,6 @@ def _prepare(args):
     if args.check_f64 and args.dtype == "float64":
         raise ValueError("--check-f64 compares float32 with float64: use it with --dtype "
                          "float32")
-    specs = list(dict.fromkeys([args.controller] + list(args.compare)))
     figure = output_paths(args)
 
     import jax
@@ -299,52 +296,21 @@ def _prepare(args):
         jax.distributed.initialize(**{k: v for k, v in cluster.items() if v is not None})
     if args.dtype == "float64" or args.check_f64:
         jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
-
+    from jaxvcs.cli import montecarlo_sensitivity
+    from jaxvcs.cli.study_options import study_spec
     from jaxvcs.studies.montecarlo import FailureCriteria
-    from jaxvcs.studies.paper import paper_params, paper_scenario
-    from jaxvcs.sim.params import Config
-    from jaxvcs.studies.scenarios import has_noise, load_scenario_config, sample_scenarios
-    from jaxvcs.sim.validation import validate
 
     criteria = FailureCriteria(det_threshold=args.det_threshold, err_bound=args.err_bound)
-    check_controllers(specs)
-    from jaxvcs.studies.run_names import run_names
-    names = run_names(specs)   # {spec: name}: labels, JSON keys, resume files
-    plant = task_and_robot(args)
-    robot = plant.get("robot")
-    dims = {} if robot is None else dict(n_links=robot.n_links, n_dof=robot.n_dof,
-                                         joint_types=robot.joint_types,
-                                         motors=plant.get("motors"))   # sizes the presets
-    base = None if robot is None else paper_scenario(robot.n_links, robot.n_dof)
-    dist = load_scenario_config(args.scenarios, **dims)
-    seed = args.seed if args.seed is not None else int(dist.get("seed", 0))
-    scenarios = with_encoder_counts(args, sample_scenarios(dist, args.n, seed=seed, base=base))
-    from jaxvcs.cli import montecarlo_sensitivity
+    study = study_spec(args).build()
+    args._motors_source = study.plant.motors_source
+    scenarios = study.batches["scenarios"]
     montecarlo_sensitivity.check(args, scenarios)
-    noise = has_noise(scenarios)
-    from jaxvcs.model.drive_train import effects_of   # [issue 23] friction, current limit, ...
-    drive = effects_of(scenarios)
-    dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    runs = {}
-    for spec, name in names.items():
-        overrides = gains_overrides(args.gains, spec, specs + list(names.values()),
-                                     label=name)
-        spline, cap = schedule_options(args.gains, spec, label=name)
-        config = Config(controller=spec, horizon=args.horizon, record="summary",
-                        noise=noise, nominal_cap=cap, drive_train=drive,
-                        **auto_steps(args, spec))
-        config = sampling_config(args, config)
-        template = paper_params(config, dtype=dtype, gains=overrides, p0_seed=args.p0_seed,
-                                scenario=base if base is not None else paper_scenario(),
-                                **plant)
-        if spline is not None:
-            from jaxvcs.sim.params import tree_astype
-            template = template._replace(kp=tree_astype(spline, dtype))
-        validate(template, config)  # tables, gains, path, step: before any compilation
-        runs[name] = dict(spec=spec, config=config, template=template, overrides=overrides)
-    return dict(controllers=list(names.values()), figure=figure, criteria=criteria, dist=dist,
-                seed=seed, scenarios=scenarios, dtype=dtype, runs=runs)
+    study.validate()   # tables, gains, path, step: before any compilation
+    runs = {name: dict(spec=r.spec, config=r.config, template=r.template,
+                       overrides=r.overrides) for name, r in study.runs.items()}
+    return dict(controllers=study.names, figure=figure, criteria=criteria, dist=study.dist,
+                seed=study.seeds["scenarios"], scenarios=scenarios, dtype=study.dtype,
+                runs=runs, study=study)
 
 
 prepare_montecarlo = _prepare   # public name of the check phase (tests, callers)

@@ -285,7 +285,7 @@ def _usage(message):
 
 def _check_args(args):
     """Everything about the options that can be wrong, before JAX compiles anything."""
-    from jaxvcs.studies.scenarios import load_scenario_config, load_table
+    from jaxvcs.studies.scenarios import load_table
     from tuning.objective import ObjectiveSpec
     from jaxvcs.cli.common import check_controllers, gains_overrides, schedule_options
     from tuning.params import GainSpace, default_tuned
@@ -312,8 +312,11 @@ def _check_args(args):
                                  "[lower, upper] of numbers")
             bounds[k] = (float(v[0]), float(v[1]))
     check_controllers([args.controller])
-    from jaxvcs.cli.common import task_and_robot
-    plant = task_and_robot(args)
+    from jaxvcs.cli.study_options import study_spec
+    from jaxvcs.studies.spec import load_plant
+    loaded = load_plant(study_spec(args, noise=False))
+    args._motors_source = loaded.motors_source
+    plant = loaded.kwargs
     args.schedule = resolved_schedule(args.schedule, args.controller, args.tuned)
     schedule = None
     default = default_tuned(args.controller)
@@ -367,16 +370,13 @@ def _check_args(args):
             raise ValueError(f"bounds file {args.bounds!r}: {sorted(unknown)} are not tuned "
                              f"(tuned: {list(space.names)})")
     robot = plant.get("robot")
-    dist = load_scenario_config(args.scenarios, **({} if robot is None else dict(
-        n_links=robot.n_links, n_dof=robot.n_dof, joint_types=robot.joint_types,
-        motors=plant.get("motors"))))   # the motors size the drive-train presets
     from jaxvcs.studies.scenarios import check_table_size
     for option, n in (("--train", args.train), ("--holdout", args.holdout)):
         try:
             check_table_size(n, *((4, 3) if robot is None else (robot.n_links, robot.n_dof)))
         except ValueError as e:
             raise ValueError(f"{option} {n}: {e}") from None
-    study = _study(args, plant, dist, start, schedule)
+    study = _study(args, loaded, schedule)
     limits = study["joint_limits"]
     v_limit = min(limits)
     # the defaults written for the SCARA's 40 V, at this robot's limit (tightest joint)
@@ -385,11 +385,11 @@ def _check_args(args):
     if args.v_margin is None:
         args.v_margin = scaled_to_limit(DEFAULT_V_MARGIN, v_limit)
     args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule, v_limit)
-    configs = {k: c.replace(nominal_cap=args.nominal_cap)
-               for k, c in study["configs"].items()}
-    from jaxvcs.sim.validation import validate
-    for key in ("train", "val"):   # tables, gains, path, step: before any compilation
-        validate(study["template"], configs[key], check_path=key == "train")
+    built = study["study"]
+    built = built.with_configs(built.names[0], {
+        k: c.replace(nominal_cap=args.nominal_cap) for k, c in study["configs"].items()})
+    built.validate()   # tables, gains, path, step: before any compilation
+    configs = built.runs[built.names[0]].configs
     from jaxvcs.cli.rerun import check_same_motors
     check_same_motors(args, study["template"].motors)   # --from: the recorded motors
     try:
@@ -423,61 +423,43 @@ def _check_args(args):
         if "cmaes" not in available_methods():
             raise ValueError("--baseline cmaes needs the cma package (pip install cma); or "
                              "use --baseline random")
-    return dict(space=space, dist=dist, configs=configs, spec=spec, settings=settings,
+    return dict(space=space, dist=built.dist, configs=configs, spec=spec, settings=settings,
                 figure=figure, bounds=bounds, plant=plant, start=start,
                 schedule=schedule, bound=bound, reference=reference,
                 train=study["train"], holdout=study["holdout"],
-                template=study["template"], dtype=study["dtype"], notes=study["notes"])
+                template=study["template"], dtype=study["dtype"], notes=study["notes"],
+                study=built)
 
 
-def _study(args, plant, dist, start, schedule) -> dict:
-    """The run's scenarios, grids and template, built as ``jaxvcs montecarlo`` builds
-    them (and then checked, by the caller, by the same
-    :func:`jaxvcs.sim.validation.validate`), so what
-    montecarlo refuses in one line (a pose task on a 3-joint arm, an unreachable path,
-    the drive train with --control-rate, a schedule that does not fit the task, ...)
-    ``tune`` refuses in the same line, before anything is compiled (ValueError).
+def _study(args, plant, schedule) -> dict:
+    """The run's scenarios, grids and template: the options' StudySpec
+    (:func:`jaxvcs.cli.study_options.study_spec`), built as ``jaxvcs montecarlo`` builds
+    its own and then checked, by the caller, by the same :meth:`Study.validate
+    <jaxvcs.studies.spec.Study.validate>`, so what montecarlo refuses in one line (a pose
+    task on a 3-joint arm, an unreachable path, the drive train with --control-rate, a
+    schedule that does not fit the task, ...) ``tune`` refuses in the same line, before
+    anything is compiled (ValueError). plant: the loaded Plant; schedule: the tuner's
+    Kp(t) (None: the controller's own).
 
-    Returns dict(train, holdout, configs={train, val} (without the nominal cap),
-    template (the training grid's), dtype, joint_limits: the motors' v_max per joint, V).
+    Returns dict(study, train, holdout, configs={train, val} (without the nominal cap),
+    template (the training grid's), dtype, joint_limits: the motors' v_max per joint, V,
+    notes).
     """
-    import jax
-    if args.dtype == "float64":
-        jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
     import numpy as np
 
-    from jaxvcs.cli.common import sampling_config, with_encoder_counts
-    from jaxvcs.model.drive_train import check_effects, effects_of
-    from jaxvcs.sim.params import Config, tree_astype
-    from jaxvcs.studies.paper import paper_params
-    from jaxvcs.studies.scenarios import sample_scenarios
-    base = _plant_kwargs(plant).get("scenario")
-    train = with_encoder_counts(args, sample_scenarios(dist, args.train,
-                                                       seed=args.train_seed, base=base))
-    holdout = with_encoder_counts(args, sample_scenarios(dist, args.holdout,
-                                                         seed=args.holdout_seed, base=base))
-    # [issue 23] the drive-train effects the scenarios need (friction, current limit, ...),
-    # in the Config from the start, as montecarlo's: its rules speak in the options' words
-    drive = check_effects(effects_of(train) + effects_of(holdout))
-    def grid(dt):
-        return sampling_config(args, Config(controller=args.controller, dt=dt,
-                                            horizon=args.horizon, record="summary",
-                                            drive_train=drive))
-    options = dict(train=("--dt", args.dt), val=("--val-dt", args.val_dt))
-    configs = {key: grid(dt) for key, (_, dt) in options.items()}
-    dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    template = paper_params(configs["train"], dtype=dtype, gains=start,
-                            p0_seed=args.p0_seed, **_plant_kwargs(plant))
-    if schedule is not None:
-        template = template._replace(kp=tree_astype(schedule, dtype))
+    from jaxvcs.cli.study_options import study_spec
+    study = study_spec(args, schedule=schedule, nominal_cap=None).build(plant)
+    name = study.names[0]
+    run = study.runs[name]
+    configs, template = dict(run.configs), run.template
     notes = []
-    if "stribeck" in drive:
+    if "stribeck" in study.drive:
         # the smoothed friction's own fast mode (jaxvcs.sim.stability.friction_step_limit):
         # past its step limit the rollout chatters and its gradient overflows (NaN)
         from jaxvcs.sim.stability import FRICTION_STABILITY_LIMIT, friction_step_limit
-        worst = min((friction_step_limit(template, sc) for sc in (train, holdout)),
+        worst = min((friction_step_limit(template, sc) for sc in study.batches.values()),
                     key=lambda w: w["tau"])
+        options = dict(train=("--dt", args.dt), val=("--val-dt", args.val_dt))
         for key, (option, dt) in options.items():
             scheme = configs[key].integrator
             limit = FRICTION_STABILITY_LIMIT[scheme] * worst["tau"]
@@ -493,14 +475,16 @@ def _study(args, plant, dist, start, schedule) -> dict:
                                  f"{limit:.3g}, or a larger fric_smooth in the scenarios")
             own = configs[key].dt
             k = int(np.floor(own / limit)) + 1   # own / k < limit
-            configs[key] = grid(own / k)
+            configs[key] = study.config(run.spec, own / k)
             notes.append(f"tune: {why}: {option} {configs[key].dt:.4g} s (the "
                          f"controller's step / {k}) instead of the controller's {own:g} s")
+    study = study.with_configs(name, configs)
     n = template.robot.n_dof
     limits = tuple(float(v) for v in np.broadcast_to(
         np.asarray(template.motors.v_max, float), (n,)))
-    return dict(train=train, holdout=holdout, configs=configs, template=template,
-                dtype=dtype, joint_limits=limits, notes=notes)
+    return dict(study=study, train=study.batches["train"],
+                holdout=study.batches["holdout"], configs=configs, template=template,
+                dtype=study.dtype, joint_limits=limits, notes=notes)
 
 
 check_args = _check_args   # public name of the check phase (tests, callers)

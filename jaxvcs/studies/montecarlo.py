@@ -84,11 +84,12 @@ from jaxvcs.core.named import leaf_names, named_leaves, replace_named
 from jaxvcs.sim.params import Config, Params, Scenario, tree_astype
 from jaxvcs.jobs.resume_store import FORMAT as RESUME_LOG_FORMAT, ResumeLog, ResumeMismatch
 from jaxvcs.studies.scenarios import batch_size, has_noise
+# the per-scenario record: its columns (METRICS) are the results, resume files' and
+# BatchResult.metrics'
+from jaxvcs.studies.metrics import METRICS, Metrics, from_final
 from jaxvcs.control import controllers
 
 AXIS = "scenario"
-METRICS = ("cf", "v_cmd_peak", "v_peak", "saturated_fraction", "final_error", "err_peak",
-           "det_min", "fail_time", "frozen")
 REASONS = ("non_finite", "diverged", "singular_jacobian", "error_bound")
 RESUME_FORMAT = RESUME_LOG_FORMAT
 
@@ -172,18 +173,15 @@ class ResumeWriteWarning(UserWarning):
 # ----------------------------------------------------------------------------- kernel
 
 def pair_metrics(template: Params, gains, scenario: Scenario, config: Config,
-                 checkpoint_segment: int | None = None) -> dict:
-    """The per-scenario metrics (METRICS) of one rollout of template with gains and
-    scenario replaced: the kernel every batch vmaps (public for benchmarks).
+                 checkpoint_segment: int | None = None) -> Metrics:
+    """The per-scenario :class:`~jaxvcs.studies.metrics.Metrics` (its METRICS) of one
+    rollout of template with gains and scenario replaced: the kernel every batch vmaps
+    (public for benchmarks).
     checkpoint_segment: for reverse mode (:data:`jaxvcs.sim.closed_loop.rollout`)."""
     # batched(): the RK4 stage layout that is fast under vmap (same numbers)
     r = rollout(template._replace(gains=gains, scenario=scenario), batched(config),
                 checkpoint_segment)
-    st = r.stats
-    return dict(cf=r.cf, v_cmd_peak=st.v_cmd_peak, v_peak=st.v_peak,
-                saturated_fraction=st.saturated_steps / config.steps_of_dt,
-                final_error=r.final_error, err_peak=st.err_peak, det_min=st.det_min,
-                fail_time=st.fail_time, frozen=st.failed)
+    return from_final(r.cf, r.final_error, r.stats, config.steps_of_dt)
 
 
 _COMPILED: dict = {}   # (config, mesh, tree structure, avals) -> compiled chunk program
@@ -421,6 +419,8 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
     t_prev = None
     for i, out_dev, t0 in dispatched():
         out = _fetch(out_dev)
+        if isinstance(out, Metrics):   # the plain kernel's record; the traced one's columns
+            out = out.columns()
         t1 = time.perf_counter()
         # device time of this chunk: from its dispatch, or from the previous chunk's
         # fetch if it was queued behind it

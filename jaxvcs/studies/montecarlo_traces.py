@@ -42,6 +42,7 @@ from jaxvcs.sim.closed_loop import (array_state, batched, final_error, grid_step
 from jaxvcs.sim.freeze import mark_failed
 from jaxvcs.sim.params import Config, Params
 from jaxvcs.sim.prepare import prepare
+from jaxvcs.studies.metrics import from_final
 
 TRACE_POINTS = 200   # samples over the horizon: smooth at figure size, small on the host
 PER_JOINT = ("v", "ia", "v_absmax", "ia_absmax")
@@ -152,10 +153,8 @@ def traced_metrics(template: Params, gains, scenario, config: Config,
                                         length=n_seg)
     final = array_state(final, state0)
     st = final.stats
-    out = dict(cf=mark_failed(final.cf, st.failed), v_cmd_peak=st.v_cmd_peak,
-               v_peak=st.v_peak, saturated_fraction=st.saturated_steps / config.steps_of_dt,
-               final_error=final_error(params, config, final), err_peak=st.err_peak,
-               det_min=st.det_min, fail_time=st.fail_time, frozen=st.failed)
+    out = from_final(mark_failed(final.cf, st.failed), final_error(params, config, final),
+                     st, config.steps_of_dt).columns()
     out.update({f"trace_{k}": v for k, v in traces.items()})
     out["trace_vlim_steps"] = from_list(acc["vlim"], dtype)
     out["trace_ilim_steps"] = from_list(acc["ilim"], dtype)

@@ -149,7 +149,7 @@ def cf_and_dcf(template: Params, gains, scenario: Scenario, config: Config,
 
     def cf(t):
         m = mc.pair_metrics(template, gains, _with_theta(scenario, parameters, t), config)
-        return m["cf"], m
+        return m.cf, m
 
     (_, metrics), dcf = value_and_jacfwd(cf, theta, group or len(parameters), has_aux=True)
     return metrics, dcf
@@ -166,7 +166,7 @@ def cf_and_grad(template: Params, gains, scenario: Scenario, config: Config,
     def cf(t):
         m = mc.pair_metrics(template, gains, _with_theta(scenario, parameters, t), config,
                             segment)
-        return m["cf"], m
+        return m.cf, m
 
     (_, metrics), dcf = jax.value_and_grad(cf, has_aux=True)(theta_of(scenario, parameters))
     return metrics, dcf
@@ -267,7 +267,7 @@ def run_sensitivity(params_template: Params, scenarios: Scenario, config: Config
         m, d = mc._fetch(program(*args))
         run_s += time.perf_counter() - t0
         valid = min(chunk, n - i * chunk)
-        metrics_parts.append({k: v[:valid] for k, v in m.items()})
+        metrics_parts.append({k: v[:valid] for k, v in m.columns().items()})
         dcf_parts.append(np.asarray(d)[:valid])
     metrics = {k: np.concatenate([p[k] for p in metrics_parts]) for k in mc.METRICS}
     failed, _ = mc.failure_reasons(metrics, criteria)
