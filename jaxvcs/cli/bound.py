@@ -27,7 +27,7 @@ import sys
 import time
 
 from jaxvcs.cli.common import (HelpFormatter, add_output_options, add_task_robot_options,
-                               number_type, output_paths, task_and_robot)
+                               number_type, output_paths)
 
 COMPARED = ("conventional", "legendre", "none")
 # Largest --index: the scenario is draw number INDEX of the distribution, and the draws
@@ -87,27 +87,25 @@ def _log(args, text):
         print(text, file=sys.stderr, flush=True)
 
 
-def scenario_params(source, index: int = 0, seed=None, config=None, plant=None):
-    """Params of draw ``index`` of a scenario distribution (the paper's gains); plant:
-    paper_params keywords of another robot / task (:func:`task_and_robot`), whose paper
-    scenario the draw starts from (as ``jaxvcs montecarlo``)."""
+def scenario_runs(args, controllers=("none",), dt=None, plant=None):
+    """(Study, {run name: (spec, Config, Params)}) of controllers on draw --index of
+    --scenarios (at --seed) on the robot / task of the options, each with its own default
+    gains (the paper's for the built-in ones) and state: the options' StudySpec
+    (:func:`jaxvcs.cli.study_options.study_spec`) on a grid of step dt (None: the
+    controller's own), built (plant: an already loaded Plant) and its template's scenario
+    replaced by the draw."""
     import jax
     import numpy as np
 
-    from jaxvcs.studies.paper import paper_params, paper_scenario
-    from jaxvcs.studies.scenarios import load_scenario_config, sample_scenarios
-    plant = plant or {}
-    robot = plant.get("robot")
-    dims = {} if robot is None else dict(n_links=robot.n_links, n_dof=robot.n_dof,
-                                         joint_types=robot.joint_types,
-                                         motors=plant.get("motors"))
-    base = None if robot is None else paper_scenario(robot.n_links, robot.n_dof)
-    dist = load_scenario_config(source, **dims)
-    seed = int(dist.get("seed", 0)) if seed is None else seed
-    sc = sample_scenarios(dist, index + 1, seed=seed, base=base)
-    one = jax.tree_util.tree_map(lambda a: np.asarray(a)[index], sc)
-    return paper_params(config, scenario=one, **plant) if config is not None else \
-        paper_params(scenario=one, **plant), dist, seed
+    from jaxvcs.cli.study_options import study_spec
+    from jaxvcs.sim.params import tree_astype
+    study = study_spec(args, controllers=tuple(controllers),
+                       grids=(("run", dt),)).build(plant)
+    draws = study.batches["scenario"]
+    one = tree_astype(jax.tree_util.tree_map(lambda a: np.asarray(a)[args.index], draws),
+                      study.dtype)
+    return study, {name: (r.spec, r.config, r.template._replace(scenario=one))
+                   for name, r in study.runs.items()}
 
 
 def refuse_unmodelled(source, scenario) -> None:
@@ -141,24 +139,15 @@ COMPARED_BUILTIN = ("conventional", "legendre", "none", "adaptive_jacobian")
 
 def compared_runs(args, plant=None) -> dict:
     """{run name: (spec, Config, Params)} of the controllers ``--compare`` names, each with
-    its own default gains on the bound's scenario and plant (paper_params keywords of
-    --robot / --task), checked before anything compiles."""
+    its own default gains (the paper's for the built-in ones) on the bound's scenario and
+    plant (a loaded Plant of --robot / --task), checked before anything compiles."""
     if args.no_compare:
         return {}
-    from jaxvcs.cli.common import check_controllers
-    from jaxvcs.studies.run_names import run_names
-    from jaxvcs.sim.params import Config
     from jaxvcs.sim.validation import validate
-    specs = list(dict.fromkeys(args.compare or COMPARED))
-    check_controllers(specs)
-    out = {}
-    for spec, name in run_names(specs).items():
-        cfg = Config(controller=spec, horizon=args.horizon)
-        # the controller's own gains and state (P(0) of Legendre...), the bound's scenario
-        params = scenario_params(args.scenarios, args.index, args.seed, cfg, plant)[0]
-        validate(params, cfg)
-        out[name] = (spec, cfg, params)
-    return out
+    _, runs = scenario_runs(args, list(dict.fromkeys(args.compare or COMPARED)), plant=plant)
+    for _, config, params in runs.values():
+        validate(params, config)
+    return runs
 
 
 def run(args) -> int:
@@ -179,15 +168,14 @@ def run(args) -> int:
                              f"{args.dt}")
         import jax
         jax.config.update("jax_enable_x64", True)
-        from jaxvcs.sim.params import Config
-        config = Config(controller="none", dt=args.dt, horizon=args.horizon)
-        plant = task_and_robot(args)
-        params, dist, seed = scenario_params(args.scenarios, args.index, args.seed, config,
-                                             plant)
+        study, runs = scenario_runs(args, dt=args.dt)   # the controller none at --dt
+        args._motors_source = study.plant.motors_source
+        _, config, params = runs["none"]
+        dist, seed = study.dist, study.seeds["scenario"]
         from jaxvcs.sim.validation import validate
         validate(params, config)
         refuse_unmodelled(args.scenarios, params.scenario)
-        compared = compared_runs(args, plant)
+        compared = compared_runs(args, study.plant)
     except ValueError as e:
         raise UsageError(f"jaxvcs bound: error: {e}") from None
 

@@ -39,4 +39,4 @@ def study_spec(args, **changes):
                    record="full", noise=False, drive_train=())
     else:
         raise ValueError(f"no study for the command {args.command!r}")
-    return StudySpec(**dict(common, **own, **changes))
+    return StudySpec(**{**common, **own, **changes})

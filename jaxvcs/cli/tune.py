@@ -314,7 +314,7 @@ def _check_args(args):
     check_controllers([args.controller])
     from jaxvcs.cli.study_options import study_spec
     from jaxvcs.studies.spec import load_plant
-    loaded = load_plant(study_spec(args, noise=False))
+    loaded = load_plant(study_spec(args))
     args._motors_source = loaded.motors_source
     plant = loaded.kwargs
     args.schedule = resolved_schedule(args.schedule, args.controller, args.tuned)
