@@ -248,12 +248,178 @@ def _float_or_str(x: float):
     return x if math.isfinite(x) else str(x)
 
 
+class Best(NamedTuple):
+    """The best feasible iterate so far: z (list), its iteration (from 1) and loss."""
+
+    z: list
+    iteration: int
+    loss: float
+
+
+class TunerState(NamedTuple):
+    """The whole state of the gradient tuner between two iterations (what a checkpoint
+    holds): z (the iterate, jnp), opt_state (optax's), iteration (done), step_scale (the
+    fall-back's factor on a step), prev_z / prev_update (the last accepted step's start
+    and update, lists; None before the first), best (:class:`Best` or None), stale
+    (iterations without improvement), consecutive_rejections, rejected (all),
+    history (tuple of row dicts), status (:data:`STATUSES`). :func:`update` makes the
+    next one; nothing mutates a state."""
+
+    z: Any
+    opt_state: Any
+    iteration: int = 0
+    step_scale: float = 1.0
+    prev_z: list | None = None
+    prev_update: list | None = None
+    best: Best | None = None
+    stale: int = 0
+    consecutive_rejections: int = 0
+    rejected: int = 0
+    history: tuple = ()
+    status: str = "running"
+
+
+# the checkpoint's keys besides z and opt_state (its layout: jaxvcs-tune-checkpoint/1)
+_COUNTERS = ("iteration", "step_scale", "prev_z", "prev_update", "best", "stale",
+             "consecutive_rejections", "rejected", "history", "status")
+
+
+def init_state(z0, space: GainSpace, settings: TunerSettings, tx=None) -> TunerState:
+    """The state before iteration 1: z0 projected into the box (and jittered by
+    ``init_jitter``, seeded), Adam's state at it."""
+    tx = optimizer(settings) if tx is None else tx
+    dtype = jnp.result_type(float)
+    z = jnp.asarray(space.project(np.asarray(z0, float)), dtype)
+    if settings.init_jitter > 0:
+        rng = np.random.default_rng([settings.seed, 7])
+        z = jnp.asarray(space.project(np.asarray(z, float) + settings.init_jitter
+                                      * rng.standard_normal(space.size)), dtype)
+    return TunerState(z=z, opt_state=tx.init(z))
+
+
+def update(state: TunerState, loss, grad, aux: dict, space: GainSpace,
+           settings: TunerSettings, tx=None, seconds: float | None = None) -> TunerState:
+    """The next state from the loss, gradient and aux (dict of scalars) at ``state.z``:
+    a pure function (as an optax update). An accepted step moves z by the step scale
+    times Adam's clipped update (projected into the box); a non-finite loss or gradient
+    is rejected: z and Adam's state are untouched, and the last accepted step is retaken
+    shorter, or the run stops (status ``non_finite``). The iteration's history row (with
+    ``seconds``, the caller's timing) is the new state's ``history[-1]``."""
+    tx = optimizer(settings) if tx is None else tx
+    dtype = jnp.result_type(float)
+    it, z = state.iteration, state.z
+    loss_f = _to_float(loss)
+    grad_np = np.asarray(grad, float)
+    gnorm = float(np.sqrt(np.sum(grad_np ** 2))) if np.all(np.isfinite(grad_np)) \
+        else float("nan")
+    aux = _aux_row(aux)
+    finite = math.isfinite(loss_f) and bool(np.all(np.isfinite(grad_np)))
+    row = dict(iteration=it + 1, loss=_float_or_str(loss_f), grad_norm=_float_or_str(gnorm),
+               grad=[_float_or_str(float(g)) for g in grad_np],
+               z=np.asarray(z, float).tolist(), gains=space.as_dict(np.asarray(z)),
+               step_scale=state.step_scale, rejected=not finite, reason=None,
+               feasible=None, seconds=None, **{f"aux_{k}": v for k, v in aux.items()})
+    new = dict(iteration=it + 1)
+    if not finite:
+        if not math.isfinite(loss_f):
+            row["reason"] = (f"non-finite loss ({loss_f}) at iteration {it + 1}: step "
+                             "rejected, not applied")
+        else:
+            bad = [n for n, g in zip(space.names, grad_np) if not math.isfinite(g)]
+            row["non_finite_gains"] = bad
+            row["reason"] = (f"non-finite gradient at iteration {it + 1} (d loss / d "
+                             f"log {', '.join(bad)}; the loss {loss_f:.6g} is finite): "
+                             "step rejected, not applied")
+        in_a_row = state.consecutive_rejections + 1
+        new.update(rejected=state.rejected + 1, consecutive_rejections=in_a_row)
+        if state.prev_z is None or in_a_row > settings.max_rejections:
+            row["reason"] += "; no earlier step to retake: stopping" \
+                if state.prev_z is None else f"; {in_a_row} in a row: stopping"
+            new["status"] = "non_finite"
+        else:
+            # retake the last accepted step, shorter, from where it started
+            scale = state.step_scale * settings.backoff
+            row["reason"] += (f"; falling back: the last accepted step retaken at "
+                              f"{scale:g} of its length")
+            new.update(step_scale=scale, z=jnp.asarray(space.project(
+                np.asarray(state.prev_z, float) + scale
+                * np.asarray(state.prev_update, float)), dtype))
+    else:
+        feasible = _is_feasible(aux, settings.v_limit)
+        row["feasible"] = feasible
+        best = state.best
+        if feasible and (best is None or loss_f < best.loss
+                         - settings.min_delta * abs(best.loss)):
+            best, stale = Best(z=np.asarray(z, float).tolist(), iteration=it + 1,
+                               loss=loss_f), 0
+        else:
+            stale = state.stale + 1
+        updates, opt_state = tx.update(jnp.asarray(grad, dtype), state.opt_state, z)
+        new.update(consecutive_rejections=0, best=best, stale=stale, opt_state=opt_state,
+                   prev_z=np.asarray(z, float).tolist(),
+                   prev_update=np.asarray(updates, float).tolist(),
+                   z=jnp.asarray(space.project(np.asarray(z, float) + state.step_scale
+                                               * np.asarray(updates, float)), dtype),
+                   step_scale=min(1.0, state.step_scale / settings.backoff))
+        if settings.patience and stale >= settings.patience and best is not None:
+            new["status"] = "early_stop"
+    row["seconds"] = seconds
+    return state._replace(history=state.history + (row,), **new)
+
+
+def checkpoint_body(state: TunerState) -> dict:
+    """The checkpoint's fields of a state (JSON: lists and numbers)."""
+    body = {k: getattr(state, k) for k in _COUNTERS}
+    body.update(best=None if state.best is None else state.best._asdict(),
+                history=list(state.history), z=np.asarray(state.z).tolist(),
+                opt_state=_tree_to_lists(state.opt_state))
+    return body
+
+
+def from_checkpoint(data: dict, like: TunerState) -> TunerState:
+    """The state a checkpoint holds, shaped like ``like`` (KeyError / TypeError /
+    ValueError when a field is missing or malformed)."""
+    dtype = jnp.result_type(float)
+    fields = {k: data[k] for k in _COUNTERS}
+    best = fields["best"]
+    fields.update(best=None if best is None else Best(**best),
+                  history=tuple(fields["history"]))
+    return TunerState(z=jnp.asarray(np.asarray(data["z"], float).reshape(np.shape(like.z)),
+                                    dtype),
+                      opt_state=_tree_from_lists(like.opt_state, data["opt_state"]),
+                      **fields)
+
+
+def result_of(state: TunerState, space: GainSpace, resumed_from: int, wall_s: float,
+              status: str | None = None) -> TuneResult:
+    """The :class:`TuneResult` of a state (status: that of the state unless given)."""
+    status = state.status if status is None else status
+    if state.best is not None:
+        zb, it_b, loss_b, feas = np.asarray(state.best.z, float), state.best.iteration, \
+            state.best.loss, True
+    else:
+        accepted = [h for h in state.history if not h["rejected"]]
+        zb = np.asarray(accepted[-1]["z"], float) if accepted else np.asarray(state.z, float)
+        it_b = accepted[-1]["iteration"] if accepted else None
+        loss_b = accepted[-1]["loss"] if accepted else None
+        feas = False
+    stop = None
+    if status == "non_finite" and state.history and state.history[-1]["rejected"]:
+        stop = state.history[-1]["reason"]
+    return TuneResult(z_best=zb, gains_best=space.as_dict(zb), best_iteration=it_b,
+                      best_loss=loss_b, best_feasible=feas, z_last=np.asarray(state.z, float),
+                      history=list(state.history), status=status,
+                      iterations=state.iteration, rejected=state.rejected,
+                      resumed_from=resumed_from, wall_s=wall_s, stop_reason=stop)
+
+
 def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
          settings: TunerSettings = TunerSettings(), *, checkpoint_path: str | None = None,
          run_fingerprint: str = "", progress: Callable[[dict], None] | None = None,
          on_checkpoint: Callable[[TuneResult], None] | None = None,
          max_iterations: int | None = None) -> TuneResult:
-    """Minimize the loss over z with projected, clipped Adam.
+    """Minimize the loss over z with projected, clipped Adam: :func:`update` of a
+    :class:`TunerState` once per iteration, with checkpoints.
 
     Args:
       value_and_grad: ``f(z, iteration) -> (loss, grad, aux)``; aux is a dict of scalars
@@ -273,141 +439,51 @@ def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
       :class:`TuneResult`.
     """
     tx = optimizer(settings)
-    dtype = jnp.result_type(float)
     fp = fingerprint(run_fingerprint, repr(_settings_key(settings)), space.to_json(),
                      np.asarray(z0, float))
-    z = jnp.asarray(space.project(np.asarray(z0, float)), dtype)
-    if settings.init_jitter > 0:
-        rng = np.random.default_rng([settings.seed, 7])
-        z = jnp.asarray(space.project(np.asarray(z, float) + settings.init_jitter
-                                      * rng.standard_normal(space.size)), dtype)
-    opt_state = tx.init(z)
-    st = dict(iteration=0, step_scale=1.0, prev_z=None, prev_update=None, best=None,
-              stale=0, consecutive_rejections=0, rejected=0, history=[], status="running")
+    state = init_state(z0, space, settings, tx)
     loaded = _load(checkpoint_path, fp) if checkpoint_path else None
-    resumed_from = 0
     if loaded is not None:
         try:
-            z = jnp.asarray(np.asarray(loaded["z"], float).reshape(np.shape(z)), dtype)
-            opt_state = _tree_from_lists(opt_state, loaded["opt_state"])
-            for k in st:
-                st[k] = loaded[k]
+            state = from_checkpoint(loaded, state)
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointMismatch(f"checkpoint {checkpoint_path!r} is damaged "
                                      f"({type(e).__name__}: {e}); nothing from it is used: "
                                      "delete it or rerun with --no-resume") from None
-        resumed_from = st["iteration"]
+    resumed_from = state.iteration
+    t_start = time.perf_counter()
 
-    def result(status) -> TuneResult:
-        best = st["best"]
-        if best is not None:
-            zb, it_b, loss_b, feas = np.asarray(best["z"], float), best["iteration"], \
-                best["loss"], True
-        else:
-            accepted = [h for h in st["history"] if not h["rejected"]]
-            zb = np.asarray(accepted[-1]["z"], float) if accepted else np.asarray(z, float)
-            it_b = accepted[-1]["iteration"] if accepted else None
-            loss_b = accepted[-1]["loss"] if accepted else None
-            feas = False
-        stop = None
-        if status == "non_finite" and st["history"] and st["history"][-1]["rejected"]:
-            stop = st["history"][-1]["reason"]
-        return TuneResult(z_best=zb, gains_best=space.as_dict(zb), best_iteration=it_b,
-                          best_loss=loss_b, best_feasible=feas, z_last=np.asarray(z, float),
-                          history=list(st["history"]), status=status,
-                          iterations=st["iteration"], rejected=st["rejected"],
-                          resumed_from=resumed_from, wall_s=time.perf_counter() - t_start,
-                          stop_reason=stop)
+    def result(status=None) -> TuneResult:
+        return result_of(state, space, resumed_from, time.perf_counter() - t_start, status)
 
     def checkpoint():
         if checkpoint_path:
-            _save(checkpoint_path, fp, dict(
-                st, z=np.asarray(z).tolist(), opt_state=_tree_to_lists(opt_state)))
+            _save(checkpoint_path, fp, checkpoint_body(state))
         if on_checkpoint is not None:
             on_checkpoint(result("running"))
 
-    t_start = time.perf_counter()
-    if st["status"] != "running":
-        return result(st["status"])
+    if state.status != "running":
+        return result()
     done_here = 0
-    while st["iteration"] < settings.steps:
+    while state.iteration < settings.steps:
         if max_iterations is not None and done_here >= max_iterations:
             checkpoint()
             return result("running")
-        it = st["iteration"]
         t0 = time.perf_counter()
-        loss, grad, aux = value_and_grad(z, it)
-        loss_f = _to_float(loss)
-        grad_np = np.asarray(grad, float)
-        gnorm = float(np.sqrt(np.sum(grad_np ** 2))) if np.all(np.isfinite(grad_np)) \
-            else float("nan")
-        aux = _aux_row(aux)
-        finite = math.isfinite(loss_f) and bool(np.all(np.isfinite(grad_np)))
-        row = dict(iteration=it + 1, loss=_float_or_str(loss_f), grad_norm=_float_or_str(gnorm),
-                   grad=[_float_or_str(float(g)) for g in grad_np],
-                   z=np.asarray(z, float).tolist(), gains=space.as_dict(np.asarray(z)),
-                   step_scale=st["step_scale"], rejected=not finite, reason=None,
-                   feasible=None, seconds=None, **{f"aux_{k}": v for k, v in aux.items()})
-        if not finite:
-            if not math.isfinite(loss_f):
-                row["reason"] = (f"non-finite loss ({loss_f}) at iteration {it + 1}: step "
-                                 "rejected, not applied")
-            else:
-                bad = [n for n, g in zip(space.names, grad_np) if not math.isfinite(g)]
-                row["non_finite_gains"] = bad
-                row["reason"] = (f"non-finite gradient at iteration {it + 1} (d loss / d "
-                                 f"log {', '.join(bad)}; the loss {loss_f:.6g} is finite): "
-                                 "step rejected, not applied")
-            st["rejected"] += 1
-            st["consecutive_rejections"] += 1
-            if st["prev_z"] is None or st["consecutive_rejections"] > settings.max_rejections:
-                row["reason"] += "; no earlier step to retake: stopping" \
-                    if st["prev_z"] is None else \
-                    f"; {st['consecutive_rejections']} in a row: stopping"
-                st["status"] = "non_finite"
-            else:
-                # retake the last accepted step, shorter, from where it started
-                row["reason"] += (f"; falling back: the last accepted step retaken at "
-                                  f"{st['step_scale'] * settings.backoff:g} of its length")
-                st["step_scale"] *= settings.backoff
-                z = jnp.asarray(space.project(np.asarray(st["prev_z"], float)
-                                              + st["step_scale"]
-                                              * np.asarray(st["prev_update"], float)), dtype)
-        else:
-            st["consecutive_rejections"] = 0
-            feasible = _is_feasible(aux, settings.v_limit)
-            row["feasible"] = feasible
-            best = st["best"]
-            if feasible and (best is None or loss_f < best["loss"]
-                             - settings.min_delta * abs(best["loss"])):
-                st["best"] = dict(z=np.asarray(z, float).tolist(), iteration=it + 1,
-                                  loss=loss_f)
-                st["stale"] = 0
-            else:
-                st["stale"] += 1
-            updates, opt_state = tx.update(jnp.asarray(grad, dtype), opt_state, z)
-            st["prev_z"] = np.asarray(z, float).tolist()
-            st["prev_update"] = np.asarray(updates, float).tolist()
-            z = jnp.asarray(space.project(np.asarray(z, float) + st["step_scale"]
-                                          * np.asarray(updates, float)), dtype)
-            st["step_scale"] = min(1.0, st["step_scale"] / settings.backoff)
-            if settings.patience and st["stale"] >= settings.patience and \
-                    st["best"] is not None:
-                st["status"] = "early_stop"
-        row["seconds"] = time.perf_counter() - t0
-        st["history"].append(row)
-        st["iteration"] = it + 1
+        loss, grad, aux = value_and_grad(state.z, state.iteration)
+        state = update(state, loss, grad, aux, space, settings, tx,
+                       seconds=time.perf_counter() - t0)
         done_here += 1
         if progress is not None:
-            progress(row)
-        if st["status"] != "running":
+            progress(state.history[-1])
+        if state.status != "running":
             break
-        if st["iteration"] % settings.checkpoint_every == 0:
+        if state.iteration % settings.checkpoint_every == 0:
             checkpoint()
-    if st["status"] == "running":
-        st["status"] = "max_steps"
+    if state.status == "running":
+        state = state._replace(status="max_steps")
     checkpoint()
-    return result(st["status"])
+    return result()
 
 
 def format_row(row: dict, space: GainSpace, steps: int) -> str:
@@ -426,5 +502,6 @@ def format_row(row: dict, space: GainSpace, steps: int) -> str:
             f"{'' if row['feasible'] else ' | INFEASIBLE'} | {gains} | {row['seconds']:.1f} s")
 
 
-__all__ = ["CHECKPOINT_FORMAT", "CheckpointMismatch", "TuneResult", "TunerSettings",
-           "fingerprint", "format_row", "optimizer", "tune"]
+__all__ = ["Best", "CHECKPOINT_FORMAT", "CheckpointMismatch", "TuneResult", "TunerSettings",
+           "TunerState", "checkpoint_body", "fingerprint", "format_row", "from_checkpoint",
+           "init_state", "optimizer", "result_of", "tune", "update"]
