@@ -26,6 +26,7 @@ import datetime
 import os
 import sys
 import time
+from typing import Any, NamedTuple
 
 from jaxvcs.cli.common import number_type as _type
 from jaxvcs.cli.common import HelpFormatter, add_output_options, output_paths
@@ -570,60 +571,54 @@ def _show_row(args, live, row, line):
                            f"peak v_cmd {row.get('aux_constraint', float('nan')):.3g} V")
 
 
+class _Tuned(NamedTuple):
+    """What the phases of a tune run hand on: the gradient tuner's TuneResult, the
+    baseline's method, fallback note and result (None: no baseline)."""
+
+    res: Any
+    method: str
+    fallback: str | None
+    base_res: dict | None
+
+
 def _run(args, setup, t_start) -> int:
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    import jaxvcs
-    from jaxvcs.jobs.io import atomic_write_json, provenance
-    from jaxvcs.studies.paper import paper_params
-    from jaxvcs.sim.params import tree_astype
-    from tuning import baseline as bl
-    from tuning.objective import make_evaluator, make_value_and_grad
-    from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
-    from tuning.validate import (evaluate_gain_sets, feasible_candidates,
-                                 first_feasible_on_holdout, table)
-    from jaxvcs.jobs.run_folder import continue_hint
-    from jaxvcs.jobs.compile_cache import first_call_reported
-
-    space, spec, settings = setup["space"], setup["spec"], setup["settings"]
-    cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
-    per_joint = spec.joint_limits is not None   # the joints' limits differ
-    dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    from jaxvcs.cli.common import sampling_text
-    # built and validated in the check phase (_study), as montecarlo's
-    train, holdout, template = setup["train"], setup["holdout"], setup["template"]
-    plant = setup["plant"]
-    base_gains = setup["start"]
-    schedule = setup["schedule"]
+    """The run after the check phase: the gradient tuner, the baseline, the held-out
+    validation and its gate, the nominal comparison, the printout and the files."""
     from jaxvcs.jobs.run_folder import announce
     announce(args)
     for note in setup["notes"]:
         _log(args, note)
-    z0 = space.encode(base_gains, schedule)
-    train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
-    vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
-    ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
-    run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
-                         template, train)
-    # the traced gradient program is saved and reused by an identical later run
-    from jaxvcs.control import controllers as registry
-    vg = first_call_reported(vg, f"the {args.grad_mode}-mode gradient, {args.train} "
-                                 "scenarios", key=f"tune|{run_fp}|{space.to_json()}",
-                             code=(registry.get(cfg_train.controller), template, space))
-    _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
-               f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "
-               f"{cfg_train.dt:g} s{sampling_text(cfg_train, args)}, horizon {cfg_train.horizon:g} s, "
-               f"{args.grad_mode}-mode "
-               "gradients; compiling ...")
-    _log(args, f"tune: {limit_line(spec)}; penalty from {spec.v_target:.4g} V, training "
-               f"iterates within {settings.v_limit:.4g} V (margin {args.v_margin:.4g} V), "
-               f"nominal cap {'off' if args.nominal_cap is None else format(args.nominal_cap, '.4g') + ' V'}")
+    meta = _meta(args, setup)
+    res = _gradient_tuner(args, setup, meta)
+    if res is None:   # stopped by --max-iterations: the state is kept
+        return 0
+    tuned = _baseline(args, setup, res)
+    val, gates = _validation(args, setup, tuned)
+    spec, ref = setup["spec"], setup["reference"]
+    ver = _verdicts(val, gates, spec.v_limit, args.target, ref, spec.joint_limits is not None)
+    nominal = None
+    if args.bound != "none":
+        nominal = nominal_comparison(args, setup["bound"], setup["template"],
+                                     setup["configs"]["val"], setup["dtype"], setup["start"],
+                                     gates, setup["space"], ref)
+    wall = time.perf_counter() - t_start
+    _print_results(args, setup, tuned, val, gates, ver, nominal, wall)
+    return _write_results(args, setup, meta, tuned, val, gates, ver, nominal, wall)
 
+
+def _meta(args, setup) -> dict:
+    """The results file's head: format, command, options, seeds, the objective, the
+    settings, the grids and the starting gains."""
+    import numpy as np
+
+    import jaxvcs
+    from jaxvcs.jobs.io import provenance
+    space, spec, settings = setup["space"], setup["spec"], setup["settings"]
+    cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
+    template, base_gains = setup["template"], setup["start"]
     options = {k: v for k, v in vars(args).items()
                if k != "command" and not k.startswith("_")}
-    meta = dict(format="jaxvcs-tune/1",
+    return dict(format="jaxvcs-tune/1",
                 created=datetime.datetime.now(datetime.timezone.utc).isoformat(
                     timespec="seconds"),
                 command=["jaxvcs"] + list(getattr(args, "_argv", [])),
@@ -640,6 +635,51 @@ def _run(args, setup, t_start) -> int:
                 v_limit=spec.v_limit, v_target=spec.v_target, nominal_cap=args.nominal_cap,
                 start_gains={f: np.asarray(v).tolist()
                              for f, v in jaxvcs.named_leaves(base_gains).items()})
+
+
+def _training_batch(setup) -> tuple:
+    """(z0, the training scenarios on the device in the run's dtype): where both tuners
+    start and what they evaluate."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxvcs.sim.params import tree_astype
+    z0 = setup["space"].encode(setup["start"], setup["schedule"])
+    return z0, jax.tree_util.tree_map(jnp.asarray, tree_astype(setup["train"], setup["dtype"]))
+
+
+def _gradient_tuner(args, setup, meta):
+    """The gradient tuner on the training batch (progress lines, checkpoints, partial
+    results); its TuneResult, or None when --max-iterations stopped it."""
+    from jaxvcs.cli.common import sampling_text
+    from jaxvcs.control import controllers as registry
+    from jaxvcs.jobs.compile_cache import first_call_reported
+    from jaxvcs.jobs.io import atomic_write_json
+    from jaxvcs.jobs.run_folder import continue_hint
+    from tuning.objective import make_value_and_grad
+    from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
+
+    space, spec, settings = setup["space"], setup["spec"], setup["settings"]
+    cfg_train = setup["configs"]["train"]
+    # built and validated in the check phase (_study), as montecarlo's
+    train, template = setup["train"], setup["template"]
+    z0, train_dev = _training_batch(setup)
+    vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
+    ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
+    run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
+                         template, train)
+    # the traced gradient program is saved and reused by an identical later run
+    vg = first_call_reported(vg, f"the {args.grad_mode}-mode gradient, {args.train} "
+                                 "scenarios", key=f"tune|{run_fp}|{space.to_json()}",
+                             code=(registry.get(cfg_train.controller), template, space))
+    _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
+               f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "
+               f"{cfg_train.dt:g} s{sampling_text(cfg_train, args)}, horizon {cfg_train.horizon:g} s, "
+               f"{args.grad_mode}-mode "
+               "gradients; compiling ...")
+    _log(args, f"tune: {limit_line(spec)}; penalty from {spec.v_target:.4g} V, training "
+               f"iterates within {settings.v_limit:.4g} V (margin {args.v_margin:.4g} V), "
+               f"nominal cap {'off' if args.nominal_cap is None else format(args.nominal_cap, '.4g') + ' V'}")
 
     def partial(res):
         atomic_write_json(args.out, dict(meta, status="running", tuner=_tuner_json(res)))
@@ -661,9 +701,23 @@ def _run(args, setup, t_start) -> int:
     if res.status == "running":
         _log(args, f"tune: stopped by --max-iterations after iteration {res.iterations}; "
                    f"state kept in {ckpt}; {continue_hint(args)}")
-        return 0
+        return None
     _log(args, result_line(res, settings.v_limit))
+    return res
 
+
+def _baseline(args, setup, res) -> _Tuned:
+    """The gradient-free baseline with the gradient tuner's number of rollouts on the
+    same training batch (--baseline; auto: CMA-ES, else random search with a warning)."""
+    import jax.numpy as jnp
+
+    from jaxvcs.jobs.compile_cache import first_call_reported
+    from tuning import baseline as bl
+    from tuning.objective import make_evaluator
+
+    space, spec, settings = setup["space"], setup["spec"], setup["settings"]
+    cfg_train, template, dtype = setup["configs"]["train"], setup["template"], setup["dtype"]
+    z0, train_dev = _training_batch(setup)
     base_res = None
     method = args.baseline
     fallback = None
@@ -701,6 +755,23 @@ def _run(args, setup, t_start) -> int:
             if live_b:
                 live_b.close()
 
+    return _Tuned(res, method, fallback, base_res)
+
+
+def _validation(args, setup, tuned: _Tuned) -> tuple:
+    """(val, gates): the starting gains on the held-out batch, and each tuner's
+    training-feasible iterates checked there in order of training loss until one meets
+    the limit with no failure (the gate of the answer)."""
+    import jax.numpy as jnp
+
+    from jaxvcs.studies.paper import paper_params
+    from tuning.validate import evaluate_gain_sets, feasible_candidates, first_feasible_on_holdout
+
+    res, method, base_res = tuned.res, tuned.method, tuned.base_res
+    space, spec = setup["space"], setup["spec"]
+    cfg_val, template, dtype = setup["configs"]["val"], setup["template"], setup["dtype"]
+    holdout, plant, base_gains = setup["holdout"], setup["plant"], setup["start"]
+    per_joint = spec.joint_limits is not None   # the joints' limits differ
     _log(args, f"validation on {args.holdout} held-out scenarios (seed {args.holdout_seed}), "
                f"dt = {cfg_val.dt:g} s")
     val_template = template._replace(p0=paper_params(cfg_val, p0_seed=args.p0_seed,
@@ -734,13 +805,17 @@ def _run(args, setup, t_start) -> int:
                        f"{'FEASIBLE' if c['feasible'] else 'infeasible'}")
         if gate["result"] is not None:
             val[name if gate["chosen"] is not None else f"{name} (infeasible)"] = gate["result"]
-    ver = _verdicts(val, gates, spec.v_limit, args.target, ref, per_joint)
-    nominal = None
-    if args.bound != "none":
-        nominal = nominal_comparison(args, setup["bound"], template, cfg_val, dtype,
-                                     base_gains, gates, space, ref)
-    wall = time.perf_counter() - t_start
+    return val, gates
 
+
+def _print_results(args, setup, tuned: _Tuned, val, gates, ver, nominal, wall) -> None:
+    """The held-out table, the limits and saturation, each tuner's answer, the verdict,
+    the nominal comparison and the rollout counts."""
+    from tuning.validate import table
+    res, method, fallback, base_res = tuned
+    spec, ref = setup["spec"], setup["reference"]
+    cfg_val = setup["configs"]["val"]
+    per_joint = spec.joint_limits is not None
     print(f"held-out: {args.holdout} scenarios ({args.scenarios}, seed {args.holdout_seed}), "
           f"{args.dtype}, dt = {cfg_val.dt:g} s; Cf in m s, voltages in V")
     print(table(val, reference=ref))
@@ -774,6 +849,14 @@ def _run(args, setup, t_start) -> int:
               f", {method} {base_res['evaluations']} x {args.train} (wall "
               f"{base_res['wall_s']:.0f} s)" if base_res else "") + f"; total wall {wall:.0f} s")
 
+
+def _write_results(args, setup, meta, tuned: _Tuned, val, gates, ver, nominal, wall) -> int:
+    """The gains file (when there is an answer), the figure and the results file (last:
+    the record of the run); the checkpoint goes once they are written."""
+    from jaxvcs.jobs.io import atomic_write_json
+    res, method, fallback, base_res = tuned
+    space, spec, template = setup["space"], setup["spec"], setup["template"]
+    ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
     gains_path = args.out[:-5] + ".gains.json"
     answer = gates["tuned"]
     body = dict(meta, status=res.status, tuner=_tuner_json(res),
