@@ -37,6 +37,34 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default="robustness", metavar="FILE_OR_PRESET",
                    help=f"scenario distribution: preset {preset_names()} (fitted to the "
                         "robot's joints), or a .json / .toml file (see jaxvcs.studies.scenarios)")
+    _add_batch_options(p)
+    p.add_argument("--det-threshold", type=float, default=1e-2, metavar="M2",
+                   help="failure: min |det J| below this, m^2")
+    p.add_argument("--err-bound", type=positive_float, default=0.5, metavar="M",
+                   help="failure: peak task error above this, m")
+    add_output_options(p, "montecarlo")
+    _add_record_options(p)
+    p.add_argument("--distributed", action="store_true",
+                   help="multi-host run: call jax.distributed.initialize() first (on SLURM, "
+                        "Open MPI, Kubernetes, Cloud TPU the settings are detected; else "
+                        "give the three options below)")
+    p.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="with --distributed: address of process 0")
+    p.add_argument("--num-processes", type=positive_int, metavar="N",
+                   help="with --distributed: number of processes")
+    p.add_argument("--process-id", type=nonnegative_int, metavar="I",
+                   help="with --distributed: this process's index")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress display (it is also off when stderr is not a "
+                        "terminal; one line per chunk is printed instead)")
+    from jaxvcs.cli.rerun import add_from_option
+    add_from_option(p)
+    return p
+
+
+def _add_batch_options(p) -> None:
+    """The batch and its grid: scenarios, seeds, chunks, devices, dtype, step,
+    horizon, integrator and sampled-data control."""
     p.add_argument("--n", type=positive_int, default=1024, help="number of scenarios")
     p.add_argument("--seed", type=nonnegative_int, default=None,
                    help="scenario seed (default: the distribution's seed, 0 for presets)")
@@ -68,11 +96,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "controller under --control-rate (a control period is a whole "
                         "number of integration steps)")
     add_sampling_options(p)
-    p.add_argument("--det-threshold", type=float, default=1e-2, metavar="M2",
-                   help="failure: min |det J| below this, m^2")
-    p.add_argument("--err-bound", type=positive_float, default=0.5, metavar="M",
-                   help="failure: peak task error above this, m")
-    add_output_options(p, "montecarlo")
+
+
+def _add_record_options(p) -> None:
+    """What the run keeps and checks beyond the batch's metrics: paths, traces, the
+    sensitivity, resume files, the chunk limit, the precision and step checks."""
     p.add_argument("--paths", type=nonnegative_int, default=None, metavar="N",
                    help="after the batch, re-run the first, the median-Cf and the worst-Cf "
                         "non-failed scenario of each controller with a full record and keep "
@@ -110,22 +138,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "error), with a warning where it is above 0.1 %%: worth it when "
                         "the scenarios, robot or gains are not the presets the default "
                         "steps were chosen on")
-    p.add_argument("--distributed", action="store_true",
-                   help="multi-host run: call jax.distributed.initialize() first (on SLURM, "
-                        "Open MPI, Kubernetes, Cloud TPU the settings are detected; else "
-                        "give the three options below)")
-    p.add_argument("--coordinator", metavar="HOST:PORT",
-                   help="with --distributed: address of process 0")
-    p.add_argument("--num-processes", type=positive_int, metavar="N",
-                   help="with --distributed: number of processes")
-    p.add_argument("--process-id", type=nonnegative_int, metavar="I",
-                   help="with --distributed: this process's index")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress display (it is also off when stderr is not a "
-                        "terminal; one line per chunk is printed instead)")
-    from jaxvcs.cli.rerun import add_from_option
-    add_from_option(p)
-    return p
 
 
 def summary_table(summaries: dict) -> str:
@@ -400,25 +412,85 @@ def _run(args) -> int:
 
 
 def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
-    import dataclasses
-
+    """The run after the check phase: the batches (and their checks), the sensitivity,
+    the traces and paths, the files, then the printout."""
     import jax
-    import numpy as np
 
-    import jaxvcs
+    from jaxvcs.cli import montecarlo_sensitivity as ms
     from jaxvcs.studies import montecarlo as mc
     from jaxvcs.studies import montecarlo_traces as mt
-    from jaxvcs.jobs.io import dumps
-    from jaxvcs.jobs.progress import batch_printer
-    from jaxvcs.jobs.run_folder import continue_hint
-    from jaxvcs.jobs.run_guard import earlier_run, write_outputs
-    from jaxvcs.studies.scenarios import take, to_columns
 
-    scenarios = setup["scenarios"]
-    results, checks, step_checks = {}, {}, {}
     if args.traces is None:   # the traces are the figure's: none without one
         args.traces = 0 if setup["figure"] is None else mt.TRACE_POINTS
     phases = {"start-up and checks": time.perf_counter() - t_start}   # s, each phase named
+    results, checks, step_checks = _batches(args, setup, resumes, phases, lead)
+    if len(results) < len(setup["controllers"]):
+        return EXIT_OK
+    t_phase = time.perf_counter()
+    sensitivity = ms.run(args, setup, results, args.chunk or mc.default_chunk_size())
+    if sensitivity is not None:
+        phases["sensitivity"] = time.perf_counter() - t_phase
+
+    summaries = {name: r.summary for name, r in results.items()}
+    wall = time.perf_counter() - t_start
+    src = args.scenarios if isinstance(args.scenarios, str) else "config"
+    header = (f"Monte-Carlo: {args.n} scenarios ({src}, seed {setup['seed']}), {args.dtype}, "
+              + ", ".join(f"{k}: {steps_text(setup['runs'][k]['config'])}"
+                          if len(setup["controllers"]) > 1 else
+                          steps_text(setup['runs'][k]['config'])
+                          for k in setup["controllers"])
+              + sampling_text(setup["runs"][setup["controllers"][0]]["config"], args)
+              + f", horizon {args.horizon:g} s, "
+              f"{jax.device_count()} device(s); Cf in m s; statistics over non-failed "
+              "scenarios")
+    if not lead:
+        return EXIT_OK
+    paths, paths_s = None, 0.0
+    if args.paths is None:   # the paths are the figure's: none without one
+        args.paths = 0 if setup["figure"] is None else DEFAULT_PATH_POINTS
+    t_phase = time.perf_counter()
+    traces = trace_entries(setup, results, args.traces) if args.traces else {}
+    if traces:
+        phases["trace statistics"] = time.perf_counter() - t_phase
+    if args.paths:
+        t_paths = time.perf_counter()
+        paths = record_paths(setup, results, args.paths)
+        paths_s = time.perf_counter() - t_paths
+        phases["paths"] = paths_s
+    body = results_body(args, setup, results, checks, step_checks, traces, paths,
+                        sensitivity, wall)
+    written = _write_files(args, setup, body, resumes, phases, t_start, sensitivity)
+    if written is None:
+        return EXIT_FAILURE
+    report, replaced = written
+    _print_summary(header, summaries, results, checks, None, step_checks)
+    if paths is not None:
+        print(paths_line(paths, paths_s))
+    for line in limit_lines(traces):
+        print(line)
+    if sensitivity is not None:
+        print("\n".join(ms.lines(sensitivity)))
+    figures = [setup["figure"]] + ([ms.figure_path(setup["figure"])] if sensitivity else [])
+    print(f"wrote {args.out}" + "".join(f", {f}" for f in figures if f)
+          + (f" and {report}" if setup["figure"] else "")
+          + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
+    wall = time.perf_counter() - t_start
+    print(f"wall time {wall:.1f} s, the whole command (" + ", ".join(
+        f"{k} {v:.1f} s" for k, v in phases.items()) + ")")
+    return EXIT_OK
+
+
+def _batches(args, setup, resumes, phases, lead) -> tuple:
+    """({name: BatchResult}, precision checks, step checks) of each controller's batch on
+    the scenarios (a controller stopped by --max-chunks is left out, with a line saying
+    what was kept); phases gets each one's time."""
+    from jaxvcs.jobs.progress import batch_printer
+    from jaxvcs.jobs.run_folder import continue_hint
+    from jaxvcs.studies import montecarlo as mc
+    from jaxvcs.studies.scenarios import take
+
+    scenarios = setup["scenarios"]
+    results, checks, step_checks = {}, {}, {}
     for name in setup["controllers"]:
         t_phase = time.perf_counter()
         run = setup["runs"][name]
@@ -461,40 +533,22 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
                                               coarse_result=coarse)
         if args.check_f64 or args.check_step:
             phases[f"checks {name}"] = time.perf_counter() - t_phase
-    if len(results) < len(setup["controllers"]):
-        return EXIT_OK
-    from jaxvcs.cli import montecarlo_sensitivity as ms
-    t_phase = time.perf_counter()
-    sensitivity = ms.run(args, setup, results, args.chunk or mc.default_chunk_size())
-    if sensitivity is not None:
-        phases["sensitivity"] = time.perf_counter() - t_phase
+    return results, checks, step_checks
 
-    summaries = {name: r.summary for name, r in results.items()}
-    wall = time.perf_counter() - t_start
-    src = args.scenarios if isinstance(args.scenarios, str) else "config"
-    header = (f"Monte-Carlo: {args.n} scenarios ({src}, seed {setup['seed']}), {args.dtype}, "
-              + ", ".join(f"{k}: {steps_text(setup['runs'][k]['config'])}"
-                          if len(setup["controllers"]) > 1 else
-                          steps_text(setup['runs'][k]['config'])
-                          for k in setup["controllers"])
-              + sampling_text(setup["runs"][setup["controllers"][0]]["config"], args)
-              + f", horizon {args.horizon:g} s, "
-              f"{jax.device_count()} device(s); Cf in m s; statistics over non-failed "
-              "scenarios")
-    if not lead:
-        return EXIT_OK
-    paths, paths_s = None, 0.0
-    if args.paths is None:   # the paths are the figure's: none without one
-        args.paths = 0 if setup["figure"] is None else DEFAULT_PATH_POINTS
-    t_phase = time.perf_counter()
-    traces = trace_entries(setup, results, args.traces) if args.traces else {}
-    if traces:
-        phases["trace statistics"] = time.perf_counter() - t_phase
-    if args.paths:
-        t_paths = time.perf_counter()
-        paths = record_paths(setup, results, args.paths)
-        paths_s = time.perf_counter() - t_paths
-        phases["paths"] = paths_s
+
+def results_body(args, setup, results, checks, step_checks, traces, paths, sensitivity,
+                 wall) -> dict:
+    """The results file (format jaxvcs-montecarlo/1) as JSON values, before its timing."""
+    import dataclasses
+
+    import jax
+    import numpy as np
+
+    import jaxvcs
+    from jaxvcs.studies import montecarlo as mc
+    from jaxvcs.studies.scenarios import to_columns
+
+    scenarios = setup["scenarios"]
     # the files first, then the printout (a closed stdout cannot lose the results)
     options = {k: v for k, v in vars(args).items()
                if k != "command" and not k.startswith("_")}
@@ -527,8 +581,21 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
     body["inputs"] = provenance_block(args, setup)
     if getattr(args, "_rerun_of", None):
         body["rerun_of"] = os.path.abspath(args._rerun_of)
+    return mc.to_jsonable(body)
+
+
+def _write_files(args, setup, body, resumes, phases, t_start, sensitivity):
+    """The figure, the sensitivity figure and report.html, then the results file (the
+    record, last); the finished chunks' resume files go once it is written. Returns
+    (report path, the replaced earlier results or None), or None after a write failed
+    (its line printed)."""
+    from jaxvcs.cli import montecarlo_sensitivity as ms
+    from jaxvcs.jobs.io import dumps
+    from jaxvcs.jobs.run_folder import continue_hint
+    from jaxvcs.jobs.run_guard import earlier_run, write_outputs
+    from jaxvcs.studies import montecarlo as mc
+
     replaced = earlier_run(args.out)
-    body = mc.to_jsonable(body)
     # figure first, results file last: the JSON is the record, and a stop between the
     # two leaves the earlier JSON (or none) beside the new figure, never the reverse
     writes = []
@@ -563,24 +630,10 @@ def _run_montecarlo(args, setup, resumes, t_start, lead) -> int:
                                      if kept else "the results are not kept (--no-resume)"))
     if error:
         print(error, file=sys.stderr)
-        return EXIT_FAILURE
+        return None
     for path in kept:
         os.unlink(path)
-    _print_summary(header, summaries, results, checks, None, step_checks)
-    if paths is not None:
-        print(paths_line(paths, paths_s))
-    for line in limit_lines(traces):
-        print(line)
-    if sensitivity is not None:
-        print("\n".join(ms.lines(sensitivity)))
-    figures = [setup["figure"]] + ([ms.figure_path(setup["figure"])] if sensitivity else [])
-    print(f"wrote {args.out}" + "".join(f", {f}" for f in figures if f)
-          + (f" and {report}" if setup["figure"] else "")
-          + (f" (replacing an earlier run's results, {replaced})" if replaced else ""))
-    wall = time.perf_counter() - t_start
-    print(f"wall time {wall:.1f} s, the whole command (" + ", ".join(
-        f"{k} {v:.1f} s" for k, v in phases.items()) + ")")
-    return EXIT_OK
+    return report, replaced
 
 
 def limit_lines(traces: dict) -> list[str]:

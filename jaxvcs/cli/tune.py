@@ -29,7 +29,7 @@ import time
 from typing import Any, NamedTuple
 
 from jaxvcs.cli.common import number_type as _type
-from jaxvcs.cli.common import HelpFormatter, add_output_options, output_paths
+from jaxvcs.cli.common import HelpFormatter, add_output_options, deprecated, output_paths
 from tuning.tuner import TunerSettings
 
 BASELINES = ("auto", "cmaes", "random", "none")
@@ -116,6 +116,58 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="seed of the training scenarios")
     p.add_argument("--holdout-seed", type=_type(int, 0), default=2,
                    help="seed of the held-out scenarios (must differ from --train-seed)")
+    _add_tuner_options(p)
+    _add_objective_options(p)
+    p.add_argument("--dt", type=_type(float, 0, strict=True), default=None,
+                   help="integration step while tuning, s (default: the controller's)")
+    p.add_argument("--val-dt", type=_type(float, 0, strict=True), default=None,
+                   help="integration step of the held-out validation, s (default: the "
+                        "controller's)")
+    p.add_argument("--horizon", type=_type(float, 0, strict=True), default=6.0,
+                   help="simulated time of every rollout, s")
+    from jaxvcs.cli.common import add_sampling_options
+    add_sampling_options(p)   # tune for a sampled-data controller (training and held-out)
+    p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
+                   help="floating point precision of the rollouts")
+    p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward",
+                   help="forward-mode gradients (one JVP per gain; fastest for the 6 "
+                        "gains) or checkpointed reverse mode")
+    p.add_argument("--baseline", choices=BASELINES, default="auto",
+                   help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
+                        "the cma package is missing, random search with a warning, named "
+                        "in the results file)")
+    p.add_argument("--baseline-evals", type=_type(int, 1), default=None,
+                   help="baseline loss evaluations (default: the gradient tuner's "
+                        "iterations, i.e. the same number of rollouts)")
+    p.add_argument("--tuner-seed", dest="seed", type=_type(int, 0), default=0,
+                   help="seed of the tuner (initial jitter) and of the baseline (the "
+                        "scenarios' seeds are --train-seed and --holdout-seed; --seed, as "
+                        "montecarlo and bound name a scenario seed, is the old spelling)")
+    p.add_argument("--seed", dest="seed", type=_type(int, 0), default=argparse.SUPPRESS,
+                   action=deprecated("--tuner-seed"), help=argparse.SUPPRESS)
+    p.add_argument("--init-jitter", type=_type(float, 0), default=0.0,
+                   help="std of a seeded perturbation of the initial log gains")
+    p.add_argument("--p0-seed", type=_type(int, 0), default=0,
+                   help="seed of the Legendre controller's random P(0)")
+    p.add_argument("--chunk", type=_type(int, 1), default=256,
+                   help="held-out scenarios per compiled call")
+    add_output_options(p, "tune")
+    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="checkpoint to OUT_STEM.ckpt.json and continue from it when the "
+                        "same --out is given again")
+    p.add_argument("--max-iterations", type=_type(int, 0), default=None, metavar="K",
+                   help="stop after K iterations in this call (resume later)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress display (it is also off when stderr is not a "
+                        "terminal; one line per iteration is printed instead)")
+    from jaxvcs.cli.rerun import add_from_option
+    add_from_option(p)
+    return p
+
+
+def _add_tuner_options(p) -> None:
+    """The gradient tuner's options: iterations, starting gains, tuned names, their
+    boxes, Adam's step and its decay, clipping, early stop, checkpoints."""
     p.add_argument("--steps", type=_type(int, 1), default=40,
                    help="maximum gradient iterations")
     p.add_argument("--init", default=None, metavar="FILE",
@@ -124,7 +176,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "a table named after a controller applies to it only), e.g. a "
                         "previous run's OUT_STEM.gains.json (default: the paper's gains of "
                         "a paper controller, else the law's default_gains)")
-    from jaxvcs.cli.common import deprecated
     p.add_argument("--gains", dest="tuned", default=argparse.SUPPRESS, metavar="NAMES",
                    action=deprecated("--tuned NAMES (the starting gains file is --init "
                                      "FILE)"), help=argparse.SUPPRESS)
@@ -148,6 +199,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "(0: never)")
     p.add_argument("--checkpoint-every", type=_type(int, 1), default=5,
                    help="iterations between checkpoints of the tuner's state")
+
+
+def _add_objective_options(p) -> None:
+    """What is minimized and under which limits: the risk, the voltage target and
+    margin, the held-out gate, the verdict's target, the schedule, the nominal cap, the
+    bound and the penalty."""
     p.add_argument("--risk", choices=("mean", "cvar", "worst"), default="mean",
                    help="what is minimized over the training batch: the mean Cf, the CVaR "
                         "of Cf at --cvar-level, or the worst Cf")
@@ -205,51 +262,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="penalty weight per V^2 of excess (per scenario)")
     p.add_argument("--sharpness", type=_type(float, 0, strict=True), default=4.0,
                    help="log-sum-exp sharpness of the soft peak, 1/V")
-    p.add_argument("--dt", type=_type(float, 0, strict=True), default=None,
-                   help="integration step while tuning, s (default: the controller's)")
-    p.add_argument("--val-dt", type=_type(float, 0, strict=True), default=None,
-                   help="integration step of the held-out validation, s (default: the "
-                        "controller's)")
-    p.add_argument("--horizon", type=_type(float, 0, strict=True), default=6.0,
-                   help="simulated time of every rollout, s")
-    from jaxvcs.cli.common import add_sampling_options
-    add_sampling_options(p)   # tune for a sampled-data controller (training and held-out)
-    p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
-                   help="floating point precision of the rollouts")
-    p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward",
-                   help="forward-mode gradients (one JVP per gain; fastest for the 6 "
-                        "gains) or checkpointed reverse mode")
-    p.add_argument("--baseline", choices=BASELINES, default="auto",
-                   help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
-                        "the cma package is missing, random search with a warning, named "
-                        "in the results file)")
-    p.add_argument("--baseline-evals", type=_type(int, 1), default=None,
-                   help="baseline loss evaluations (default: the gradient tuner's "
-                        "iterations, i.e. the same number of rollouts)")
-    p.add_argument("--tuner-seed", dest="seed", type=_type(int, 0), default=0,
-                   help="seed of the tuner (initial jitter) and of the baseline (the "
-                        "scenarios' seeds are --train-seed and --holdout-seed; --seed, as "
-                        "montecarlo and bound name a scenario seed, is the old spelling)")
-    p.add_argument("--seed", dest="seed", type=_type(int, 0), default=argparse.SUPPRESS,
-                   action=deprecated("--tuner-seed"), help=argparse.SUPPRESS)
-    p.add_argument("--init-jitter", type=_type(float, 0), default=0.0,
-                   help="std of a seeded perturbation of the initial log gains")
-    p.add_argument("--p0-seed", type=_type(int, 0), default=0,
-                   help="seed of the Legendre controller's random P(0)")
-    p.add_argument("--chunk", type=_type(int, 1), default=256,
-                   help="held-out scenarios per compiled call")
-    add_output_options(p, "tune")
-    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
-                   help="checkpoint to OUT_STEM.ckpt.json and continue from it when the "
-                        "same --out is given again")
-    p.add_argument("--max-iterations", type=_type(int, 0), default=None, metavar="K",
-                   help="stop after K iterations in this call (resume later)")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress display (it is also off when stderr is not a "
-                        "terminal; one line per iteration is printed instead)")
-    from jaxvcs.cli.rerun import add_from_option
-    add_from_option(p)
-    return p
 
 
 def result_line(res, v_limit: float) -> str:
@@ -284,43 +296,32 @@ def _usage(message):
     return UsageError(f"jaxvcs tune: error: {message}")
 
 
-def _check_args(args):
-    """Everything about the options that can be wrong, before JAX compiles anything."""
+def bounds_file(path) -> dict | None:
+    """{gain: (lower, upper)} of a --bounds file (None without one; ValueError naming the
+    entry that is not a pair of numbers)."""
+    if not path:
+        return None
     from jaxvcs.studies.scenarios import load_table
-    from tuning.objective import ObjectiveSpec
-    from jaxvcs.cli.common import check_controllers, gains_overrides, schedule_options
-    from tuning.params import GainSpace, default_tuned
-    from tuning.tuner import TunerSettings
+    bounds = {}
+    for k, v in load_table(path, what="bounds").items():
+        if (not isinstance(v, (list, tuple)) or len(v) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                           for x in v)):
+            raise ValueError(f"bounds file {path!r}: {k} = {v!r} must be a pair "
+                             "[lower, upper] of numbers")
+        bounds[k] = (float(v[0]), float(v[1]))
+    return bounds
 
-    if args.train_seed == args.holdout_seed:
-        raise ValueError(f"--train-seed and --holdout-seed are both {args.train_seed}: the "
-                         "held-out scenarios must differ from the training ones")
-    figure = output_paths(args)
-    if not 0 < args.cvar_level < 1:
-        raise ValueError(f"--cvar-level {args.cvar_level}: must be in (0, 1)")
-    if args.target is not None and not args.target < 100:
-        raise ValueError(f"--target {args.target:g}: must be a percentage in (0, 100) (a "
-                         "reduction of the mean Cf by 100 % or more is not reachable)")
-    bounds = None
-    if args.bounds:
-        raw = load_table(args.bounds, what="bounds")
-        bounds = {}
-        for k, v in raw.items():
-            if (not isinstance(v, (list, tuple)) or len(v) != 2
-                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                               for x in v)):
-                raise ValueError(f"bounds file {args.bounds!r}: {k} = {v!r} must be a pair "
-                                 "[lower, upper] of numbers")
-            bounds[k] = (float(v[0]), float(v[1]))
-    check_controllers([args.controller])
-    from jaxvcs.cli.study_options import study_spec
-    from jaxvcs.studies.spec import load_plant
-    loaded = load_plant(study_spec(args))
-    args._motors_source = loaded.motors_source
-    plant = loaded.kwargs
-    args.schedule = resolved_schedule(args.schedule, args.controller, args.tuned)
-    schedule = None
-    default = default_tuned(args.controller)
+
+def tuned_schedule(args, plant) -> tuple:
+    """(the Kp(t) the tuner searches, or None for the controller's own; the default
+    tuned names) of the resolved --schedule: a MonotoneSpline started on the paper's
+    smoothstep, or --init's kp_spline of the same shape (ValueError, in the options'
+    words, for a malformed --schedule or a per-axis spline on a task of other than 3
+    axes)."""
+    from jaxvcs.cli.common import schedule_options
+    from tuning.params import default_tuned
+    schedule, default = None, default_tuned(args.controller)
     if args.schedule != "paper":
         parts = args.schedule.split(":")
         m, per_axis = (parts + [""])[1], parts[2:] == ["axis"]
@@ -351,6 +352,66 @@ def _check_args(args):
             schedule = start_spline
         default = schedule_names(int(m), per_axis) + tuple(
             n for n in default if n not in ("k0", "k1", "T"))
+    return schedule, default
+
+
+def objective_spec(args, limits: tuple):
+    """The ObjectiveSpec of the options at the motors' limits (V per joint; voltages are
+    the tightest joint's); ValueError in the options' words."""
+    from tuning.objective import ObjectiveSpec
+    v_limit = min(limits)
+    try:
+        spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level,
+                             v_limit=v_limit, v_target=args.v_target,
+                             joint_limits=None if len(set(limits)) == 1 else limits,
+                             penalty=args.penalty, sharpness=args.sharpness)
+    except ValueError as e:
+        raise ValueError(f"{e} (the robot's motors' v_max; --v-target must not exceed "
+                         "it)") from None
+    if not args.v_margin < spec.v_limit:
+        raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
+    return spec
+
+
+def run_bound(args) -> dict | None:
+    """The nominal bound of --bound for the ratios (:func:`nominal_bound`; None with
+    --bound none), read before the run starts, so a bad file ends it before, not after."""
+    bound = None if args.bound == "none" else nominal_bound(args.bound, args.horizon)
+    if bound is not None and (args.task or args.robot not in (None, "scara")):
+        # --bound reads a bound of the nominal case (results/bound.json: the paper's
+        # circle on the paper's SCARA); another plant's is 'jaxvcs bound --robot --task'
+        why = ("this run's --task / --robot differ from the nominal case of the bound (the "
+               "paper's circle on the paper's SCARA)")
+        if args.bound != "auto":
+            raise ValueError(f"--bound {args.bound!r}: {why}; use --bound none")
+        bound = dict(path=None, why=why)
+    return bound
+
+
+def _check_args(args):
+    """Everything about the options that can be wrong, before JAX compiles anything."""
+    from jaxvcs.cli.common import check_controllers, gains_overrides, schedule_options
+    from tuning.params import GainSpace
+    from tuning.tuner import TunerSettings
+
+    if args.train_seed == args.holdout_seed:
+        raise ValueError(f"--train-seed and --holdout-seed are both {args.train_seed}: the "
+                         "held-out scenarios must differ from the training ones")
+    figure = output_paths(args)
+    if not 0 < args.cvar_level < 1:
+        raise ValueError(f"--cvar-level {args.cvar_level}: must be in (0, 1)")
+    if args.target is not None and not args.target < 100:
+        raise ValueError(f"--target {args.target:g}: must be a percentage in (0, 100) (a "
+                         "reduction of the mean Cf by 100 % or more is not reachable)")
+    bounds = bounds_file(args.bounds)
+    check_controllers([args.controller])
+    from jaxvcs.cli.study_options import study_spec
+    from jaxvcs.studies.spec import load_plant
+    loaded = load_plant(study_spec(args))
+    args._motors_source = loaded.motors_source
+    plant = loaded.kwargs
+    args.schedule = resolved_schedule(args.schedule, args.controller, args.tuned)
+    schedule, default = tuned_schedule(args, plant)
     names = (tuple(n.strip() for n in args.tuned.split(",") if n.strip())
              if args.tuned else default)
     from jaxvcs.studies.paper import paper_gains
@@ -393,26 +454,8 @@ def _check_args(args):
     configs = built.runs[built.names[0]].configs
     from jaxvcs.cli.rerun import check_same_motors
     check_same_motors(args, study["template"].motors)   # --from: the recorded motors
-    try:
-        spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level,
-                             v_limit=v_limit, v_target=args.v_target,
-                             joint_limits=None if len(set(limits)) == 1 else limits,
-                             penalty=args.penalty, sharpness=args.sharpness)
-    except ValueError as e:
-        raise ValueError(f"{e} (the robot's motors' v_max; --v-target must not exceed "
-                         "it)") from None
-    if not args.v_margin < spec.v_limit:
-        raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
-    # the bound is read now, so a bad file ends the run before it starts, not after it
-    bound = None if args.bound == "none" else nominal_bound(args.bound, args.horizon)
-    if bound is not None and (args.task or args.robot not in (None, "scara")):
-        # --bound reads a bound of the nominal case (results/bound.json: the paper's
-        # circle on the paper's SCARA); another plant's is 'jaxvcs bound --robot --task'
-        why = ("this run's --task / --robot differ from the nominal case of the bound (the "
-               "paper's circle on the paper's SCARA)")
-        if args.bound != "auto":
-            raise ValueError(f"--bound {args.bound!r}: {why}; use --bound none")
-        bound = dict(path=None, why=why)
+    spec = objective_spec(args, limits)
+    bound = run_bound(args)   # read now: a bad file ends the run before it starts
     settings = TunerSettings(steps=args.steps, learning_rate=args.lr, lr_final=args.lr_final,
                              clip_norm=args.clip,
                              patience=args.patience, checkpoint_every=args.checkpoint_every,
