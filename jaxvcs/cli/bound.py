@@ -179,7 +179,6 @@ def run(args) -> int:
     except ValueError as e:
         raise UsageError(f"jaxvcs bound: error: {e}") from None
 
-    import jaxvcs
     import numpy as np
     from jaxvcs.studies import optimal_control as oc
     from jaxvcs.jobs.io import atomic_write_json, provenance
@@ -209,19 +208,7 @@ def run(args) -> int:
         kw_f.pop("knot_dt")
         ref = oc.refinement_check(params, config, res, **kw_f)
         refinement = {k: v for k, v in ref.items() if k != "fine_result"}
-    compare = {}
-    for name, (spec, cfg, p) in compared.items():
-        _log(args, f"rolling out {name} on the scenario ...")
-        r = jaxvcs.rollout(p, cfg)
-        cf_t = np.asarray(r.trajectory.cf)
-        k = int(round(res.first_window / cfg.dt))
-        compare[name] = dict(spec=spec, builtin=spec in COMPARED_BUILTIN,
-                             cf=float(r.cf), ratio=float(r.cf) / res.cf,
-                             cf_first=float(cf_t[k]) if k < len(cf_t) else float(r.cf),
-                             dt=cfg.dt,
-                             v_cmd_peak=float(r.stats.v_cmd_peak),
-                             t=np.asarray(r.trajectory.t)[::10].tolist(),
-                             err=_error_norms(p, cfg, r.trajectory)[::10].tolist())
+    compare = compare_rollouts(args, compared, res)
     wall = time.perf_counter() - t_start
     body = dict(
         format="jaxvcs-bound/1",
@@ -248,6 +235,29 @@ def run(args) -> int:
     print(summary(body))
     print(f"wrote {args.out}" + (f" and {figure}" if figure else ""))
     return 0
+
+
+def compare_rollouts(args, compared: dict, res) -> dict:
+    """The results file's ``controllers``: each compared run (:func:`compared_runs`)
+    rolled out on the scenario, its Cf against the bound's (res, a BoundResult), the part
+    in the first window, its peak voltage, and every 10th sample of its error norm."""
+    import numpy as np
+
+    import jaxvcs
+    compare = {}
+    for name, (spec, cfg, p) in compared.items():
+        _log(args, f"rolling out {name} on the scenario ...")
+        r = jaxvcs.rollout(p, cfg)
+        cf_t = np.asarray(r.trajectory.cf)
+        k = int(round(res.first_window / cfg.dt))
+        compare[name] = dict(spec=spec, builtin=spec in COMPARED_BUILTIN,
+                             cf=float(r.cf), ratio=float(r.cf) / res.cf,
+                             cf_first=float(cf_t[k]) if k < len(cf_t) else float(r.cf),
+                             dt=cfg.dt,
+                             v_cmd_peak=float(r.stats.v_cmd_peak),
+                             t=np.asarray(r.trajectory.t)[::10].tolist(),
+                             err=_error_norms(p, cfg, r.trajectory)[::10].tolist())
+    return compare
 
 
 def _error_norms(params, config, trajectory):
