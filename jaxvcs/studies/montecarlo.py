@@ -564,14 +564,17 @@ def run_grid(params_template: Params, gains, scenarios: Scenario, config: Config
 # ----------------------------------------------------------------------------- statistics
 
 def failure_reasons(metrics: dict, criteria: FailureCriteria = FailureCriteria()):
-    """(failed bool array, {reason: bool array}) from per-scenario metrics."""
-    cf = np.asarray(metrics["cf"])
-    frozen = np.asarray(metrics["frozen"])
+    """(failed bool array, {reason: bool array}) from per-scenario metrics ({name:
+    array}, or a :class:`~jaxvcs.studies.metrics.Metrics`; the flag's old name
+    ``non_finite`` is read as ``frozen``)."""
+    m = metrics if isinstance(metrics, Metrics) else Metrics.from_columns(metrics)
+    cf = np.asarray(m.cf)
+    frozen = np.asarray(m.frozen)
     diverged = frozen == FAILED_DIVERGED
     non_finite = (frozen == FAILED_NON_FINITE) | (~np.isfinite(cf) & ~diverged)
-    det = np.asarray(metrics["det_min"])
+    det = np.asarray(m.det_min)
     singular = np.isfinite(det) & (det < criteria.det_threshold)
-    err = np.asarray(metrics["err_peak"])
+    err = np.asarray(m.err_peak)
     err_bound = ~np.isfinite(err) | (err > criteria.err_bound)
     reasons = dict(non_finite=non_finite, diverged=diverged, singular_jacobian=singular,
                    error_bound=err_bound)
