@@ -1,7 +1,12 @@
 """Studies: what is run over the closed loop, and the inputs that describe it.
 
-Batched Monte Carlo (:mod:`~jaxvcs.studies.montecarlo`, its figure and the paths of
-its re-run scenarios, :mod:`~jaxvcs.studies.montecarlo_paths`; its per-step traces
+A study's set-up (robot, task, motors, scenarios, controllers, grids, sampling, dtype) is
+one frozen :class:`~jaxvcs.studies.spec.StudySpec` and its ``build()``, shared by
+``jaxvcs montecarlo``, ``tune`` and ``bound``; each scenario's result is one
+:class:`~jaxvcs.studies.metrics.Metrics`.
+
+Batched Monte Carlo (:mod:`~jaxvcs.studies.montecarlo`, its figure and the paths of its
+re-run scenarios, :mod:`~jaxvcs.studies.montecarlo_paths`; its per-step traces
 and their statistics, :mod:`~jaxvcs.studies.montecarlo_traces` and
 :mod:`~jaxvcs.studies.montecarlo_stats`; the study figure and report.html,
 :mod:`~jaxvcs.studies.montecarlo_study_figure` and
