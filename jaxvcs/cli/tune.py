@@ -577,16 +577,6 @@ def run(args) -> int:
         return e.code
 
 
-def _plant_kwargs(plant):
-    """paper_params keywords of --task / --robot, with the robot's paper scenario."""
-    kw = dict(plant)
-    robot = kw.get("robot")
-    if robot is not None:
-        from jaxvcs.studies.paper import paper_scenario
-        kw["scenario"] = paper_scenario(robot.n_links, robot.n_dof)
-    return kw
-
-
 def gains_file_body(args, gains: dict, space, template, spec=None) -> dict:
     """The answer as a gains file that ``jaxvcs montecarlo --gains`` reads: a table for
     the controller with its gains, the schedule's knots (``kp_spline``), the
@@ -609,14 +599,6 @@ def gains_file_body(args, gains: dict, space, template, spec=None) -> dict:
     return {controller_name(args.controller): table}
 
 
-def _num(x, spec):
-    return "n/a" if x is None else format(x, spec)
-
-
-def _percent(x):
-    return "n/a" if x is None else f"{100 * x:.3g} %"
-
-
 def limit_line(spec) -> str:
     """The voltage limit of the run in words: the robot's v_max (per joint where the
     joints differ), the penalty's target and the training margin."""
@@ -624,29 +606,6 @@ def limit_line(spec) -> str:
         return f"voltage limit: v_max = {spec.v_limit:g} V (the robot's motors)"
     return (f"voltage limit: v_max = {list(spec.joint_limits)} V per joint (the robot's "
             f"motors; voltages scaled to the tightest, {spec.v_limit:g} V)")
-
-
-def _verdicts(val, gates, v_limit, target, reference="paper", per_joint=False):
-    """Held-out numbers of each tuner's answer against the starting gains (``reference``:
-    paper, default or initial); ``passed`` only when a target was asked for."""
-    from tuning.validate import verdict
-    out = {}
-    for name, gate in gates.items():
-        key = name if gate["chosen"] is not None else f"{name} (infeasible)"
-        if key not in val:
-            out[name] = dict(candidate=name, feasible=None if gate.get("stopped") else False,
-                             stopped=gate.get("stopped"), mean_cf_reduction=None,
-                             peak_v_cmd=None, n_failed=None, passed=False if target else None)
-            continue
-        v = verdict(val, reference=reference, candidate=key, v_limit=v_limit,
-                    min_reduction=0.0 if target is None else target / 100.0,
-                    per_joint=per_joint)
-        v["feasible"] = gate["chosen"] is not None
-        v["passed"] = bool(v["passed"] and v["feasible"]) if target is not None else None
-        if target is None:
-            v["min_reduction"] = None
-        out[name] = v
-    return out
 
 
 BOUND_KEYS = ("cf", "cf_first", "first_window", "horizon")
@@ -774,11 +733,3 @@ def non_finite_why(res) -> str:
     return (f"the gradient tuner stopped before any training-feasible accepted iterate: "
             f"{res.stop_reason}{at}. A numerical failure of the gradient, not an "
             "infeasibility of the gains: no tuned gains are returned")
-
-
-def _tuner_json(res) -> dict:
-    return dict(status=res.status, iterations=res.iterations, rejected=res.rejected,
-                resumed_from=res.resumed_from, best_iteration=res.best_iteration,
-                best_loss=res.best_loss, best_feasible=res.best_feasible,
-                gains_best=res.gains_best, z_best=res.z_best, history=res.history,
-                wall_s=res.wall_s, stop_reason=res.stop_reason)

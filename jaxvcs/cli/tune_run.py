@@ -11,8 +11,8 @@ import sys
 import time
 from typing import Any, NamedTuple
 
-from jaxvcs.cli.tune import (_num, _percent, _plant_kwargs, _tuner_json, _usage, _verdicts,
-                             gains_file_body, limit_line, nominal_comparison, non_finite_why,
+from jaxvcs.cli.common import UsageError
+from jaxvcs.cli.tune import (gains_file_body, limit_line, nominal_comparison, non_finite_why,
                              result_line)
 
 
@@ -169,7 +169,7 @@ def _gradient_tuner(args, setup, meta):
             if live:
                 live.close()   # end the live line before any message (Ctrl-C included)
     except CheckpointMismatch as e:
-        raise _usage(f"{e} (or --no-resume)") from None
+        raise UsageError(f"jaxvcs tune: error: {e} (or --no-resume)") from None
     if res.status == "running":
         _log(args, f"tune: stopped by --max-iterations after iteration {res.iterations}; "
                    f"state kept in {ckpt}; {continue_hint(args)}")
@@ -381,3 +381,52 @@ def _write_results(args, setup, meta, tuned: _Tuned, val, gates, ver, nominal, w
     print(f"wrote {args.out}" + (f", {gains_path}" if answer["chosen"] is not None else "")
           + (f" and {setup['figure']}" if setup["figure"] else ""))
     return 0
+
+
+def _plant_kwargs(plant):
+    """paper_params keywords of --task / --robot, with the robot's paper scenario."""
+    kw = dict(plant)
+    robot = kw.get("robot")
+    if robot is not None:
+        from jaxvcs.studies.paper import paper_scenario
+        kw["scenario"] = paper_scenario(robot.n_links, robot.n_dof)
+    return kw
+
+
+def _num(x, spec):
+    return "n/a" if x is None else format(x, spec)
+
+
+def _percent(x):
+    return "n/a" if x is None else f"{100 * x:.3g} %"
+
+
+def _verdicts(val, gates, v_limit, target, reference="paper", per_joint=False):
+    """Held-out numbers of each tuner's answer against the starting gains (``reference``:
+    paper, default or initial); ``passed`` only when a target was asked for."""
+    from tuning.validate import verdict
+    out = {}
+    for name, gate in gates.items():
+        key = name if gate["chosen"] is not None else f"{name} (infeasible)"
+        if key not in val:
+            out[name] = dict(candidate=name, feasible=None if gate.get("stopped") else False,
+                             stopped=gate.get("stopped"), mean_cf_reduction=None,
+                             peak_v_cmd=None, n_failed=None, passed=False if target else None)
+            continue
+        v = verdict(val, reference=reference, candidate=key, v_limit=v_limit,
+                    min_reduction=0.0 if target is None else target / 100.0,
+                    per_joint=per_joint)
+        v["feasible"] = gate["chosen"] is not None
+        v["passed"] = bool(v["passed"] and v["feasible"]) if target is not None else None
+        if target is None:
+            v["min_reduction"] = None
+        out[name] = v
+    return out
+
+
+def _tuner_json(res) -> dict:
+    return dict(status=res.status, iterations=res.iterations, rejected=res.rejected,
+                resumed_from=res.resumed_from, best_iteration=res.best_iteration,
+                best_loss=res.best_loss, best_feasible=res.best_feasible,
+                gains_best=res.gains_best, z_best=res.z_best, history=res.history,
+                wall_s=res.wall_s, stop_reason=res.stop_reason)
