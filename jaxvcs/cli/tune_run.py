@@ -12,8 +12,8 @@ import time
 from typing import Any, NamedTuple
 
 from jaxvcs.cli.common import UsageError
-from jaxvcs.cli.tune import (gains_file_body, limit_line, nominal_comparison, non_finite_why,
-                             result_line)
+from jaxvcs.cli.tune_report import (gains_file_body, limit_line, nominal_comparison,
+                                    non_finite_why, result_line)
 
 
 def _log(args, text):
