@@ -15,21 +15,26 @@
 5. Writes the history, the settings, the seeds and the validation to ``--out`` (atomic)
    and a convergence figure next to it.
 
-Bad options end with exit code 2 and one line, before anything is compiled.
+Bad options end with exit code 2 and one line, before anything is compiled. This module
+has the options and the check phase (the options' StudySpec, :mod:`jaxvcs.studies.spec`);
+the run's phases are in :mod:`jaxvcs.cli.tune_run`.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import datetime
 import os
 import sys
 import time
 
 from jaxvcs.cli.common import number_type as _type
-from jaxvcs.cli.common import HelpFormatter, add_output_options, output_paths
+from jaxvcs.cli.common import HelpFormatter, add_output_options, deprecated, output_paths
 from tuning.tuner import TunerSettings
+# the run's lines, its gains file and its nominal bound, shared with cli.tune_run (their
+# public names stay here too)
+from jaxvcs.cli.tune_report import (BOUND_KEYS, gains_file_body, limit_line,  # noqa: F401
+                                    nominal_bound, nominal_comparison, non_finite_why,
+                                    result_line)
 
 BASELINES = ("auto", "cmaes", "random", "none")
 # --schedule auto: this spline where the controller tunes the paper's smoothstep (46)
@@ -115,6 +120,58 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="seed of the training scenarios")
     p.add_argument("--holdout-seed", type=_type(int, 0), default=2,
                    help="seed of the held-out scenarios (must differ from --train-seed)")
+    _add_tuner_options(p)
+    _add_objective_options(p)
+    p.add_argument("--dt", type=_type(float, 0, strict=True), default=None,
+                   help="integration step while tuning, s (default: the controller's)")
+    p.add_argument("--val-dt", type=_type(float, 0, strict=True), default=None,
+                   help="integration step of the held-out validation, s (default: the "
+                        "controller's)")
+    p.add_argument("--horizon", type=_type(float, 0, strict=True), default=6.0,
+                   help="simulated time of every rollout, s")
+    from jaxvcs.cli.common import add_sampling_options
+    add_sampling_options(p)   # tune for a sampled-data controller (training and held-out)
+    p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
+                   help="floating point precision of the rollouts")
+    p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward",
+                   help="forward-mode gradients (one JVP per gain; fastest for the 6 "
+                        "gains) or checkpointed reverse mode")
+    p.add_argument("--baseline", choices=BASELINES, default="auto",
+                   help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
+                        "the cma package is missing, random search with a warning, named "
+                        "in the results file)")
+    p.add_argument("--baseline-evals", type=_type(int, 1), default=None,
+                   help="baseline loss evaluations (default: the gradient tuner's "
+                        "iterations, i.e. the same number of rollouts)")
+    p.add_argument("--tuner-seed", dest="seed", type=_type(int, 0), default=0,
+                   help="seed of the tuner (initial jitter) and of the baseline (the "
+                        "scenarios' seeds are --train-seed and --holdout-seed; --seed, as "
+                        "montecarlo and bound name a scenario seed, is the old spelling)")
+    p.add_argument("--seed", dest="seed", type=_type(int, 0), default=argparse.SUPPRESS,
+                   action=deprecated("--tuner-seed"), help=argparse.SUPPRESS)
+    p.add_argument("--init-jitter", type=_type(float, 0), default=0.0,
+                   help="std of a seeded perturbation of the initial log gains")
+    p.add_argument("--p0-seed", type=_type(int, 0), default=0,
+                   help="seed of the Legendre controller's random P(0)")
+    p.add_argument("--chunk", type=_type(int, 1), default=256,
+                   help="held-out scenarios per compiled call")
+    add_output_options(p, "tune")
+    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="checkpoint to OUT_STEM.ckpt.json and continue from it when the "
+                        "same --out is given again")
+    p.add_argument("--max-iterations", type=_type(int, 0), default=None, metavar="K",
+                   help="stop after K iterations in this call (resume later)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress display (it is also off when stderr is not a "
+                        "terminal; one line per iteration is printed instead)")
+    from jaxvcs.cli.rerun import add_from_option
+    add_from_option(p)
+    return p
+
+
+def _add_tuner_options(p) -> None:
+    """The gradient tuner's options: iterations, starting gains, tuned names, their
+    boxes, Adam's step and its decay, clipping, early stop, checkpoints."""
     p.add_argument("--steps", type=_type(int, 1), default=40,
                    help="maximum gradient iterations")
     p.add_argument("--init", default=None, metavar="FILE",
@@ -123,7 +180,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "a table named after a controller applies to it only), e.g. a "
                         "previous run's OUT_STEM.gains.json (default: the paper's gains of "
                         "a paper controller, else the law's default_gains)")
-    from jaxvcs.cli.common import deprecated
     p.add_argument("--gains", dest="tuned", default=argparse.SUPPRESS, metavar="NAMES",
                    action=deprecated("--tuned NAMES (the starting gains file is --init "
                                      "FILE)"), help=argparse.SUPPRESS)
@@ -147,6 +203,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "(0: never)")
     p.add_argument("--checkpoint-every", type=_type(int, 1), default=5,
                    help="iterations between checkpoints of the tuner's state")
+
+
+def _add_objective_options(p) -> None:
+    """What is minimized and under which limits: the risk, the voltage target and
+    margin, the held-out gate, the verdict's target, the schedule, the nominal cap, the
+    bound and the penalty."""
     p.add_argument("--risk", choices=("mean", "cvar", "worst"), default="mean",
                    help="what is minimized over the training batch: the mean Cf, the CVaR "
                         "of Cf at --cvar-level, or the worst Cf")
@@ -204,67 +266,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="penalty weight per V^2 of excess (per scenario)")
     p.add_argument("--sharpness", type=_type(float, 0, strict=True), default=4.0,
                    help="log-sum-exp sharpness of the soft peak, 1/V")
-    p.add_argument("--dt", type=_type(float, 0, strict=True), default=None,
-                   help="integration step while tuning, s (default: the controller's)")
-    p.add_argument("--val-dt", type=_type(float, 0, strict=True), default=None,
-                   help="integration step of the held-out validation, s (default: the "
-                        "controller's)")
-    p.add_argument("--horizon", type=_type(float, 0, strict=True), default=6.0,
-                   help="simulated time of every rollout, s")
-    from jaxvcs.cli.common import add_sampling_options
-    add_sampling_options(p)   # tune for a sampled-data controller (training and held-out)
-    p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
-                   help="floating point precision of the rollouts")
-    p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward",
-                   help="forward-mode gradients (one JVP per gain; fastest for the 6 "
-                        "gains) or checkpointed reverse mode")
-    p.add_argument("--baseline", choices=BASELINES, default="auto",
-                   help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
-                        "the cma package is missing, random search with a warning, named "
-                        "in the results file)")
-    p.add_argument("--baseline-evals", type=_type(int, 1), default=None,
-                   help="baseline loss evaluations (default: the gradient tuner's "
-                        "iterations, i.e. the same number of rollouts)")
-    p.add_argument("--tuner-seed", dest="seed", type=_type(int, 0), default=0,
-                   help="seed of the tuner (initial jitter) and of the baseline (the "
-                        "scenarios' seeds are --train-seed and --holdout-seed; --seed, as "
-                        "montecarlo and bound name a scenario seed, is the old spelling)")
-    p.add_argument("--seed", dest="seed", type=_type(int, 0), default=argparse.SUPPRESS,
-                   action=deprecated("--tuner-seed"), help=argparse.SUPPRESS)
-    p.add_argument("--init-jitter", type=_type(float, 0), default=0.0,
-                   help="std of a seeded perturbation of the initial log gains")
-    p.add_argument("--p0-seed", type=_type(int, 0), default=0,
-                   help="seed of the Legendre controller's random P(0)")
-    p.add_argument("--chunk", type=_type(int, 1), default=256,
-                   help="held-out scenarios per compiled call")
-    add_output_options(p, "tune")
-    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
-                   help="checkpoint to OUT_STEM.ckpt.json and continue from it when the "
-                        "same --out is given again")
-    p.add_argument("--max-iterations", type=_type(int, 0), default=None, metavar="K",
-                   help="stop after K iterations in this call (resume later)")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress display (it is also off when stderr is not a "
-                        "terminal; one line per iteration is printed instead)")
-    from jaxvcs.cli.rerun import add_from_option
-    add_from_option(p)
-    return p
-
-
-def result_line(res, v_limit: float) -> str:
-    """The line after the gradient tuner: its best training-feasible iterate, or, when no
-    iterate was feasible, that (and the last accepted one), never the two at once."""
-    head = f"tune: {res.status} after {res.iterations} iterations ({res.rejected} rejected)"
-    if getattr(res, "stop_reason", None):
-        # a numerical failure of the gradient, said as such (never as infeasibility)
-        head += f"; stopped on a numerical failure, not on the gains: {res.stop_reason}"
-    rule = f"peak v_cmd <= {v_limit:g} V on every training scenario"
-    if res.best_feasible:
-        return (f"{head}, best training-feasible iterate {res.best_iteration} ({rule}): "
-                f"{res.gains_best}")
-    last = "none" if res.best_iteration is None else res.best_iteration
-    return (f"{head}: no iterate was training-feasible ({rule}); the last accepted one, "
-            f"iterate {last}: {res.gains_best}")
 
 
 def reference_label(controller: str, init) -> str:
@@ -283,40 +284,32 @@ def _usage(message):
     return UsageError(f"jaxvcs tune: error: {message}")
 
 
-def _check_args(args):
-    """Everything about the options that can be wrong, before JAX compiles anything."""
-    from jaxvcs.studies.scenarios import load_scenario_config, load_table
-    from tuning.objective import ObjectiveSpec
-    from jaxvcs.cli.common import check_controllers, gains_overrides, schedule_options
-    from tuning.params import GainSpace, default_tuned
-    from tuning.tuner import TunerSettings
+def bounds_file(path) -> dict | None:
+    """{gain: (lower, upper)} of a --bounds file (None without one; ValueError naming the
+    entry that is not a pair of numbers)."""
+    if not path:
+        return None
+    from jaxvcs.studies.scenarios import load_table
+    bounds = {}
+    for k, v in load_table(path, what="bounds").items():
+        if (not isinstance(v, (list, tuple)) or len(v) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                           for x in v)):
+            raise ValueError(f"bounds file {path!r}: {k} = {v!r} must be a pair "
+                             "[lower, upper] of numbers")
+        bounds[k] = (float(v[0]), float(v[1]))
+    return bounds
 
-    if args.train_seed == args.holdout_seed:
-        raise ValueError(f"--train-seed and --holdout-seed are both {args.train_seed}: the "
-                         "held-out scenarios must differ from the training ones")
-    figure = output_paths(args)
-    if not 0 < args.cvar_level < 1:
-        raise ValueError(f"--cvar-level {args.cvar_level}: must be in (0, 1)")
-    if args.target is not None and not args.target < 100:
-        raise ValueError(f"--target {args.target:g}: must be a percentage in (0, 100) (a "
-                         "reduction of the mean Cf by 100 % or more is not reachable)")
-    bounds = None
-    if args.bounds:
-        raw = load_table(args.bounds, what="bounds")
-        bounds = {}
-        for k, v in raw.items():
-            if (not isinstance(v, (list, tuple)) or len(v) != 2
-                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                               for x in v)):
-                raise ValueError(f"bounds file {args.bounds!r}: {k} = {v!r} must be a pair "
-                                 "[lower, upper] of numbers")
-            bounds[k] = (float(v[0]), float(v[1]))
-    check_controllers([args.controller])
-    from jaxvcs.cli.common import task_and_robot
-    plant = task_and_robot(args)
-    args.schedule = resolved_schedule(args.schedule, args.controller, args.tuned)
-    schedule = None
-    default = default_tuned(args.controller)
+
+def tuned_schedule(args, plant) -> tuple:
+    """(the Kp(t) the tuner searches, or None for the controller's own; the default
+    tuned names) of the resolved --schedule: a MonotoneSpline started on the paper's
+    smoothstep, or --init's kp_spline of the same shape (ValueError, in the options'
+    words, for a malformed --schedule or a per-axis spline on a task of other than 3
+    axes)."""
+    from jaxvcs.cli.common import schedule_options
+    from tuning.params import default_tuned
+    schedule, default = None, default_tuned(args.controller)
     if args.schedule != "paper":
         parts = args.schedule.split(":")
         m, per_axis = (parts + [""])[1], parts[2:] == ["axis"]
@@ -347,6 +340,66 @@ def _check_args(args):
             schedule = start_spline
         default = schedule_names(int(m), per_axis) + tuple(
             n for n in default if n not in ("k0", "k1", "T"))
+    return schedule, default
+
+
+def objective_spec(args, limits: tuple):
+    """The ObjectiveSpec of the options at the motors' limits (V per joint; voltages are
+    the tightest joint's); ValueError in the options' words."""
+    from tuning.objective import ObjectiveSpec
+    v_limit = min(limits)
+    try:
+        spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level,
+                             v_limit=v_limit, v_target=args.v_target,
+                             joint_limits=None if len(set(limits)) == 1 else limits,
+                             penalty=args.penalty, sharpness=args.sharpness)
+    except ValueError as e:
+        raise ValueError(f"{e} (the robot's motors' v_max; --v-target must not exceed "
+                         "it)") from None
+    if not args.v_margin < spec.v_limit:
+        raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
+    return spec
+
+
+def run_bound(args) -> dict | None:
+    """The nominal bound of --bound for the ratios (:func:`nominal_bound`; None with
+    --bound none), read before the run starts, so a bad file ends it before, not after."""
+    bound = None if args.bound == "none" else nominal_bound(args.bound, args.horizon)
+    if bound is not None and (args.task or args.robot not in (None, "scara")):
+        # --bound reads a bound of the nominal case (results/bound.json: the paper's
+        # circle on the paper's SCARA); another plant's is 'jaxvcs bound --robot --task'
+        why = ("this run's --task / --robot differ from the nominal case of the bound (the "
+               "paper's circle on the paper's SCARA)")
+        if args.bound != "auto":
+            raise ValueError(f"--bound {args.bound!r}: {why}; use --bound none")
+        bound = dict(path=None, why=why)
+    return bound
+
+
+def _check_args(args):
+    """Everything about the options that can be wrong, before JAX compiles anything."""
+    from jaxvcs.cli.common import check_controllers, gains_overrides, schedule_options
+    from tuning.params import GainSpace
+    from tuning.tuner import TunerSettings
+
+    if args.train_seed == args.holdout_seed:
+        raise ValueError(f"--train-seed and --holdout-seed are both {args.train_seed}: the "
+                         "held-out scenarios must differ from the training ones")
+    figure = output_paths(args)
+    if not 0 < args.cvar_level < 1:
+        raise ValueError(f"--cvar-level {args.cvar_level}: must be in (0, 1)")
+    if args.target is not None and not args.target < 100:
+        raise ValueError(f"--target {args.target:g}: must be a percentage in (0, 100) (a "
+                         "reduction of the mean Cf by 100 % or more is not reachable)")
+    bounds = bounds_file(args.bounds)
+    check_controllers([args.controller])
+    from jaxvcs.cli.study_options import study_spec
+    from jaxvcs.studies.spec import load_plant
+    loaded = load_plant(study_spec(args))
+    args._motors_source = loaded.motors_source
+    plant = loaded.kwargs
+    args.schedule = resolved_schedule(args.schedule, args.controller, args.tuned)
+    schedule, default = tuned_schedule(args, plant)
     names = (tuple(n.strip() for n in args.tuned.split(",") if n.strip())
              if args.tuned else default)
     from jaxvcs.studies.paper import paper_gains
@@ -367,16 +420,13 @@ def _check_args(args):
             raise ValueError(f"bounds file {args.bounds!r}: {sorted(unknown)} are not tuned "
                              f"(tuned: {list(space.names)})")
     robot = plant.get("robot")
-    dist = load_scenario_config(args.scenarios, **({} if robot is None else dict(
-        n_links=robot.n_links, n_dof=robot.n_dof, joint_types=robot.joint_types,
-        motors=plant.get("motors"))))   # the motors size the drive-train presets
     from jaxvcs.studies.scenarios import check_table_size
     for option, n in (("--train", args.train), ("--holdout", args.holdout)):
         try:
             check_table_size(n, *((4, 3) if robot is None else (robot.n_links, robot.n_dof)))
         except ValueError as e:
             raise ValueError(f"{option} {n}: {e}") from None
-    study = _study(args, plant, dist, start, schedule)
+    study = _study(args, loaded, schedule)
     limits = study["joint_limits"]
     v_limit = min(limits)
     # the defaults written for the SCARA's 40 V, at this robot's limit (tightest joint)
@@ -385,33 +435,15 @@ def _check_args(args):
     if args.v_margin is None:
         args.v_margin = scaled_to_limit(DEFAULT_V_MARGIN, v_limit)
     args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule, v_limit)
-    configs = {k: c.replace(nominal_cap=args.nominal_cap)
-               for k, c in study["configs"].items()}
-    from jaxvcs.sim.validation import validate
-    for key in ("train", "val"):   # tables, gains, path, step: before any compilation
-        validate(study["template"], configs[key], check_path=key == "train")
+    built = study["study"]
+    built = built.with_configs(built.names[0], {
+        k: c.replace(nominal_cap=args.nominal_cap) for k, c in study["configs"].items()})
+    built.validate()   # tables, gains, path, step: before any compilation
+    configs = built.runs[built.names[0]].configs
     from jaxvcs.cli.rerun import check_same_motors
     check_same_motors(args, study["template"].motors)   # --from: the recorded motors
-    try:
-        spec = ObjectiveSpec(risk=args.risk, cvar_level=args.cvar_level,
-                             v_limit=v_limit, v_target=args.v_target,
-                             joint_limits=None if len(set(limits)) == 1 else limits,
-                             penalty=args.penalty, sharpness=args.sharpness)
-    except ValueError as e:
-        raise ValueError(f"{e} (the robot's motors' v_max; --v-target must not exceed "
-                         "it)") from None
-    if not args.v_margin < spec.v_limit:
-        raise ValueError(f"--v-margin {args.v_margin}: must be below the limit {spec.v_limit} V")
-    # the bound is read now, so a bad file ends the run before it starts, not after it
-    bound = None if args.bound == "none" else nominal_bound(args.bound, args.horizon)
-    if bound is not None and (args.task or args.robot not in (None, "scara")):
-        # --bound reads a bound of the nominal case (results/bound.json: the paper's
-        # circle on the paper's SCARA); another plant's is 'jaxvcs bound --robot --task'
-        why = ("this run's --task / --robot differ from the nominal case of the bound (the "
-               "paper's circle on the paper's SCARA)")
-        if args.bound != "auto":
-            raise ValueError(f"--bound {args.bound!r}: {why}; use --bound none")
-        bound = dict(path=None, why=why)
+    spec = objective_spec(args, limits)
+    bound = run_bound(args)   # read now: a bad file ends the run before it starts
     settings = TunerSettings(steps=args.steps, learning_rate=args.lr, lr_final=args.lr_final,
                              clip_norm=args.clip,
                              patience=args.patience, checkpoint_every=args.checkpoint_every,
@@ -423,61 +455,43 @@ def _check_args(args):
         if "cmaes" not in available_methods():
             raise ValueError("--baseline cmaes needs the cma package (pip install cma); or "
                              "use --baseline random")
-    return dict(space=space, dist=dist, configs=configs, spec=spec, settings=settings,
+    return dict(space=space, dist=built.dist, configs=configs, spec=spec, settings=settings,
                 figure=figure, bounds=bounds, plant=plant, start=start,
                 schedule=schedule, bound=bound, reference=reference,
                 train=study["train"], holdout=study["holdout"],
-                template=study["template"], dtype=study["dtype"], notes=study["notes"])
+                template=study["template"], dtype=study["dtype"], notes=study["notes"],
+                study=built)
 
 
-def _study(args, plant, dist, start, schedule) -> dict:
-    """The run's scenarios, grids and template, built as ``jaxvcs montecarlo`` builds
-    them (and then checked, by the caller, by the same
-    :func:`jaxvcs.sim.validation.validate`), so what
-    montecarlo refuses in one line (a pose task on a 3-joint arm, an unreachable path,
-    the drive train with --control-rate, a schedule that does not fit the task, ...)
-    ``tune`` refuses in the same line, before anything is compiled (ValueError).
+def _study(args, plant, schedule) -> dict:
+    """The run's scenarios, grids and template: the options' StudySpec
+    (:func:`jaxvcs.cli.study_options.study_spec`), built as ``jaxvcs montecarlo`` builds
+    its own and then checked, by the caller, by the same :meth:`Study.validate
+    <jaxvcs.studies.spec.Study.validate>`, so what montecarlo refuses in one line (a pose
+    task on a 3-joint arm, an unreachable path, the drive train with --control-rate, a
+    schedule that does not fit the task, ...) ``tune`` refuses in the same line, before
+    anything is compiled (ValueError). plant: the loaded Plant; schedule: the tuner's
+    Kp(t) (None: the controller's own).
 
-    Returns dict(train, holdout, configs={train, val} (without the nominal cap),
-    template (the training grid's), dtype, joint_limits: the motors' v_max per joint, V).
+    Returns dict(study, train, holdout, configs={train, val} (without the nominal cap),
+    template (the training grid's), dtype, joint_limits: the motors' v_max per joint, V,
+    notes).
     """
-    import jax
-    if args.dtype == "float64":
-        jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
     import numpy as np
 
-    from jaxvcs.cli.common import sampling_config, with_encoder_counts
-    from jaxvcs.model.drive_train import check_effects, effects_of
-    from jaxvcs.sim.params import Config, tree_astype
-    from jaxvcs.studies.paper import paper_params
-    from jaxvcs.studies.scenarios import sample_scenarios
-    base = _plant_kwargs(plant).get("scenario")
-    train = with_encoder_counts(args, sample_scenarios(dist, args.train,
-                                                       seed=args.train_seed, base=base))
-    holdout = with_encoder_counts(args, sample_scenarios(dist, args.holdout,
-                                                         seed=args.holdout_seed, base=base))
-    # [issue 23] the drive-train effects the scenarios need (friction, current limit, ...),
-    # in the Config from the start, as montecarlo's: its rules speak in the options' words
-    drive = check_effects(effects_of(train) + effects_of(holdout))
-    def grid(dt):
-        return sampling_config(args, Config(controller=args.controller, dt=dt,
-                                            horizon=args.horizon, record="summary",
-                                            drive_train=drive))
-    options = dict(train=("--dt", args.dt), val=("--val-dt", args.val_dt))
-    configs = {key: grid(dt) for key, (_, dt) in options.items()}
-    dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    template = paper_params(configs["train"], dtype=dtype, gains=start,
-                            p0_seed=args.p0_seed, **_plant_kwargs(plant))
-    if schedule is not None:
-        template = template._replace(kp=tree_astype(schedule, dtype))
+    from jaxvcs.cli.study_options import study_spec
+    study = study_spec(args, schedule=schedule, nominal_cap=None).build(plant)
+    name = study.names[0]
+    run = study.runs[name]
+    configs, template = dict(run.configs), run.template
     notes = []
-    if "stribeck" in drive:
+    if "stribeck" in study.drive:
         # the smoothed friction's own fast mode (jaxvcs.sim.stability.friction_step_limit):
         # past its step limit the rollout chatters and its gradient overflows (NaN)
         from jaxvcs.sim.stability import FRICTION_STABILITY_LIMIT, friction_step_limit
-        worst = min((friction_step_limit(template, sc) for sc in (train, holdout)),
+        worst = min((friction_step_limit(template, sc) for sc in study.batches.values()),
                     key=lambda w: w["tau"])
+        options = dict(train=("--dt", args.dt), val=("--val-dt", args.val_dt))
         for key, (option, dt) in options.items():
             scheme = configs[key].integrator
             limit = FRICTION_STABILITY_LIMIT[scheme] * worst["tau"]
@@ -493,14 +507,16 @@ def _study(args, plant, dist, start, schedule) -> dict:
                                  f"{limit:.3g}, or a larger fric_smooth in the scenarios")
             own = configs[key].dt
             k = int(np.floor(own / limit)) + 1   # own / k < limit
-            configs[key] = grid(own / k)
+            configs[key] = study.config(run.spec, own / k)
             notes.append(f"tune: {why}: {option} {configs[key].dt:.4g} s (the "
                          f"controller's step / {k}) instead of the controller's {own:g} s")
+    study = study.with_configs(name, configs)
     n = template.robot.n_dof
     limits = tuple(float(v) for v in np.broadcast_to(
         np.asarray(template.motors.v_max, float), (n,)))
-    return dict(train=train, holdout=holdout, configs=configs, template=template,
-                dtype=dtype, joint_limits=limits, notes=notes)
+    return dict(study=study, train=study.batches["train"],
+                holdout=study.batches["holdout"], configs=configs, template=template,
+                dtype=study.dtype, joint_limits=limits, notes=notes)
 
 
 check_args = _check_args   # public name of the check phase (tests, callers)
@@ -532,7 +548,8 @@ def run(args) -> int:
         with guarded_run(prog, args.out, [figure, ckpt, gains_file] + twin,
                          ["jaxvcs"] + list(getattr(args, "_argv", []))):
             try:
-                return _run(args, setup, t_start)
+                from jaxvcs.cli.tune_run import run_phases
+                return run_phases(args, setup, t_start)
             except KeyboardInterrupt as e:
                 from jaxvcs.jobs.run_folder import continue_hint
                 print(kept_line(prog, e, [ckpt if args.resume else None], continue_hint(args)),
@@ -547,495 +564,3 @@ def run(args) -> int:
     except RunRefused as e:
         print(str(e), file=sys.stderr)
         return e.code
-
-
-def _plant_kwargs(plant):
-    """paper_params keywords of --task / --robot, with the robot's paper scenario."""
-    kw = dict(plant)
-    robot = kw.get("robot")
-    if robot is not None:
-        from jaxvcs.studies.paper import paper_scenario
-        kw["scenario"] = paper_scenario(robot.n_links, robot.n_dof)
-    return kw
-
-
-def _log(args, text):
-    if not args.quiet:
-        print(text, file=sys.stderr, flush=True)
-
-
-def _live_display(args, label, total, unit, first_phase):
-    """A live line (jaxvcs.jobs.progress) when stderr is a terminal and not --quiet, else None
-    (then the plain per-row lines are printed)."""
-    from jaxvcs.jobs.progress import ProgressDisplay
-    display = ProgressDisplay(label, total, unit, quiet=args.quiet)
-    if not display.live:
-        display.close()
-        return None
-    display.phase(first_phase)
-    return display
-
-
-def _show_row(args, live, row, line):
-    if live is None:
-        _log(args, line)
-        return
-    done = row.get("iteration", row.get("evaluation", 0))   # both count from 1
-    loss = row["loss"]
-    live.update(done, note=f"loss {loss if isinstance(loss, str) else format(loss, '.4g')}, "
-                           f"peak v_cmd {row.get('aux_constraint', float('nan')):.3g} V")
-
-
-def _run(args, setup, t_start) -> int:
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    import jaxvcs
-    from jaxvcs.jobs.io import atomic_write_json, provenance
-    from jaxvcs.studies.paper import paper_params
-    from jaxvcs.sim.params import tree_astype
-    from tuning import baseline as bl
-    from tuning.objective import make_evaluator, make_value_and_grad
-    from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
-    from tuning.validate import (evaluate_gain_sets, feasible_candidates,
-                                 first_feasible_on_holdout, table)
-    from jaxvcs.jobs.run_folder import continue_hint
-    from jaxvcs.jobs.compile_cache import first_call_reported
-
-    space, spec, settings = setup["space"], setup["spec"], setup["settings"]
-    cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
-    per_joint = spec.joint_limits is not None   # the joints' limits differ
-    dtype = jnp.float64 if args.dtype == "float64" else jnp.float32
-    from jaxvcs.cli.common import sampling_text
-    # built and validated in the check phase (_study), as montecarlo's
-    train, holdout, template = setup["train"], setup["holdout"], setup["template"]
-    plant = setup["plant"]
-    base_gains = setup["start"]
-    schedule = setup["schedule"]
-    from jaxvcs.jobs.run_folder import announce
-    announce(args)
-    for note in setup["notes"]:
-        _log(args, note)
-    z0 = space.encode(base_gains, schedule)
-    train_dev = jax.tree_util.tree_map(jnp.asarray, tree_astype(train, dtype))
-    vg = make_value_and_grad(space, template, cfg_train, spec, args.grad_mode)
-    ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
-    run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
-                         template, train)
-    # the traced gradient program is saved and reused by an identical later run
-    from jaxvcs.control import controllers as registry
-    vg = first_call_reported(vg, f"the {args.grad_mode}-mode gradient, {args.train} "
-                                 "scenarios", key=f"tune|{run_fp}|{space.to_json()}",
-                             code=(registry.get(cfg_train.controller), template, space))
-    _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
-               f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "
-               f"{cfg_train.dt:g} s{sampling_text(cfg_train, args)}, horizon {cfg_train.horizon:g} s, "
-               f"{args.grad_mode}-mode "
-               "gradients; compiling ...")
-    _log(args, f"tune: {limit_line(spec)}; penalty from {spec.v_target:.4g} V, training "
-               f"iterates within {settings.v_limit:.4g} V (margin {args.v_margin:.4g} V), "
-               f"nominal cap {'off' if args.nominal_cap is None else format(args.nominal_cap, '.4g') + ' V'}")
-
-    options = {k: v for k, v in vars(args).items()
-               if k != "command" and not k.startswith("_")}
-    meta = dict(format="jaxvcs-tune/1",
-                created=datetime.datetime.now(datetime.timezone.utc).isoformat(
-                    timespec="seconds"),
-                command=["jaxvcs"] + list(getattr(args, "_argv", [])),
-                provenance=provenance(), options=options,
-                seeds=dict(train=args.train_seed, holdout=args.holdout_seed, tuner=args.seed,
-                           p0=args.p0_seed),
-                scenario_distribution=setup["dist"], gain_space=space.to_json(),
-                objective=dataclasses.asdict(spec),
-                tuner_settings=dataclasses.asdict(settings),
-                config_train=dataclasses.asdict(cfg_train),
-                config_validation=dataclasses.asdict(cfg_val),
-                reference=setup["reference"],
-                v_max=list(spec.joint_limits or (spec.v_limit,) * template.robot.n_dof),
-                v_limit=spec.v_limit, v_target=spec.v_target, nominal_cap=args.nominal_cap,
-                start_gains={f: np.asarray(v).tolist()
-                             for f, v in jaxvcs.named_leaves(base_gains).items()})
-
-    def partial(res):
-        atomic_write_json(args.out, dict(meta, status="running", tuner=_tuner_json(res)))
-
-    try:
-        live = _live_display(args, "tune", settings.steps, "iterations",
-                             "compiling the gradient, then iteration 1")
-        try:
-            res = tune(lambda z, it: vg(z, train_dev), z0, space, settings,
-                       checkpoint_path=ckpt, run_fingerprint=run_fp,
-                       progress=lambda row: _show_row(args, live, row,
-                                                      format_row(row, space, settings.steps)),
-                       on_checkpoint=partial, max_iterations=args.max_iterations)
-        finally:
-            if live:
-                live.close()   # end the live line before any message (Ctrl-C included)
-    except CheckpointMismatch as e:
-        raise _usage(f"{e} (or --no-resume)") from None
-    if res.status == "running":
-        _log(args, f"tune: stopped by --max-iterations after iteration {res.iterations}; "
-                   f"state kept in {ckpt}; {continue_hint(args)}")
-        return 0
-    _log(args, result_line(res, settings.v_limit))
-
-    base_res = None
-    method = args.baseline
-    fallback = None
-    if method == "auto":
-        method = bl.available_methods()[0]
-        if method != "cmaes":
-            fallback = ("the cma package is not installed (pip install cma): the baseline is "
-                        "a (1+1) random search instead of CMA-ES")
-            print(f"jaxvcs tune: WARNING: {fallback}", file=sys.stderr, flush=True)
-    if method != "none":
-        evals = args.baseline_evals or res.iterations
-        ev = first_call_reported(make_evaluator(space, template, cfg_train, spec),
-                                 f"the baseline's loss, {args.train} scenarios")
-        _log(args, f"baseline: {method}, {evals} evaluations x {args.train} scenarios "
-                   f"(= the tuner's {res.iterations} x {args.train} rollouts)")
-
-        def evaluate(z):
-            loss, aux, _ = ev(jnp.asarray(z, dtype), train_dev)
-            return loss, aux
-
-        live_b = _live_display(args, method, evals, "evaluations",
-                               "compiling the loss, then evaluation 1")
-
-        def show(row):
-            _show_row(args, live_b, row,
-                      f"baseline eval {row['evaluation']:>3}/{evals} | loss "
-                      f"{row['loss'] if isinstance(row['loss'], str) else format(row['loss'], '.5g')}"
-                      f" | Cf {row['aux_risk_cf']:.5g} | peak v_cmd "
-                      f"{row['aux_constraint']:.4g} V{'' if row['feasible'] else ' | INFEASIBLE'}"
-                      f" | {row['seconds']:.1f} s")
-        try:
-            base_res = bl.search(evaluate, z0, space, evals, method=method, seed=args.seed,
-                                 v_limit=settings.v_limit, progress=show)
-        finally:
-            if live_b:
-                live_b.close()
-
-    _log(args, f"validation on {args.holdout} held-out scenarios (seed {args.holdout_seed}), "
-               f"dt = {cfg_val.dt:g} s")
-    val_template = template._replace(p0=paper_params(cfg_val, p0_seed=args.p0_seed,
-                                                     dtype=dtype, **_plant_kwargs(plant)).p0)
-    paper_template = paper_params(cfg_val, dtype=dtype, gains=base_gains,
-                                  p0_seed=args.p0_seed, **_plant_kwargs(plant))
-    ref = setup["reference"]   # "paper", "default" (a law's own) or "initial" (--init)
-    val = evaluate_gain_sets(paper_template, holdout, cfg_val.replace(nominal_cap=None),
-                             {ref: base_gains}, chunk_size=args.chunk)
-    # The held-out set gates the answer: the best training-feasible iterates, in order of
-    # training loss, until one meets the limit on the held-out scenarios too.
-    gates = {}
-    tuners = [("tuned", res.history, "iteration")]
-    if base_res is not None:
-        tuners.append((method, base_res["history"], "evaluation"))
-    for name, history, key in tuners:
-        cands = [(f"{key} {h[key]}", space.apply(jnp.asarray(h["z"]), val_template), h)
-                 for h in feasible_candidates(history, args.holdout_candidates)]
-        gate = first_feasible_on_holdout(val_template, holdout, cfg_val, cands,
-                                         v_limit=spec.v_limit, per_joint=per_joint,
-                                         chunk_size=args.chunk)
-        if name == "tuned" and not gate["checks"] and res.stop_reason:
-            gate["why"] = non_finite_why(res)
-            gate["stopped"] = res.stop_reason
-        gates[name] = gate
-        for c in gate["checks"]:
-            _log(args, f"held-out check [{name}] {c['label']}: peak v_cmd "
-                       f"{_num(c['peak_v_cmd'], '.4g')} V, saturated "
-                       f"{_percent(c['saturated_fraction'])} of the time, failed "
-                       f"{c['n_failed']}: "
-                       f"{'FEASIBLE' if c['feasible'] else 'infeasible'}")
-        if gate["result"] is not None:
-            val[name if gate["chosen"] is not None else f"{name} (infeasible)"] = gate["result"]
-    ver = _verdicts(val, gates, spec.v_limit, args.target, ref, per_joint)
-    nominal = None
-    if args.bound != "none":
-        nominal = nominal_comparison(args, setup["bound"], template, cfg_val, dtype,
-                                     base_gains, gates, space, ref)
-    wall = time.perf_counter() - t_start
-
-    print(f"held-out: {args.holdout} scenarios ({args.scenarios}, seed {args.holdout_seed}), "
-          f"{args.dtype}, dt = {cfg_val.dt:g} s; Cf in m s, voltages in V")
-    print(table(val, reference=ref))
-    print(limit_line(spec) + "; held-out saturation (fraction of time any joint is at its "
-          "v_max, mean over scenarios): " + ", ".join(
-              f"{k} {_percent(v['summary']['saturation']['mean_fraction'])}"
-              for k, v in val.items()))
-    for name, gate in gates.items():
-        if gate["chosen"] is not None:
-            c = gate["checks"][gate["chosen"]]
-            print(f"{name} gains ({c['label']}, held-out peak v_cmd {c['peak_v_cmd']:.4g} V): "
-                  + ", ".join(f"{k} = {v:.5g}" for k, v in gate["gains"].items()))
-        else:
-            print(f"{name}: {'NO TUNED GAINS' if gate.get('stopped') else 'NO FEASIBLE GAINS'}"
-                  f": " + gate["why"])
-    if fallback:
-        print(f"baseline: {method} ({fallback})")
-    if args.target is not None:
-        v = ver["tuned"]
-        red = v["mean_cf_reduction"]
-        rule = ("every joint within its v_max" if per_joint
-                else f"peak v_cmd <= {spec.v_limit:g} V")
-        print(f"target (held-out mean Cf -{args.target:g} % vs {ref} gains, {rule}, no "
-              f"failure): {'PASSED' if v['passed'] else 'NOT MET'}: "
-              f"mean Cf {'n/a' if red is None else format(-100 * red, '+.1f') + ' %'}, peak "
-              f"v_cmd {_num(v['peak_v_cmd'], '.4g')} V, failed {v['n_failed']}")
-    if nominal is not None:
-        print(nominal["text"])
-    print(f"rollouts: gradient tuner {res.iterations} x {args.train} (wall "
-          f"{res.wall_s:.0f} s in this call)" + (
-              f", {method} {base_res['evaluations']} x {args.train} (wall "
-              f"{base_res['wall_s']:.0f} s)" if base_res else "") + f"; total wall {wall:.0f} s")
-
-    gains_path = args.out[:-5] + ".gains.json"
-    answer = gates["tuned"]
-    body = dict(meta, status=res.status, tuner=_tuner_json(res),
-                baseline=base_res, baseline_method=method, baseline_fallback=fallback,
-                # feasible None: not judged (the gradient tuner stopped on a non-finite value)
-                answer=dict(feasible=None if answer.get("stopped")
-                            else answer["chosen"] is not None, gains=answer["gains"],
-                            stopped=answer.get("stopped"),
-                            candidate=None if answer["chosen"] is None
-                            else answer["checks"][answer["chosen"]]["label"],
-                            why=answer["why"],
-                            gains_file=gains_path if answer["chosen"] is not None else None),
-                holdout_gate={k: dict(chosen=g["chosen"], checks=g["checks"], why=g["why"],
-                                      stopped=g.get("stopped"))
-                              for k, g in gates.items()},
-                v_margin=args.v_margin,
-                validation={
-                    k: dict(summary=v["summary"], timing=v["timing"],
-                            cf=v["metrics"]["cf"], v_cmd_peak=v["metrics"]["v_cmd_peak"],
-                            saturated_fraction=v["metrics"]["saturated_fraction"],
-                            failed=v["failed"]) for k, v in val.items()},
-                holdout_saturation={k: v["summary"]["saturation"] for k, v in val.items()},
-                verdict=ver, nominal=nominal, wall_s=wall)
-    from jaxvcs.cli.rerun import inputs_block   # what --from reruns (jaxvcs.studies.provenance)
-    body["inputs"] = inputs_block(args, template, setup["dist"], dict(
-        train=args.train_seed, holdout=args.holdout_seed, tuner=args.seed, p0=args.p0_seed),
-        [args.controller])
-    if getattr(args, "_rerun_of", None):
-        body["rerun_of"] = os.path.abspath(args._rerun_of)
-    # figure and gains file first, results file last (the JSON is the record of the run)
-    try:
-        if answer["chosen"] is not None:
-            # read directly by `jaxvcs montecarlo --gains` (a table per controller)
-            atomic_write_json(gains_path, gains_file_body(args, answer["gains"], space,
-                                                          template, spec))
-        if setup["figure"]:
-            from tuning.figure import convergence_figure
-            convergence_figure(setup["figure"], res.history, base_res, space,
-                               spec.v_limit, args.train, val,
-                               joint_limits=spec.joint_limits)
-        atomic_write_json(args.out, body)
-    except OSError as e:
-        kept = f"; the tuner's state is kept in {ckpt}" if ckpt and os.path.exists(ckpt) \
-            else ""
-        print(f"jaxvcs tune: error: cannot write {e.filename!r}: {e.strerror}{kept}",
-              file=sys.stderr)
-        return 1
-    if ckpt and os.path.exists(ckpt):
-        os.unlink(ckpt)
-    print(f"wrote {args.out}" + (f", {gains_path}" if answer["chosen"] is not None else "")
-          + (f" and {setup['figure']}" if setup["figure"] else ""))
-    return 0
-
-
-def gains_file_body(args, gains: dict, space, template, spec=None) -> dict:
-    """The answer as a gains file that ``jaxvcs montecarlo --gains`` reads: a table for
-    the controller with its gains, the schedule's knots (``kp_spline``), the
-    nominal cap when used and the motors' limit the gains were tuned under (``v_max``,
-    V, per joint; a record: montecarlo takes the limit from the robot's motors)."""
-    import jax.numpy as jnp
-    import numpy as np
-    table = {k: v for k, v in gains.items() if "." not in k}
-    if template.kp is not None:
-        p = space.apply(jnp.asarray(np.log([gains[n] for n in space.names])), template)
-        table["kp_spline"] = dict(knots=np.asarray(p.kp.knots, float).tolist(),
-                                  T=float(np.asarray(p.kp.T)))
-    if args.nominal_cap is not None:
-        table["nominal_cap"] = args.nominal_cap
-    if spec is not None:
-        table["v_max"] = list(spec.joint_limits or (spec.v_limit,) * template.robot.n_dof)
-    # the table is named by the controller's run name (jaxvcs/studies/run_names.py), which
-    # montecarlo matches however the plug-in's path is spelled there
-    from jaxvcs.studies.run_names import controller_name
-    return {controller_name(args.controller): table}
-
-
-def _num(x, spec):
-    return "n/a" if x is None else format(x, spec)
-
-
-def _percent(x):
-    return "n/a" if x is None else f"{100 * x:.3g} %"
-
-
-def limit_line(spec) -> str:
-    """The voltage limit of the run in words: the robot's v_max (per joint where the
-    joints differ), the penalty's target and the training margin."""
-    if spec.joint_limits is None:
-        return f"voltage limit: v_max = {spec.v_limit:g} V (the robot's motors)"
-    return (f"voltage limit: v_max = {list(spec.joint_limits)} V per joint (the robot's "
-            f"motors; voltages scaled to the tightest, {spec.v_limit:g} V)")
-
-
-def _verdicts(val, gates, v_limit, target, reference="paper", per_joint=False):
-    """Held-out numbers of each tuner's answer against the starting gains (``reference``:
-    paper, default or initial); ``passed`` only when a target was asked for."""
-    from tuning.validate import verdict
-    out = {}
-    for name, gate in gates.items():
-        key = name if gate["chosen"] is not None else f"{name} (infeasible)"
-        if key not in val:
-            out[name] = dict(candidate=name, feasible=None if gate.get("stopped") else False,
-                             stopped=gate.get("stopped"), mean_cf_reduction=None,
-                             peak_v_cmd=None, n_failed=None, passed=False if target else None)
-            continue
-        v = verdict(val, reference=reference, candidate=key, v_limit=v_limit,
-                    min_reduction=0.0 if target is None else target / 100.0,
-                    per_joint=per_joint)
-        v["feasible"] = gate["chosen"] is not None
-        v["passed"] = bool(v["passed"] and v["feasible"]) if target is not None else None
-        if target is None:
-            v["min_reduction"] = None
-        out[name] = v
-    return out
-
-
-BOUND_KEYS = ("cf", "cf_first", "first_window", "horizon")
-
-
-def nominal_bound(source: str, horizon: float) -> dict:
-    """Cf* of the nominal scenario (the paper's Simulation 2 case) on ``horizon`` s for the
-    ratios of a tune run: ``source`` is a ``jaxvcs bound`` JSON, or ``auto``: the
-    repository's committed results/bound.json when it is that case on that horizon.
-
-    Returns dict(path, source, cf, cf_first, first_window) or, where no bound is at hand
-    (auto only), dict(path=None, why=...) saying what to run. A given file that cannot be
-    used raises ValueError naming the file, what is wrong and what to do (read before the
-    run starts, so a finished run never ends on a bad bound file). The bound is never
-    computed here: ``jaxvcs bound`` takes minutes (a subprocess that did so once reported
-    a failure as "jaxvcs bound failed: " with nothing after it, when the solver process
-    ended without an error message; the exit status was not reported)."""
-    import json
-    import math
-    given = source != "auto"
-    if given:
-        path = source
-    else:
-        import jaxvcs
-        path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
-            jaxvcs.__file__))), "results", "bound.json")
-    make = f"run `jaxvcs bound --horizon {horizon:g}` (minutes) and pass --bound FILE"
-    if not os.path.isfile(path):
-        if given:
-            raise ValueError(f"--bound {source!r}: not a file; give the JSON written by "
-                             f"'jaxvcs bound', auto or none")
-        return dict(path=None, why=f"no committed bound file {path}: {make}, or --bound none")
-    try:
-        with open(path, encoding="utf-8") as f:
-            b = json.load(f)
-    except (OSError, ValueError) as e:
-        what = f"--bound {source!r}" if given else f"committed bound file {path}"
-        raise ValueError(f"{what}: cannot be read as JSON ({e}); {make}, or --bound none") \
-            from None
-    where = f"--bound {source!r}" if given else f"committed bound file {path}"
-    missing = [k for k in BOUND_KEYS if not isinstance(b, dict) or not isinstance(
-        b.get(k), (int, float)) or isinstance(b.get(k), bool)]
-    if missing or not str(b.get("format", "")).startswith("jaxvcs-bound/"):
-        raise ValueError(f"{where}: not a 'jaxvcs bound' result (format jaxvcs-bound/1 with "
-                         f"numbers {list(BOUND_KEYS)}; missing or not numbers: {missing}); "
-                         f"{make}, or --bound none")
-    bad = [k for k in ("cf", "cf_first", "horizon") if not (math.isfinite(b[k]) and b[k] > 0)]
-    if bad or not (math.isfinite(b["first_window"]) and b["first_window"] > 0):
-        raise ValueError(f"{where}: {', '.join(bad) or 'first_window'} = "
-                         f"{[b[k] for k in bad] or b['first_window']} must be finite and > 0; "
-                         f"{make}, or --bound none")
-    options = b.get("options", {})
-    # a bound of another robot or task (jaxvcs bound --robot / --task / --motors)
-    plant = {k: options[k] for k in ("robot", "task", "motors") if options.get(k)}
-    nominal = b.get("index") == 0 and options.get("scenarios") == "paper" and not plant
-    same_horizon = abs(b["horizon"] - horizon) < 1e-9
-    if not (nominal and same_horizon):
-        other = "".join(f" --{k} {v}" for k, v in plant.items())
-        why = (f"it is the bound of {options.get('scenarios')!r} scenario "
-               f"{b.get('index')}{other and ' with' + other} on a {b['horizon']:g} s horizon, "
-               f"the ratios need the nominal case (--scenarios paper --index 0, the paper's "
-               f"robot and task) on {horizon:g} s")
-        if given:
-            raise ValueError(f"{where}: {why}; {make}, or --bound none")
-        return dict(path=None, why=f"the committed results/bound.json does not fit: {why}; "
-                                   f"{make}")
-    return dict(path=path, source="given" if given else "committed results/bound.json",
-                cf=float(b["cf"]), cf_first=float(b["cf_first"]),
-                first_window=float(b["first_window"]))
-
-
-def nominal_comparison(args, bound, template, cfg, dtype, base_gains, gates, space,
-                       reference="paper"):
-    """Cf of the paper's and the tuned gains on the nominal scenario (the paper's
-    Simulation 2 case) against its bound Cf* (:func:`nominal_bound`), and where the gap
-    lies (first 0.5 s vs the rest)."""
-    import jax.numpy as jnp
-    import numpy as np
-
-    import jaxvcs
-    if bound["path"] is None:
-        return dict(text=f"nominal scenario: no Cf* ({bound['why']})", bound=None)
-    source = bound["source"]
-    cf_star, cf_star_first, w = bound["cf"], bound["cf_first"], bound["first_window"]
-    cfg_full = cfg.replace(record="full")
-    paper = jaxvcs.paper_params(cfg_full, dtype=dtype, gains=base_gains, p0_seed=args.p0_seed)
-    sets = {reference: (paper, cfg_full.replace(nominal_cap=None))}
-    for name, gate in gates.items():
-        if gate["chosen"] is not None:
-            z = np.log([gate["gains"][n] for n in space.names])
-            sets[name] = (space.apply(jnp.asarray(z), template._replace(p0=paper.p0)), cfg_full)
-    rows, lines = {}, [f"nominal scenario (paper's Simulation 2 case), horizon "
-                       f"{args.horizon:g} s: Cf* = {cf_star:.5g} m s ({source}; first {w:g} s "
-                       f"{cf_star_first:.5g}, rest {cf_star - cf_star_first:.3g})"]
-    for name, (p, c) in sets.items():
-        r = jaxvcs.rollout(p, c)
-        cf_t = np.asarray(r.trajectory.cf, float)
-        k = int(round(w / cfg.dt))
-        cf, first = float(r.cf), float(cf_t[k]) if k < len(cf_t) else float(r.cf)
-        gap = cf - cf_star
-        gap_first = first - cf_star_first
-        rows[name] = dict(cf=cf, ratio=cf / cf_star, cf_first=first, gap=gap,
-                          gap_first=gap_first, gap_rest=gap - gap_first,
-                          v_cmd_peak=float(r.stats.v_cmd_peak))
-        lines.append(f"  {name:<10} Cf {cf:.5g} = {cf / cf_star:.2f} x Cf*; gap {gap:.4g}: "
-                     f"{gap_first:.4g} in the first {w:g} s "
-                     f"({100 * gap_first / gap if gap > 0 else float('nan'):.0f} %), "
-                     f"{gap - gap_first:.3g} after; peak v_cmd {float(r.stats.v_cmd_peak):.4g} V")
-    return dict(text="\n".join(lines), bound=dict(file=bound["path"], source=source,
-                                                  cf=cf_star, cf_first=cf_star_first,
-                                                  first_window=w),
-                gains=rows)
-
-
-def non_finite_why(res) -> str:
-    """Why a run whose gradient tuner stopped on a non-finite value has no tuned gains:
-    the failure, the iteration and the parameters (from :attr:`TuneResult.stop_reason`)
-    and the training numbers of the iterate it was evaluated at, which are finite: it is
-    not a verdict on the gains' feasibility."""
-    last = res.history[-1] if res.history else {}
-    peak, failed = last.get("aux_constraint"), last.get("aux_n_failed")
-    at = ("" if not isinstance(peak, (int, float)) else
-          f"; at that iterate the training peak v_cmd is {peak:.4g} V with {failed} "
-          "failed")
-    return (f"the gradient tuner stopped before any training-feasible accepted iterate: "
-            f"{res.stop_reason}{at}. A numerical failure of the gradient, not an "
-            "infeasibility of the gains: no tuned gains are returned")
-
-
-def _tuner_json(res) -> dict:
-    return dict(status=res.status, iterations=res.iterations, rejected=res.rejected,
-                resumed_from=res.resumed_from, best_iteration=res.best_iteration,
-                best_loss=res.best_loss, best_feasible=res.best_feasible,
-                gains_best=res.gains_best, z_best=res.z_best, history=res.history,
-                wall_s=res.wall_s, stop_reason=res.stop_reason)
