@@ -300,12 +300,16 @@ def compile_traced(fn, args, key: str, label: str, code=()):
         machine = "|".join([_FORMAT.decode().strip(), jax.__version__, jaxlib.__version__,
                             devices, _host_cpu(), os.environ.get("XLA_FLAGS", ""),
                             str(jax.config.jax_enable_x64)])
-        digest = hashlib.sha256(f"{key}|{_SOURCE}|{machine}".encode()).hexdigest()
-        path = os.path.join(folder, "programs", digest[:32] + ".jaxexport")
         from jax import export
         # the saved program takes and returns flat leaves: JAX serializes only its own
         # pytree types, and the tree (static fields included) is part of ``key``
         leaves, tree = jax.tree_util.tree_flatten(args)
+        # and how the arguments lie on the devices: a program exported for a batch
+        # sharded over 2 devices is another program than the same batch on one ("Expected
+        # args to have 2 shards" when the one was loaded for the other)
+        layout = ";".join(str(getattr(x, "sharding", None)) for x in leaves)
+        digest = hashlib.sha256(f"{key}|{_SOURCE}|{machine}|{layout}".encode()).hexdigest()
+        path = os.path.join(folder, "programs", digest[:32] + ".jaxexport")
         flat_fn = lambda *xs: fn(*tree.unflatten(xs))
         flat_call = lambda program: (lambda *a: program(*jax.tree_util.tree_leaves(a)))
         blob = _read_entry(path)
@@ -325,8 +329,10 @@ def compile_traced(fn, args, key: str, label: str, code=()):
         # and the format in the key keep any other file out)
         # The executable is keyed by the program itself (its StableHLO bytes), not by the
         # source: a jaxvcs change that leaves the program as it was keeps its executable.
+        # (and by the arguments' layout: XLA compiles the same program for a batch on one
+        # device and for one sharded over two into two executables)
         exec_path = os.path.join(folder, "programs", hashlib.sha256(
-            bytes(blob) + machine.encode()).hexdigest()[:32] + ".xlaexec")
+            bytes(blob) + machine.encode() + layout.encode()).hexdigest()[:32] + ".xlaexec")
         program = _load_executable(exec_path)
         if program is not None:
             return flat_call(program)
