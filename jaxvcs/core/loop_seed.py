@@ -11,10 +11,10 @@ stage loop inside it again at each pass. For the Panda's pose task that tracing 
 34 s of the 94 s a ``jax.jit(jax.jacfwd(cost))`` first call cost (the rest is XLA's
 compile; experiments/compile_scaling.py, PERFORMANCE.md "Compile time against the arm").
 
-:func:`seeded` subtracts an exact zero computed from the loop's inputs from each chosen
-leaf: ``c - 0.0 == c`` bit for bit for every float (signed zeros, infinities and NaN
-included), so no number changes, but the leaf now depends on every input the loop
-depends on. The transforms then find the final pattern on their first pass. A leaf that
+:func:`seeded` subtracts a zero computed from the loop's inputs from each chosen leaf
+(:func:`exact_zero`): ``c - 0.0 == c`` bit for bit for every float (signed zeros,
+infinities and NaN included), so no number changes, but to JAX the leaf now depends on
+every input the loop depends on, and XLA folds the seed away. The transforms then find the final pattern on their first pass. A leaf that
 truly never gains a tangent (a step counter, a failure flag, a time stamp) should not be
 seeded: its tangent would then be carried as zeros (larger program, same numbers).
 """
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 # Seeding on (the default). False only to measure what it saves
@@ -35,10 +36,14 @@ def _inexact(x) -> bool:
 
 
 def exact_zero(source) -> jax.Array:
-    """+0.0 that depends on every inexact leaf of ``source`` (any pytree).
+    """+0.0 that depends on every inexact leaf of ``source`` (any pytree), for the
+    transforms, and on nothing for XLA.
 
-    A sum of the leaves, made finite (an infinite or NaN input gives 0, not NaN), then
-    |.| * 0: always +0.0, never -0.0, so subtracting it changes no value.
+    ``select(False, sum of the leaves, 0)``: JAX's jvp and vmap see a value built from
+    the leaves (its tangent and batch axis follow theirs), while XLA's simplifier folds a
+    select on a constant predicate to its ``0`` and then ``c - 0`` to ``c``: the compiled
+    program is the one without the seed, so no number and no run time changes (measured:
+    the paper's table bit-identical).
     """
     leaves = [jnp.ravel(leaf) for leaf in jax.tree_util.tree_leaves(source) if _inexact(leaf)]
     if not leaves:
@@ -46,7 +51,7 @@ def exact_zero(source) -> jax.Array:
     dtype = jnp.result_type(*leaves)
     # one concatenation and one reduction: the fewest operations for any number of leaves
     total = jnp.sum(jnp.concatenate([leaf.astype(dtype) for leaf in leaves]))
-    return jnp.abs(jnp.where(jnp.isfinite(total), total, 0.0)) * 0.0
+    return jax.lax.select(np.False_, total, jnp.zeros((), dtype))
 
 
 def seeded(carry, source, keep=None):
