@@ -367,7 +367,7 @@ def _compiled_custom_calls(program) -> bool:
 
 # Every saved program file: this line, the SHA-256 of the rest, the rest. A file that does
 # not match (damaged, cut short, another format) is never handed to XLA.
-_FORMAT = b"jaxvcs-compile-cache/2\n"
+_FORMAT = b"jaxvcs-compile-cache/3\n"
 _warned: set = set()
 
 
@@ -418,10 +418,18 @@ def _load_executable(path: str):
         return None
     import pickle
 
+    import jax
     from jax.experimental import serialize_executable
     try:
-        blob, in_tree, out_tree = pickle.loads(payload)
-        program = serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
+        blob, in_tree, out_tree, device_ids = pickle.loads(payload)
+        # on the devices it was compiled for: the default (all local devices) turns a
+        # one-device program into a two-device one in a process with 2 host devices
+        # ("Expected args to have 2 shards", a tune after a montecarlo in one process)
+        by_id = {d.id: d for d in jax.local_devices()}
+        if not all(i in by_id for i in device_ids):
+            return None
+        program = serialize_executable.deserialize_and_load(
+            blob, in_tree, out_tree, execution_devices=[by_id[i] for i in device_ids])
     except Exception as e:   # intact, but from another build: the StableHLO path instead
         _damaged(path, type(e).__name__)
         return None
@@ -437,7 +445,8 @@ def _save_executable(program, path: str) -> None:
 
     from jax.experimental import serialize_executable
     with contextlib.suppress(Exception):
-        _write_entry(path, pickle.dumps(serialize_executable.serialize(program)))
+        devices = [d.id for d in program.runtime_executable().local_devices()]
+        _write_entry(path, pickle.dumps((*serialize_executable.serialize(program), devices)))
 
 
 def first_call_reported(fn, label: str, key: str | None = None, code=()):
