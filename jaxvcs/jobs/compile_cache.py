@@ -310,21 +310,45 @@ def compile_traced(fn, args, key: str, label: str, code=()):
         layout = ";".join(str(getattr(x, "sharding", None)) for x in leaves)
         digest = hashlib.sha256(f"{key}|{_SOURCE}|{machine}|{layout}".encode()).hexdigest()
         path = os.path.join(folder, "programs", digest[:32] + ".jaxexport")
-        flat_fn = lambda *xs: fn(*tree.unflatten(xs))
-        flat_call = lambda program: (lambda *a: program(*jax.tree_util.tree_leaves(a)))
-        blob = _read_entry(path)
-        exported = None
+        # The outputs are flat leaves too (a result NamedTuple such as
+        # studies.metrics.Metrics is none of JAX's types: its export failed, so nothing
+        # was saved); their tree is saved beside the program, so a later run need not
+        # trace fn to rebuild it.
+        import pickle
+        box = []
+
+        def flat_fn(*xs):
+            out_leaves, out_def = jax.tree_util.tree_flatten(fn(*tree.unflatten(xs)))
+            box.append(out_def)
+            return out_leaves
+
+        def flat_call(program):
+            return lambda *a: box[0].unflatten(program(*jax.tree_util.tree_leaves(a)))
+
+        entry = _read_entry(path)
+        blob = exported = None
+        if entry is not None:
+            try:
+                blob, out_def = pickle.loads(entry)
+                box.append(out_def)
+            except Exception as e:   # noqa: BLE001 - intact bytes this build cannot read
+                _damaged(path, type(e).__name__)
+                blob = None
         if blob is None:
             try:
                 exported = export.export(jax.jit(flat_fn))(*leaves)
+                if not own_code(box[0].unflatten([0] * box[0].num_leaves)):
+                    # an output type of a user's (its source is not in the key): not saved
+                    return jax.jit(fn).lower(*args).compile()
                 if custom_calls(exported.mlir_module()):   # never saved: lowered here
                     # (which sets the kernels up), XLA's own cache
                     return flat_call(jax.jit(exported.call).lower(*leaves).compile())
-                blob = exported.serialize()
-            except Exception:   # not exportable here (e.g. an output of a pytree type
-                # JAX cannot serialize, no flatbuffers): the plain path
+                blob = bytes(exported.serialize())
+                entry = pickle.dumps((blob, box[0]))
+            except Exception:   # not exportable here (e.g. no flatbuffers, a tree that
+                # cannot be pickled): the plain path
                 return jax.jit(fn).lower(*args).compile()
-            _write_entry(path, bytes(blob))
+            _write_entry(path, entry)
         # (a saved program has no custom call: none is ever written, and its checksum
         # and the format in the key keep any other file out)
         # The executable is keyed by the program itself (its StableHLO bytes), not by the
