@@ -72,7 +72,7 @@ def main(argv=None):
             t_compile = time.perf_counter() - t0
             jac = jax.block_until_ready(comp(g0))
             jax.clear_caches()
-            mc = jax.jit(jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg)["cf"],
+            mc = jax.jit(jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg).cf,
                                   in_axes=(None, 0, 0)))
             t0 = time.perf_counter()
             mlow = mc.lower(tpl, g, sc)
@@ -108,11 +108,13 @@ def main(argv=None):
             r["montecarlo"]["s_per_scenario_step"] = min(walls[(name, seed)]) / (
                 B * kernels[(name, seed)][2])
         on["identical_values"] = dict(jacfwd=same_jac, montecarlo_cf=same_cf)
+        run_ratio = (on["montecarlo"]["s_per_scenario_step"]
+                     / off["montecarlo"]["s_per_scenario_step"])
         print(f"{name:10s} seeded / plain: jacfwd lower "
               f"{on['jacfwd']['lower_s'] / off['jacfwd']['lower_s']:.2f}x, compile "
               f"{on['jacfwd']['compile_s'] / off['jacfwd']['compile_s']:.2f}x; Monte-Carlo "
               f"lower {on['montecarlo']['lower_s'] / off['montecarlo']['lower_s']:.2f}x, run "
-              f"{on['montecarlo']['s_per_scenario_step'] / off['montecarlo']['s_per_scenario_step']:.3f}x"
+              f"{run_ratio:.3f}x"
               f"; values identical: jacfwd {same_jac}, Cf {same_cf}", flush=True)
     print(json.dumps(dict(batch=B, rounds=args.rounds, platform=jax.devices()[0].platform,
                           rows=rows)))

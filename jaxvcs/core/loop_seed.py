@@ -8,15 +8,17 @@ input lacked. The closed loop starts at rest with zero current, so its initial p
 state does not depend on the gains: under ``jacfwd`` the whole step (kinematics,
 dynamics, the law, the adaptation) was transformed three times, and the integrator's
 stage loop inside it again at each pass. For the Panda's pose task that tracing took
-34 s of the 94 s a ``jax.jit(jax.jacfwd(cost))`` first call cost (the rest is XLA's
-compile; experiments/compile_scaling.py, PERFORMANCE.md "Compile time against the arm").
+38 s of the 102 s a ``jax.jit(jax.jacfwd(cost))`` first call cost on a quiet machine
+(9 s with the seeds; the rest is XLA's compile: experiments/compile_scaling.py,
+experiments/PERFORMANCE.md "Trace once").
 
 :func:`seeded` subtracts a zero computed from the loop's inputs from each chosen leaf
 (:func:`exact_zero`): ``c - 0.0 == c`` bit for bit for every float (signed zeros,
 infinities and NaN included), so no number changes, but to JAX the leaf now depends on
-every input the loop depends on, and XLA folds the seed away. The transforms then find the final pattern on their first pass. A leaf that
-truly never gains a tangent (a step counter, a failure flag, a time stamp) should not be
-seeded: its tangent would then be carried as zeros (larger program, same numbers).
+every input the loop depends on, and XLA folds the seed away. The transforms then find
+the final pattern on their first pass. A leaf that truly never gains a tangent (a step
+counter, a failure flag, a time stamp) should not be seeded: its tangent would then be
+carried as zeros (a larger program, the same numbers).
 """
 
 from __future__ import annotations
