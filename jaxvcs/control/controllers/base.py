@@ -163,7 +163,7 @@ def plugin_options(spec: str) -> tuple[str, dict]:
             raise ValueError(f"controller {spec!r}: options must be key=value pairs")
         try:
             options[kw.arg] = ast.literal_eval(kw.value)
-        except ValueError:
+        except (ValueError, TypeError, SyntaxError, RecursionError):
             raise ValueError(f"controller {spec!r}: option {kw.arg} = "
                              f"{ast.unparse(kw.value)} is not a literal (a number, a "
                              "string, True / False / None or a tuple of them)") from None
