@@ -214,6 +214,16 @@ def sampling_text(config, args) -> str:
     return f", sampled at {rate:g} Hz" + (f" ({', '.join(extra)})" if extra else "")
 
 
+def add_progress_options(p, unit: str) -> None:
+    """--quiet and --from RESULTS.json, the same for the commands that rerun from their
+    results (montecarlo, tune); unit: what one progress line stands for."""
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress display (it is also off when stderr is not a "
+                        f"terminal; one line per {unit} is printed instead)")
+    from jaxvcs.cli.rerun import add_from_option
+    add_from_option(p)
+
+
 def add_output_options(p, command: str) -> None:
     """--out / --publish / --figure / --no-figure, the same for every subcommand."""
     p.add_argument("--out", default=None, metavar="FILE.json",

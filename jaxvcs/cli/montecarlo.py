@@ -10,9 +10,10 @@ import sys
 import time
 
 from jaxvcs.cli.common import (CONTROLLER_HELP, EXIT_FAILURE, EXIT_OK, HelpFormatter,
-                               UsageError, add_output_options, add_sampling_options,
-                               add_task_robot_options, fmt, output_paths, sampling_text,
-                               positive_int, nonnegative_int, positive_float)
+                               UsageError, add_output_options, add_progress_options,
+                               add_sampling_options, add_task_robot_options, fmt,
+                               output_paths, sampling_text, positive_int, nonnegative_int,
+                               positive_float)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -54,11 +55,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="with --distributed: number of processes")
     p.add_argument("--process-id", type=nonnegative_int, metavar="I",
                    help="with --distributed: this process's index")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress display (it is also off when stderr is not a "
-                        "terminal; one line per chunk is printed instead)")
-    from jaxvcs.cli.rerun import add_from_option
-    add_from_option(p)
+    add_progress_options(p, "chunk")
     return p
 
 

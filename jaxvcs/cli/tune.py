@@ -28,7 +28,8 @@ import sys
 import time
 
 from jaxvcs.cli.common import number_type as _type
-from jaxvcs.cli.common import HelpFormatter, add_output_options, deprecated, output_paths
+from jaxvcs.cli.common import (HelpFormatter, add_output_options, add_progress_options,
+                               deprecated, output_paths)
 from tuning.tuner import TunerSettings
 # the run's lines, its gains file and its nominal bound, shared with cli.tune_run (their
 # public names stay here too)
@@ -161,11 +162,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "same --out is given again")
     p.add_argument("--max-iterations", type=_type(int, 0), default=None, metavar="K",
                    help="stop after K iterations in this call (resume later)")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress display (it is also off when stderr is not a "
-                        "terminal; one line per iteration is printed instead)")
-    from jaxvcs.cli.rerun import add_from_option
-    add_from_option(p)
+    add_progress_options(p, "iteration")
     return p
 
 
