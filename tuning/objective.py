@@ -43,7 +43,7 @@ from jaxvcs.core.autodiff import value_and_jacfwd
 from jaxvcs.core.loop_seed import seeded
 from jaxvcs.sim.closed_loop import (array_state, batched, checkpoint_segment, final_error,
                                     grid_step, initial_state, prepare, scalar_state, scan_steps,
-                                    seed_state, step_scalar)
+                                    STATE_SEEDS, step_scalar)
 from jaxvcs.sim.params import Config, Params, Scenario
 from jaxvcs.studies import metrics as metrics_type
 from tuning.params import GainSpace
@@ -171,8 +171,9 @@ def scenario_metrics(params: Params, config: Config, sharpness: float = 4.0,
     # h, the scaled hard peak, is carried only where the limits differ (() is no leaf)
     h0 = () if weights is None else zero
     segment = checkpoint_segment(config.n_steps) if remat else None
-    # seeded (jaxvcs.core.loop_seed): jacfwd of the objective transforms the step once
-    carry0 = (seed_state(scalar_state(state0), params), *seeded((zero, zero, h0), params))
+    # seeded once (jaxvcs.core.loop_seed): jacfwd of the objective transforms the step once
+    carry0 = seeded((scalar_state(state0), zero, zero, h0), params,
+                    (STATE_SEEDS, True, True, True))
     carry, _ = scan_steps(body, carry0, config.n_steps, segment)
     final, m, s, h = carry
     final = array_state(final, state0)
