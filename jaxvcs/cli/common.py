@@ -220,8 +220,12 @@ def add_progress_options(p, unit: str) -> None:
     p.add_argument("--quiet", action="store_true",
                    help="no progress display (it is also off when stderr is not a "
                         f"terminal; one line per {unit} is printed instead)")
-    from jaxvcs.cli.rerun import add_from_option
-    add_from_option(p)
+    p.add_argument("--from", dest="from_results", metavar="RESULTS.json", default=None,
+                   help="rerun the study a results file of this command records (its "
+                        "'inputs': command line, files and their SHA-256, motors, seeds) "
+                        "into a new run folder (or --out); refused if a recorded file "
+                        "changed. Only --out, --publish, --figure, --no-figure and --quiet "
+                        "may be given with it (jaxvcs.studies.provenance)")
 
 
 def add_output_options(p, command: str) -> None:

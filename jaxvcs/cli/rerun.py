@@ -15,16 +15,6 @@ from jaxvcs.cli.common import UsageError
 
 
 
-def add_from_option(p) -> None:
-    """--from RESULTS.json, the same for montecarlo and tune."""
-    p.add_argument("--from", dest="from_results", metavar="RESULTS.json", default=None,
-                   help="rerun the study a results file of this command records (its "
-                        "'inputs': command line, files and their SHA-256, motors, seeds) "
-                        "into a new run folder (or --out); refused if a recorded file "
-                        "changed. Only --out, --publish, --figure, --no-figure and --quiet "
-                        "may be given with it (jaxvcs.studies.provenance)")
-
-
 def inputs_block(args, template, dist, seeds: dict, controllers) -> dict:
     """The results file's ``inputs`` (jaxvcs.studies.provenance.record) of a command's run:
     template the Params it simulates (its robot and motors), dist the scenario
