@@ -235,6 +235,33 @@ def test_friction_gradient_on_a_urdf_arm_is_finite_and_matches_differences(tmp_p
         assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-9 * abs(float(loss)))
 
 
+# ------------------------------------------------------------------ measurement noise
+
+def test_tune_sees_the_measurement_noise_its_scenarios_state(tmp_path):
+    """Scenarios with measurement noise are tuned (and checked on the held-out batch) with
+    that noise, as montecarlo runs them: before, tune built its Configs without noise and
+    tuned the noiseless problem without a word. The loss the tuner sees is the loss of
+    the noisy rollouts (the same batch with the noise switched off gives another)."""
+    from tuning.objective import make_evaluator
+    noisy = tmp_path / "noisy.toml"
+    noisy.write_text('description = "paper case, noisy measurements"\nseed = 0\n'
+                     'noise_x = 2e-3\nnoise_ia = 1e-2\n')
+    _, quiet = check(["--horizon", "0.1", "--dtype", "float64"], tmp_path)
+    assert not quiet["configs"]["train"].noise and not quiet["configs"]["val"].noise
+    _, s = check(["--scenarios", str(noisy), "--horizon", "0.1", "--dtype", "float64"],
+                 tmp_path)
+    cfg = s["configs"]["train"]
+    assert cfg.noise and s["configs"]["val"].noise
+    sc = jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x)[:1]), s["train"])
+    assert float(np.asarray(sc.noise_x)[0]) == 2e-3
+    z0 = jnp.asarray(s["space"].encode(s["start"], s["schedule"]))
+    loss = float(make_evaluator(s["space"], s["template"], cfg, s["spec"])(z0, sc)[0])
+    off = float(make_evaluator(s["space"], s["template"], cfg.replace(noise=False),
+                               s["spec"])(z0, sc)[0])
+    assert np.isfinite(loss) and np.isfinite(off)
+    assert abs(loss - off) > 1e-6 * abs(off)   # the noise acts on what is tuned
+
+
 # ------------------------------------------------- what montecarlo refuses, tune refuses
 
 def _one_line(capsys, argv):

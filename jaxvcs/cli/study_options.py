@@ -30,7 +30,9 @@ def study_spec(args, **changes):
                    batches=(("train", args.train, args.train_seed),
                             ("holdout", args.holdout, args.holdout_seed)),
                    integrator=None, grids=(("train", args.dt), ("val", args.val_dt)),
-                   dtype=args.dtype, gains=args.init, noise=False)
+                   dtype=args.dtype, gains=args.init)
+        # noise as montecarlo: on where the scenarios have it (the tuner's rollouts then
+        # see the measurement noise the scenarios state; before, it was silently off)
     elif args.command == "bound":
         # the open-loop bound: float64, the full record, no noise nor drive train (both
         # refused by name, cli.bound.refuse_unmodelled)
