@@ -559,7 +559,7 @@ def results_body(args, setup, results, checks, step_checks, traces, paths, sensi
         wall_s=wall, scenarios=to_columns(scenarios),
         controllers={
             name: dict(spec=setup["runs"][name]["spec"],
-                       config=dataclasses.asdict(setup["runs"][name]["config"]),
+                       config=setup["runs"][name]["config"].flat(),
                        gains={f: np.asarray(v).tolist() for f, v in jaxvcs.named_leaves(
                            setup["runs"][name]["template"].gains).items()},
                        gains_overrides=setup["runs"][name]["overrides"],
