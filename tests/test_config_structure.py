@@ -3,6 +3,7 @@ today's flat keywords are two spellings of one Config (equal, same hash, same gr
 flat field reads as before; replace takes both; refusals stay one line; the repr, which
 fingerprints a run, is today's flat one."""
 
+import dataclasses
 import pickle
 
 import jax
@@ -115,13 +116,21 @@ def test_replace_takes_flat_names_and_parts():
     # dt=None asks for the controller's default again; other fields keep their values
     assert cfg.replace(dt=None).dt == 3e-3
     assert cfg.replace(record="summary").flat() == dict(cfg.flat(), record="summary")
-    with pytest.raises(TypeError, match="unknown field"):
+    with pytest.raises(TypeError, match="unexpected keyword"):
         cfg.replace(step=1e-3)
 
 
-def test_a_part_and_its_flat_names_together_are_refused():
-    with pytest.raises(TypeError, match="whole; give one"):
-        Config(grid=Grid(dt=1e-3), dt=2e-3)
+def test_dataclasses_replace_and_flat_names_on_top_of_a_part():
+    """dataclasses.replace passes every part whole beside the change: the flat names
+    go on top of the part, so it still means what it did."""
+    cfg = Config(horizon=0.3, integrator="etdrk4", dt=1e-3, control_period=2)
+    for changes in (dict(dt=2e-3), dict(horizon=0.6), dict(control_delay=1),
+                    dict(transient_time=0.1, transient_dt=5e-4, control_period=0),
+                    dict(controller="conventional"), dict(divergence_error=1.0)):
+        new = dataclasses.replace(cfg, **changes)
+        assert new == cfg.replace(**changes)
+        assert new.flat() == dict(cfg.flat(), **changes), changes
+    assert Config(grid=Grid(horizon=0.3), dt=2e-3).grid == Grid(dt=2e-3, horizon=0.3)
     with pytest.raises(TypeError, match="unexpected keyword"):
         Config(step=1e-3)
     with pytest.raises(TypeError, match="must be a Grid"):

@@ -284,8 +284,9 @@ class Config:
 
     ``Config(controller=..., grid=Grid(...), sampling=Sampling(...), guard=Guard(...),
     ...)``, or today's flat keywords (:data:`FLAT`: ``Config(dt=3e-3,
-    integrator="etdrk4", control_period=5)``); a part given whole and one of its flat
-    names together is a TypeError. Positional values follow FLAT's order, as before.
+    integrator="etdrk4", control_period=5)``); flat names of a part given whole go on
+    top of it (``Config(grid=g, dt=2e-3)`` is g with dt = 2 ms), so
+    ``dataclasses.replace`` works as before. Positional values follow FLAT's order.
     ``config.<flat name>`` reads a field wherever it lives, ``config.replace(...)`` takes
     parts and flat names, equal Configs hash equal whichever way they were spelled.
 
@@ -367,10 +368,10 @@ class Config:
         if unknown:
             raise TypeError(f"Config() got unexpected keyword argument(s) {unknown}: known "
                             f"are the parts {list(PARTS)} and the flat names {list(FLAT)}")
-        both = sorted(n for n in kw if n in FLAT and FLAT[n][0] in PARTS and FLAT[n][0] in kw)
-        if both:
-            raise TypeError(f"Config(): {both} given with their part "
-                            f"{sorted({FLAT[n][0] for n in both})} whole; give one")
+        over = {n: kw.pop(n) for n in list(kw) if n in FLAT and FLAT[n][0] in PARTS
+                and FLAT[n][0] in kw}
+        if over:   # flat names of a part given whole go on top of it (as replace does)
+            kw = {**Config(**kw).flat(), **over}
 
         def flat(name):
             return kw.get(name, FLAT_DEFAULTS[name])
@@ -450,20 +451,11 @@ class Config:
 
     def replace(self, **changes) -> "Config":
         """A copy with parts (``grid=Grid(...)``, ...) and / or fields (by flat name,
-        ``dt=...``) replaced; parts first, then the flat names on top. ``dt=None`` asks
-        for the controller's default step again."""
-        parts = {k: changes.pop(k) for k in list(changes) if k in PARTS}
-        unknown = sorted(set(changes) - set(FLAT))
-        if unknown:
-            raise TypeError(f"Config.replace: unknown field(s) {unknown}: known are the "
-                            f"parts {list(PARTS)} and the flat names {list(FLAT)}")
-        base = self
-        if parts:
-            top = {n: getattr(self, n) for n in FLAT if len(FLAT[n]) == 1}
-            base = Config(**top, **{p: parts.get(p, getattr(self, p)) for p in PARTS})
-        if not changes:
-            return base
-        return Config(**{**base.flat(), **changes})
+        ``dt=...``) replaced: flat names go on top of the parts (``dt=None`` asks for the
+        controller's default step again). ``dataclasses.replace(config, ...)`` does the
+        same."""
+        return Config(**{**{f.name: getattr(self, f.name) for f in dataclasses.fields(self)},
+                         **changes})
 
     def __repr__(self):
         return "Config(" + ", ".join(f"{k}={v!r}" for k, v in self.flat().items()) + ")"
