@@ -1,6 +1,7 @@
 """Sim: the closed loop in time.
 
-Its configuration and parameters (:mod:`~jaxvcs.sim.params`), the true plant
+Its configuration by concern (:mod:`~jaxvcs.sim.config`) and parameters
+(:mod:`~jaxvcs.sim.params`), the true plant
 (:mod:`~jaxvcs.sim.plant`), the continuous closed loop and its rollout
 (:mod:`~jaxvcs.sim.closed_loop`), the sampled-data loop (:mod:`~jaxvcs.sim.sampled`), the
 integrators (:mod:`~jaxvcs.sim.integrators`), the saturation-aware nominal term
