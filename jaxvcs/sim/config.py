@@ -269,9 +269,10 @@ FLAT_DEFAULTS = {
 }
 
 
-def _read(obj, name):
+def _read(obj, name, skip=0):
+    """The flat field name of obj: a Config, or (skip=1) the part holding it."""
     out = obj
-    for p in FLAT[name]:
+    for p in FLAT[name][skip:]:
         out = getattr(out, p)
         if out is None:
             return FLAT_DEFAULTS[name]
@@ -368,10 +369,17 @@ class Config:
         if unknown:
             raise TypeError(f"Config() got unexpected keyword argument(s) {unknown}: known "
                             f"are the parts {list(PARTS)} and the flat names {list(FLAT)}")
-        over = {n: kw.pop(n) for n in list(kw) if n in FLAT and FLAT[n][0] in PARTS
-                and FLAT[n][0] in kw}
-        if over:   # flat names of a part given whole go on top of it (as replace does)
-            kw = {**Config(**kw).flat(), **over}
+        # flat names of a part given whole go on top of it (as replace does): that part
+        # is taken apart into its flat names
+        opened = {FLAT[n][0] for n in kw if n in FLAT and FLAT[n][0] in PARTS
+                  and FLAT[n][0] in kw}
+        for part in opened:
+            value = kw.pop(part)
+            if not isinstance(value, (PARTS[part], type(None))):
+                raise TypeError(f"Config.{part} = {value!r}: must be a {PARTS[part].__name__}")
+            for n, path in FLAT.items():
+                if path[0] == part and n not in kw:
+                    kw[n] = FLAT_DEFAULTS[n] if value is None else _read(value, n, skip=1)
 
         def flat(name):
             return kw.get(name, FLAT_DEFAULTS[name])
@@ -386,12 +394,11 @@ class Config:
         law = {n: flat(n) for n in ("basis", "n_terms", "ia_dot", "ia_dot_iterations",
                                     "ia_dot_solver", "kinematic_bound", "nominal_cap")}
         _check_law(law)
-        grid = kw["grid"] if "grid" in kw else _flat_grid(flat)
+        grid = kw["grid"] if "grid" in kw else _flat_grid(flat, ctrl)
         if not isinstance(grid, Grid):
             raise TypeError(f"Config.grid = {grid!r}: must be a Grid")
         if grid.dt is None:
-            grid = dataclasses.replace(grid, dt=ctrl.default_dt_etdrk4 if grid.integrator
-                                       == "etdrk4" else ctrl.default_dt)
+            grid = dataclasses.replace(grid, dt=_default_dt(ctrl, grid.integrator))
         guard = kw["guard"] if "guard" in kw else Guard(flat("divergence_error"),
                                                         flat("divergence_current"))
         if not isinstance(guard, Guard):
@@ -491,14 +498,21 @@ def _check_law(law: dict) -> None:
                          "finite number > 0 (V)")
 
 
-def _flat_grid(flat) -> Grid:
-    """The Grid of flat keywords (flat(name) -> the value or its default): no graded
-    start where transient_time is 0 and transient_dt None (transient_integrator is then
-    unused, as it always was)."""
+def _default_dt(ctrl, integrator: str) -> float:
+    """The controller's default step, s, for the integrator (etdrk4's is its own)."""
+    return ctrl.default_dt_etdrk4 if integrator == "etdrk4" else ctrl.default_dt
+
+
+def _flat_grid(flat, ctrl) -> Grid:
+    """The Grid of flat keywords (flat(name) -> the value or its default), dt None
+    resolved to the controller's default: no graded start where transient_time is 0 and
+    transient_dt None (transient_integrator is then unused, as it always was)."""
     t, t_dt = flat("transient_time"), flat("transient_dt")
     graded = (None if t == 0 and t_dt is None
               else Graded(t, flat("transient_integrator"), t_dt))
-    return Grid(dt=flat("dt"), horizon=flat("horizon"), integrator=flat("integrator"),
+    dt = flat("dt")
+    return Grid(dt=_default_dt(ctrl, flat("integrator")) if dt is None else dt,
+                horizon=flat("horizon"), integrator=flat("integrator"),
                 stage_carry=flat("stage_carry"), graded=graded)
 
 
