@@ -213,3 +213,12 @@ def test_readme_flat_calls():
     d = jaxvcs.Config(drive_train=("stribeck", "current_limit"))
     assert d.drive_train == ("stribeck", "current_limit")
     assert jaxvcs.sim.params.Config is Config
+
+
+def test_a_results_files_config_builds_the_same_config():
+    """montecarlo / tune record config.flat() as JSON; building a Config from it (as a
+    rerun does) gives the same Config."""
+    import json
+    for cfg in (Config(**ALL_FLAT), Config(control_period=3, control_delay=1, horizon=0.5)):
+        again = Config(**json.loads(json.dumps(cfg.flat())))
+        assert again == cfg and repr(again) == repr(cfg)
