@@ -976,7 +976,10 @@ class _Bench:
             def loss(gv, names=all_names, segment=None, cfg=cfg, tpl=tpl, sc=sc):
                 p = tpl._replace(gains=replace_named(tpl.gains, dict(zip(names, gv))))
                 return jnp.mean(jax.vmap(
-                    lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment))(sc))
+                    # forward_max=0: each mode itself (jaxvcs.cost's forward rule
+                    # would make the reverse row a forward Jacobian)
+                    lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment,
+                                          forward_max=0))(sc))
 
             tuned = default_tuned("legendre")
             sub = jnp.stack([leaves[f] for f in tuned])

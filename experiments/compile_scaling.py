@@ -12,7 +12,11 @@ the controller (a flat vector):
 * ``forward``: Cf;
 * ``jacfwd``: ``jax.jacfwd`` of Cf;
 * ``grad``: ``jax.grad`` of Cf with two-level checkpointing
-  (``checkpoint_segment(n_steps)``, :func:`jaxvcs.sim.closed_loop.checkpoint_segment`).
+  (``checkpoint_segment(n_steps)``, :func:`jaxvcs.sim.closed_loop.checkpoint_segment`),
+  as a user writes it: ``jaxvcs.cost`` takes the gradient of a few gains by forward mode
+  (:mod:`jaxvcs.core.forward_rule`);
+* ``grad_reverse``: the same with ``forward_max=0``: checkpointed reverse mode itself
+  (what ``grad`` was before the forward rule).
 
 It prints one JSON line: trace + lower seconds (``jax.jit(f).lower``), XLA compile seconds
 (``.compile()``), the StableHLO op count of the lowered text, the run time of the compiled
@@ -39,7 +43,7 @@ ARMS = {  # arm -> (robot spec, {space: task file or None for the paper's circle
     "panda": ("examples/robots/panda.urdf", {"position": "examples/tasks/panda_circle.toml",
                                              "pose": "examples/tasks/panda_pose_circle.toml"}),
 }
-PROGRAMS = ("forward", "jacfwd", "grad")
+PROGRAMS = ("forward", "jacfwd", "grad", "grad_reverse")
 _OP = re.compile(r"=\s*\"?(stablehlo|chlo|mhlo)\.[a-z_]+|^\s*(stablehlo|chlo)\.[a-z_]+",
                  re.MULTILINE)
 
@@ -54,6 +58,7 @@ def program(arm: str, space: str, kind: str, horizon: float):
     import jax
     import jax.numpy as jnp
     import jaxvcs
+    from jaxvcs.core.forward_rule import MAX_FORWARD_SCALARS
     from jaxvcs.core.named import leaf_names, named_leaves, replace_named
     from jaxvcs.sim.closed_loop import checkpoint_segment
     from jaxvcs.studies.loaders import load_robot, load_task
@@ -70,18 +75,23 @@ def program(arm: str, space: str, kind: str, horizon: float):
     names = leaf_names(tpl.gains)
     leaves = named_leaves(tpl.gains)
     g0 = jnp.stack([jnp.asarray(leaves[f], jnp.float64) for f in names])
-    segment = checkpoint_segment(cfg.n_steps) if kind == "grad" else None
+    segment = checkpoint_segment(cfg.n_steps) if kind.startswith("grad") else None
+    forward_max = 0 if kind == "grad_reverse" else MAX_FORWARD_SCALARS
 
     def cost(gv):
         p = tpl._replace(gains=replace_named(tpl.gains, dict(zip(names, gv))))
-        return jaxvcs.cost(p, cfg, segment)
+        return jaxvcs.cost(p, cfg, segment, forward_max=forward_max)
 
-    fn = dict(forward=cost, jacfwd=jax.jacfwd(cost), grad=jax.grad(cost))[kind]
+    fn = dict(forward=cost, jacfwd=jax.jacfwd(cost), grad=jax.grad(cost),
+              grad_reverse=jax.grad(cost))[kind]
     return fn, g0, dict(n_dof=robot.n_dof, n_steps=cfg.n_steps, n_gains=int(g0.shape[0]),
                         segment=segment)
 
 
-def measure(arm: str, space: str, kind: str, horizon: float) -> dict:
+def measure(arm: str, space: str, kind: str, horizon: float,
+            compiler_options: dict | None = None) -> dict:
+    """The figures of one program; compiler_options: XLA options of its compile only
+    (``Lowered.compile(compiler_options=...)``, e.g. ``xla_cpu_use_fusion_emitters``)."""
     import jax
     jax.config.update("jax_enable_x64", True)
     fn, arg, info = program(arm, space, kind, horizon)
@@ -92,7 +102,7 @@ def measure(arm: str, space: str, kind: str, horizon: float) -> dict:
     lapack = sorted({t for t in re.findall(r'custom_call\s*@([\w$.\-]+)', text)
                      if "lapack" in t.lower()})
     t0 = time.perf_counter()
-    comp = lowered.compile()
+    comp = lowered.compile(compiler_options=compiler_options or None)
     t_compile = time.perf_counter() - t0
     out = jax.block_until_ready(comp(arg))
     runs = []
@@ -106,7 +116,15 @@ def measure(arm: str, space: str, kind: str, horizon: float) -> dict:
                 run_s=min(runs), peak_rss_mb=resource.getrusage(
                     resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                 finite=bool(np.all(np.isfinite(np.asarray(out)))), lapack_calls=lapack,
-                platform=jax.devices()[0].platform)
+                platform=jax.devices()[0].platform,
+                xla_flags=os.environ.get("XLA_FLAGS", ""),
+                compiler_options=dict(compiler_options or {}), value=_head(out))
+
+
+def _head(out) -> list:
+    """The first entries of a program's output (to compare two compiles of one program)."""
+    import numpy as np
+    return [float(v) for v in np.ravel(np.asarray(out))[:4]]
 
 
 def main(argv=None):
@@ -116,11 +134,31 @@ def main(argv=None):
     ap.add_argument("--space", choices=("position", "pose"), default="position")
     ap.add_argument("--program", choices=PROGRAMS, required=True)
     ap.add_argument("--horizon", type=float, default=1.2, help="s (default 1.2)")
+    ap.add_argument("--xla-option", action="append", default=[], metavar="KEY=VALUE",
+                    help="an XLA option of this program's compile only, e.g. "
+                         "xla_cpu_use_fusion_emitters=false (repeatable)")
+    ap.add_argument("--mof", action="store_true",
+                    help="multi-output fusion on, as the commands run "
+                         "(jaxvcs.jobs.xla_flags.use_multi_output_fusion)")
+    ap.add_argument("--stacked", action="store_true",
+                    help="the link-stacked dynamics from 5 links "
+                         "(jaxvcs.model.dynamics.ARRAY_FORM_MIN_LINKS = 5)")
     args = ap.parse_args(argv)
+    if args.mof:
+        from jaxvcs.jobs.xla_flags import use_multi_output_fusion
+        use_multi_output_fusion()
+    if args.stacked:
+        from jaxvcs.model import dynamics
+        dynamics.ARRAY_FORM_MIN_LINKS = 5
+    options = {}
+    for item in args.xla_option:
+        key, _, value = item.partition("=")
+        options[key] = {"true": True, "false": False}.get(value.lower(), value)
     if args.space not in ARMS[args.arm][1]:
         raise SystemExit(f"compile_scaling: error: --arm {args.arm} has no shipped "
                          f"{args.space} task (has: {', '.join(ARMS[args.arm][1])})")
-    print(json.dumps(measure(args.arm, args.space, args.program, args.horizon)), flush=True)
+    print(json.dumps(measure(args.arm, args.space, args.program, args.horizon, options)),
+          flush=True)
 
 
 if __name__ == "__main__":

@@ -126,7 +126,8 @@ def test_derivatives_forward_and_reverse_match_finite_differences():
     seg = jaxvcs.sim.closed_loop.checkpoint_segment(cfg.n_steps)
     rev = np.asarray(jax.jit(jax.grad(lambda v: jaxvcs.sim.closed_loop.cost(
         p._replace(gains=jaxvcs.replace_named(p.gains, dict(k1=v[0], gamma=v[1])),
-                   scenario=p.scenario._replace(l_scale=v[2])), cfg, seg)))(v0))
+                   scenario=p.scenario._replace(l_scale=v[2])), cfg, seg,
+        forward_max=0)))(v0))
     assert np.all(np.abs(fd) > 0)
     np.testing.assert_allclose(fwd, fd, rtol=1e-4)
     np.testing.assert_allclose(rev, fwd, rtol=1e-10)

@@ -70,7 +70,9 @@ def test_checkpointed_reverse_gradient_equals_forward_mode(horizon=0.097):
     """<grad, v> from two-level-checkpointed reverse mode equals the forward-mode
     directional derivative along a random direction v over all gains (one jvp: an
     identity that fails for any wrong cotangent, at a fraction of jacfwd's compile).
-    97 steps: segments of 10 and a tail scan of 7, so both paths are differentiated."""
+    97 steps: segments of 10 and a tail scan of 7, so both paths are differentiated.
+    (forward_max=0: reverse mode itself, not the forward Jacobian jaxvcs.cost uses for a
+    few gains, tests/test_forward_rule.py.)"""
     cfg = batched(jaxvcs.Config(controller="legendre", horizon=horizon, record="summary"))
     tpl = jaxvcs.paper_params(cfg)
     sc = jax.tree_util.tree_map(jnp.asarray, sample_scenarios("robustness", 2, seed=3))
@@ -82,7 +84,7 @@ def test_checkpointed_reverse_gradient_equals_forward_mode(horizon=0.097):
     def loss(gv, segment=None):
         p = tpl._replace(gains=replace_named(tpl.gains, dict(zip(names, gv))))
         return jnp.mean(jax.vmap(
-            lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment))(sc))
+            lambda s: jaxvcs.cost(p._replace(scenario=s), cfg, segment, forward_max=0))(sc))
 
     value, directional = jax.jit(lambda g: jax.jvp(loss, (g,), (v,)))(g0)
     value_ckpt, grad = jax.jit(jax.value_and_grad(lambda g: loss(g, seg)))(g0)

@@ -26,6 +26,7 @@ from jaxvcs.model import drive_train
 
 from jaxvcs.sim import sampled
 from jaxvcs.control.controllers.common import safe_norm
+from jaxvcs.core.forward_rule import MAX_FORWARD_SCALARS, forward_jacobian_rule
 from jaxvcs.core.loop_seed import seeded
 from jaxvcs.sim.freeze import guard_step, mark_failed
 from jaxvcs.model.task_space import task_space
@@ -436,10 +437,19 @@ Returns:
 """
 
 
-def cost(params: Params, config: Config, checkpoint_segment: int | None = None) -> jax.Array:
+def cost(params: Params, config: Config, checkpoint_segment: int | None = None, *,
+         forward_max: int = MAX_FORWARD_SCALARS) -> jax.Array:
     """Cf = int_0^T ||X~|| dt, m s (not jitted itself: compose with jit / grad / vmap);
     NaN for a scenario that froze (see :data:`rollout`).
 
-    checkpoint_segment: see :data:`rollout`; use it under ``jax.grad`` (reverse mode).
+    Differentiated with respect to at most ``forward_max`` scalars of params (default
+    :data:`~jaxvcs.core.forward_rule.MAX_FORWARD_SCALARS`: a controller's gains), every
+    mode, ``jax.grad`` included, runs forward mode
+    (:func:`jaxvcs.core.forward_rule.forward_jacobian_rule`): nothing is stored along the
+    horizon and the program is that of ``jax.jacfwd`` (on the Panda's pose task it
+    compiles in a small fraction of the checkpointed reverse program's time). With
+    respect to more, or with ``forward_max=0``, ``jax.grad`` is plain reverse mode;
+    checkpoint_segment (see :data:`rollout`) then bounds its memory.
     """
-    return _rollout(params, config, checkpoint_segment).cf
+    return forward_jacobian_rule(lambda p: _rollout(p, config, checkpoint_segment).cf,
+                                 forward_max)(params)

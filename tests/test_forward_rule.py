@@ -1,0 +1,108 @@
+"""jaxvcs.core.forward_rule: reverse mode of a few inputs by forward mode.
+
+Every derivative of the wrapped function equals the plain function's (a toy with known
+derivatives, then jaxvcs.cost of the SCARA's gains against checkpointed reverse mode
+itself); the forward Jacobian is taken only under linearization and up to the stated
+number of live scalars; and what reverse mode keeps for the backward pass no longer
+grows with the horizon (jaxvcs.core.reverse_memory counts it from a trace)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxvcs
+from jaxvcs.core import forward_rule
+from jaxvcs.core.forward_rule import forward_jacobian_rule
+from jaxvcs.core.named import leaf_names, named_leaves, replace_named
+from jaxvcs.core.reverse_memory import reverse_mode_bytes
+
+
+def toy(a, b):
+    """a: (3,), b: {"s": scalar, "n": int}; two outputs."""
+    return {"y": jnp.sum(a ** 3) * b["s"] + jnp.sin(b["s"]), "z": a * b["s"] ** 2 + b["n"]}
+
+
+A = jnp.asarray([0.3, -1.2, 2.0])
+B = {"s": jnp.asarray(0.7), "n": jnp.asarray(2)}
+
+
+@pytest.mark.parametrize("limit", [32, 2])   # 2: a's 3 scalars take the plain path
+def test_every_mode_equals_the_plain_functions(limit):
+    f = forward_jacobian_rule(toy, limit)
+
+    def y(fun):
+        return lambda a, s: fun(a, {"s": s, "n": B["n"]})["y"]
+
+    for mode in (jax.grad, jax.jacrev, jax.jacfwd, jax.hessian):
+        for argnums in (0, 1, (0, 1)):
+            got = mode(y(f), argnums=argnums)(A, B["s"])
+            want = mode(y(toy), argnums=argnums)(A, B["s"])
+            jax.tree_util.tree_map(lambda g, w: np.testing.assert_allclose(
+                g, w, rtol=1e-13, atol=1e-15), got, want)
+    # analytic: d y / d a = 3 a^2 s
+    np.testing.assert_allclose(jax.grad(y(f))(A, B["s"]), 3 * A ** 2 * B["s"], rtol=1e-14)
+    # a vector output through vjp, jvp, linearize, vmap(grad), jit(grad)
+    ct = {"y": jnp.asarray(1.5), "z": jnp.asarray([1.0, -2.0, 0.5])}
+    (_, vf), (_, vt) = jax.vjp(f, A, B), jax.vjp(toy, A, B)
+    np.testing.assert_allclose(vf(ct)[0], vt(ct)[0], rtol=1e-13)
+    np.testing.assert_allclose(vf(ct)[1]["s"], vt(ct)[1]["s"], rtol=1e-13)
+    tan = (A * 0.1, {"s": jnp.asarray(0.2), "n": np.zeros((), jax.dtypes.float0)})
+    for got, want in zip(jax.jvp(f, (A, B), tan), jax.jvp(toy, (A, B), tan)):
+        jax.tree_util.tree_map(lambda g, w: np.testing.assert_allclose(g, w, rtol=1e-13),
+                               got, want)
+    batch = jnp.stack([A, 2 * A])
+    np.testing.assert_allclose(jax.vmap(jax.grad(y(f)), (0, None))(batch, B["s"]),
+                               jax.vmap(jax.grad(y(toy)), (0, None))(batch, B["s"]),
+                               rtol=1e-13)
+    np.testing.assert_allclose(jax.jit(jax.grad(y(f)))(A, B["s"]),
+                               jax.grad(y(toy))(A, B["s"]), rtol=1e-13)
+
+
+def test_the_forward_jacobian_is_taken_only_under_linearization(monkeypatch):
+    calls = []
+    real = jax.jacfwd
+    monkeypatch.setattr(forward_rule.jax, "jacfwd",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    f = forward_jacobian_rule(lambda a: jnp.sum(jnp.cos(a)))
+    jax.jvp(f, (A,), (A,))
+    assert calls == []            # one direction: one tangent pass
+    jax.grad(f)(A)
+    assert calls == [1]
+    calls.clear()
+    forward_jacobian_rule(lambda a: jnp.sum(jnp.cos(a)), 2)   # 3 scalars > 2: plain
+    jax.grad(forward_jacobian_rule(lambda a: jnp.sum(jnp.cos(a)), 2))(A)
+    assert calls == []
+    assert forward_jacobian_rule(toy, 0) is toy
+    with pytest.raises(ValueError, match="max_scalars"):
+        forward_jacobian_rule(toy, -1)
+
+
+def _scara(horizon):
+    cfg = jaxvcs.Config(controller="legendre", integrator="etdrk4", dt=3e-3,
+                        horizon=horizon, record="summary")
+    tpl = jaxvcs.paper_params(cfg, dtype=jnp.float64)
+    names = leaf_names(tpl.gains)
+    g0 = jnp.stack([jnp.asarray(named_leaves(tpl.gains)[n], jnp.float64) for n in names])
+
+    def cf(gv, **kw):
+        p = tpl._replace(gains=replace_named(tpl.gains, dict(zip(names, gv))))
+        return jaxvcs.cost(p, cfg, **kw)
+    return cfg, g0, cf
+
+
+def test_cost_gradient_equals_checkpointed_reverse_mode_and_stores_no_horizon():
+    cfg, g0, cf = _scara(0.3)
+    seg = jaxvcs.sim.closed_loop.checkpoint_segment(cfg.n_steps)
+    grad = np.asarray(jax.jit(jax.grad(cf))(g0))
+    reverse = np.asarray(jax.jit(jax.grad(
+        lambda g: cf(g, checkpoint_segment=seg, forward_max=0)))(g0))
+    assert np.count_nonzero(grad) >= 5   # the gains move Cf: the comparison can fail
+    np.testing.assert_allclose(grad, reverse, rtol=1e-10, atol=1e-12 * np.abs(grad).max())
+    # what jax.grad keeps for its backward pass: the Jacobian, at any horizon; plain
+    # reverse mode keeps every step's intermediates
+    kept = [reverse_mode_bytes(_scara(h)[2], g0) for h in (0.3, 0.6)]
+    plain = [reverse_mode_bytes(lambda g, c=_scara(h)[2]: c(g, forward_max=0), g0)
+             for h in (0.3, 0.6)]
+    assert kept[0] == kept[1] <= 8 * g0.size * 4
+    assert plain[1] > 1.8 * plain[0] > 100 * kept[0]
