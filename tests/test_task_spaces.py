@@ -252,24 +252,32 @@ def _reference_rollout(name, params, config):
 
     evaluate = jax.jit(lambda t: (params.task.evaluate(t)[0], params.gains.kp.evaluate(t)))
 
-    def xtilde(q, t):
-        pin.framesForwardKinematics(model, data, q)
-        pl = data.oMf[tip]
+    def xtildes(qs, t):
+        """X~ at each configuration of qs against Xd(t): the same arithmetic as one call
+        per configuration, with Xd(t) evaluated once and the pose's rotation errors in one
+        stacked SciPy call (elementwise identical; the reference's time was almost all
+        per-call overhead of SciPy's Rotation)."""
         xd = np.array(evaluate(t)[0], float)
+        places = []
+        for q in qs:
+            pin.framesForwardKinematics(model, data, q)
+            pl = data.oMf[tip]
+            places.append((np.array(pl.translation), np.array(pl.rotation)))
         if rows is not None:
-            return xd - pl.translation[list(rows)]
+            return np.stack([xd - p[list(rows)] for p, _ in places])
         rd = Rotation.from_rotvec(np.array(xd[3:])).as_matrix()
-        return np.concatenate([xd[:3] - pl.translation,
-                               Rotation.from_matrix(rd @ pl.rotation.T).as_rotvec()])
+        rotvecs = Rotation.from_matrix(np.stack([rd @ r.T for _, r in places])).as_rotvec()
+        return np.concatenate([np.stack([xd[:3] - p for p, _ in places]), rotvecs], axis=1)
 
     n, h = model.nv, 1e-6
 
     def rhs(t, z):
         q, qd, ia = z[:n], z[n:2 * n], z[2 * n:3 * n]
-        e = xtilde(q, t)
-        jac = np.stack([-(xtilde(q + h * np.eye(n)[k], t) - xtilde(q - h * np.eye(n)[k], t))
-                        / (2 * h) for k in range(n)], axis=1)
-        xd_rate = (xtilde(q, t + h) - xtilde(q, t - h)) / (2 * h)
+        # rows: q, then q + h e_k and q - h e_k for each k
+        es = xtildes([q] + [q + s * h * np.eye(n)[k] for k in range(n) for s in (1, -1)], t)
+        e = es[0]
+        jac = np.stack([-(es[1 + 2 * k] - es[2 + 2 * k]) / (2 * h) for k in range(n)], axis=1)
+        xd_rate = (xtildes([q], t + h)[0] - xtildes([q], t - h)[0]) / (2 * h)
         w = np.linalg.solve(jscale * jac, xd_rate + float(evaluate(t)[1]) * e)
         v = np.clip(krhat * w, -m["v_max"], m["v_max"])
         ia_dot = (v - m["R"] * ia - kr * qd) / m["L"]
