@@ -13,6 +13,11 @@ run ends; ``~/.cache`` is never written. Set ``JAXVCS_COMPILE_CACHE=off`` to run
 suite without a cache, or to a folder to keep one between runs.
 
 ``-m "not slow"`` is the fast tier for the edit-test loop (README.md, "Tests").
+
+The heaviest files run first (:data:`HEAVY_FIRST`): with ``--dist loadfile`` a file is one
+unit of work, and a long file handed out last keeps one worker busy while the other waits.
+pytest-xdist would instead order the files by their number of tests, which put the
+one-test, 90 s tests/test_no_overwrite.py near the end (addopts: ``--no-loadscope-reorder``).
 """
 
 import os
@@ -33,6 +38,22 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 compile_cache.enable()      # this process's own programs too (None when switched off)
+
+
+# Files of over ~45 worker-seconds in a full run on main at 62537f2 (pytest --durations=0,
+# 2 workers), slowest first; all others follow in collection order. Only the balance
+# depends on this list: a stale or missing name costs time, never a test.
+HEAVY_FIRST = ("test_plugin_runs.py", "test_drive_train.py", "test_task_spaces.py",
+               "test_no_overwrite.py", "test_sensitivity.py", "test_sampled_task_spaces.py",
+               "test_performance_options.py", "test_run_names.py", "test_bound_cli.py",
+               "test_tune_limits.py", "test_plant_step_layout.py", "test_montecarlo_figure.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files of HEAVY_FIRST first, in that order (a stable sort: each file's own
+    tests keep their order, the other files theirs)."""
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
 
 def pytest_unconfigure(config):
