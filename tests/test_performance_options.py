@@ -117,7 +117,9 @@ def test_montecarlo_command_uses_every_core_by_default(tmp_path):
     """``jaxvcs montecarlo`` in a fresh process: multi-output fusion on, one host device
     per core, the chunk sharded over them; the same Cf as this process's plain run."""
     from jaxvcs.cli import main
-    args = ["montecarlo", "--n", "4", "--chunk", "4", "--horizon", "0.05"]
+    # --no-figure: what is asserted is the flags, the devices and Cf; the figure (and the
+    # full-record path runs and traces drawn for it) are other tests' (test_montecarlo_figure)
+    args = ["montecarlo", "--n", "4", "--chunk", "4", "--horizon", "0.05", "--no-figure"]
     fresh, plain = tmp_path / "fresh.json", tmp_path / "plain.json"
     code = ("import os, sys; from jaxvcs.cli import main;"
             f"rc = main({args + ['--host-devices', '2', '--out', str(fresh)]!r});"
