@@ -36,8 +36,11 @@ def _digest(folder):
 
 
 def _start(clone, *argv):
+    # XLA_FLAGS kept: the suite's compile-fast settings (tests/conftest.py) serve here as
+    # everywhere else; where a run writes does not depend on how XLA compiles, and the
+    # commands' own flags (multi-output fusion) are tested in fresh processes in
+    # tests/test_performance_options.py
     env = {**os.environ, "PYTHONPATH": clone, "JAX_PLATFORMS": "cpu"}
-    env.pop("XLA_FLAGS", None)
     return subprocess.Popen([sys.executable, *argv], cwd=clone, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
