@@ -30,6 +30,7 @@ import time
 from jaxvcs.cli.common import number_type as _type
 from jaxvcs.cli.common import (HelpFormatter, add_output_options, add_progress_options,
                                deprecated, output_paths)
+from jaxvcs.model.dynamics import STACKED_FROM_LINKS
 from tuning.tuner import TunerSettings
 # the run's lines, its gains file and its nominal bound, shared with cli.tune_run (their
 # public names stay here too)
@@ -137,6 +138,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--grad-mode", choices=("forward", "reverse"), default="forward",
                    help="forward-mode gradients (one JVP per gain; fastest for the 6 "
                         "gains) or checkpointed reverse mode")
+    p.add_argument("--dynamics", choices=("auto", "unrolled", "stacked"), default="auto",
+                   help="how RNEA and the mass matrix are traced: unrolled into scalars "
+                        "(fastest to run) or link-stacked (the same forces to rounding; "
+                        "on the Panda the gradient program compiles about 2x faster and a "
+                        "B = 256 batch step runs 2x slower); auto: stacked on chains of "
+                        f"{STACKED_FROM_LINKS} links or more, where a tuning run's time is "
+                        "mostly compiling (jaxvcs.model.dynamics.use_array_form)")
     p.add_argument("--baseline", choices=BASELINES, default="auto",
                    help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
                         "the cma package is missing, random search with a warning, named "

@@ -55,7 +55,25 @@ class _Tuned(NamedTuple):
 
 def run_phases(args, setup, t_start) -> int:
     """The run after the check phase: the gradient tuner, the baseline, the held-out
-    validation and its gate, the nominal comparison, the printout and the files."""
+    validation and its gate, the nominal comparison, the printout and the files; every
+    program of it traced with --dynamics' form of the dynamics, and the process's form
+    as it was afterwards."""
+    import jax
+
+    from jaxvcs.model import dynamics
+    before = dynamics.ARRAY_FORM_MIN_LINKS
+    _use_dynamics(args, setup)   # before anything of the run is traced
+    try:
+        return _phases(args, setup, t_start)
+    finally:
+        if dynamics.ARRAY_FORM_MIN_LINKS != before:
+            dynamics.use_array_form(before)
+            # a jitted function traced in this run keeps the form it was traced with: a
+            # later caller in this process (a test, a notebook) gets its own form again
+            jax.clear_caches()
+
+
+def _phases(args, setup, t_start) -> int:
     from jaxvcs.jobs.run_folder import announce
     announce(args)
     for note in setup["notes"]:
@@ -78,6 +96,20 @@ def run_phases(args, setup, t_start) -> int:
     return _write_results(args, setup, meta, tuned, val, gates, ver, nominal, wall)
 
 
+def _use_dynamics(args, setup) -> None:
+    """--dynamics: the form of RNEA and the mass matrix every program of this run traces
+    (jaxvcs.model.dynamics.use_array_form; auto: stacked on chains of
+    STACKED_FROM_LINKS links or more)."""
+    from jaxvcs.model.dynamics import STACKED_FROM_LINKS, use_array_form
+    n_links = len(setup["template"].robot.joint_types)
+    if args.dynamics == "auto" and n_links < STACKED_FROM_LINKS:
+        return   # unrolled, as every chain is unless the process asked otherwise
+    use_array_form(dict(auto=STACKED_FROM_LINKS, stacked=1, unrolled=None)[args.dynamics])
+    if args.dynamics == "auto":
+        _log(args, f"tune: link-stacked dynamics ({n_links} links; --dynamics unrolled "
+                   "for the unrolled form)")
+
+
 def _meta(args, setup) -> dict:
     """The results file's head: format, command, options, seeds, the objective, the
     settings, the grids and the starting gains."""
@@ -85,6 +117,7 @@ def _meta(args, setup) -> dict:
 
     import jaxvcs
     from jaxvcs.jobs.io import provenance
+    from jaxvcs.model.dynamics import array_form_key
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
     template, base_gains = setup["template"], setup["start"]
@@ -102,6 +135,7 @@ def _meta(args, setup) -> dict:
                 tuner_settings=dataclasses.asdict(settings),
                 config_train=cfg_train.flat(),
                 config_validation=cfg_val.flat(),
+                dynamics=array_form_key(),
                 reference=setup["reference"],
                 v_max=list(spec.joint_limits or (spec.v_limit,) * template.robot.n_dof),
                 v_limit=spec.v_limit, v_target=spec.v_target, nominal_cap=args.nominal_cap,
@@ -128,6 +162,7 @@ def _gradient_tuner(args, setup, meta):
     from jaxvcs.jobs.compile_cache import first_call_reported
     from jaxvcs.jobs.io import atomic_write_json
     from jaxvcs.jobs.run_folder import continue_hint
+    from jaxvcs.model.dynamics import array_form_key
     from tuning.objective import make_value_and_grad
     from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
 
@@ -142,7 +177,8 @@ def _gradient_tuner(args, setup, meta):
                          template, train)
     # the traced gradient program is saved and reused by an identical later run
     vg = first_call_reported(vg, f"the {args.grad_mode}-mode gradient, {args.train} "
-                                 "scenarios", key=f"tune|{run_fp}|{space.to_json()}",
+                                 "scenarios",
+                             key=f"tune|{run_fp}|{space.to_json()}|{array_form_key()}",
                              code=(registry.get(cfg_train.controller), template, space))
     _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
                f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "

@@ -43,6 +43,31 @@ from jaxvcs.model.smallmat import (from_list, matvec, mcol, mtvec, mvec, sadd, s
 # before tracing where compile time matters more than run time (a long gradient program
 # of a 7-joint arm compiled once, run a few times). The SCARA's 4 links stay unrolled.
 ARRAY_FORM_MIN_LINKS: int | None = None
+# Where a gradient program's compile outweighs the stacked form's run time (``jaxvcs tune
+# --dynamics auto``): the Panda's pose task, the tune_panda benchmark's short run, took
+# 101.7 -> 68.6 s with the same gains and held-out table (experiments/PERFORMANCE.md);
+# the SCARA's 4 links stay unrolled.
+STACKED_FROM_LINKS = 5
+
+
+def use_array_form(min_links: int | None) -> None:
+    """Trace RNEA and the mass matrix of chains of ``min_links`` links or more in the
+    link-stacked form from now on (None: unrolled for every chain, the default). For a
+    whole process, set before anything is traced: a jitted function keeps the form it was
+    first traced with. Programs saved across runs carry :func:`array_form_key` in their
+    keys (jaxvcs.studies.montecarlo, jaxvcs.studies.sensitivity, jaxvcs tune)."""
+    global ARRAY_FORM_MIN_LINKS
+    if min_links is not None and (isinstance(min_links, bool) or not isinstance(min_links, int)
+                                  or min_links < 1):
+        raise ValueError(f"use_array_form: min_links = {min_links!r} must be None or an "
+                         "int >= 1")
+    ARRAY_FORM_MIN_LINKS = min_links
+
+
+def array_form_key() -> str:
+    """Which dynamics form is traced now, for the keys of saved and cached programs."""
+    return ("unrolled" if ARRAY_FORM_MIN_LINKS is None
+            else f"stacked from {ARRAY_FORM_MIN_LINKS} links")
 
 
 def inertials_sf(robot: Robot) -> list:

@@ -88,6 +88,7 @@ from jaxvcs.studies.scenarios import batch_size, has_noise
 # BatchResult.metrics'
 from jaxvcs.studies.metrics import METRICS, Metrics, from_final
 from jaxvcs.control import controllers
+from jaxvcs.model.dynamics import array_form_key
 
 AXIS = "scenario"
 REASONS = ("non_finite", "diverged", "singular_jacobian", "error_bound")
@@ -199,7 +200,8 @@ def _chunk_program(config: Config, mesh: Mesh | None, args, trace_points: int | 
     (with trace_points: :func:`jaxvcs.studies.montecarlo_traces.traced_metrics`'s)."""
     leaves, tree = jax.tree_util.tree_flatten(args)
     mesh_key = None if mesh is None else tuple(d.id for d in mesh.devices.flat)
-    key = (config, mesh_key, tree, tuple((x.shape, str(x.dtype)) for x in leaves))
+    key = (config, mesh_key, tree, tuple((x.shape, str(x.dtype)) for x in leaves),
+           array_form_key())   # the dynamics form is traced in (jaxvcs.model.dynamics)
     if trace_points:
         key = key + (("trace_points", int(trace_points)),)
     if key in _COMPILED:
