@@ -721,7 +721,8 @@ class _Bench:
     def compile_scaling(self):
         """Compile cost against the arm (issue 28): for the SCARA, Puma 560, UR5e and Panda
         (position, and pose where a pose task ships), the forward ``jaxvcs.cost``, its
-        ``jax.jacfwd`` and checkpointed ``jax.grad`` (f64, legendre, etdrk4, 3 ms, 1.2 s),
+        ``jax.jacfwd`` and checkpointed ``jax.grad`` as a user writes it (forward mode
+        under it: jaxvcs.core.forward_rule; f64, legendre, etdrk4, 3 ms, 1.2 s),
         each in a fresh process (:mod:`experiments.compile_scaling`, compile cache off):
         trace + lower s, XLA compile s, StableHLO ops, run s, peak RSS, LAPACK custom
         calls, platform; ratios to the SCARA's same program of the same run. Then
@@ -734,8 +735,8 @@ class _Bench:
         import subprocess
         import sys
         import tempfile
-        from experiments.compile_scaling import ARMS, PROGRAMS
-        cases = [(a, sp, pr) for a in ARMS for sp in ARMS[a][1] for pr in PROGRAMS]
+        from experiments.compile_scaling import ARMS, BENCHMARK_PROGRAMS
+        cases = [(a, sp, pr) for a in ARMS for sp in ARMS[a][1] for pr in BENCHMARK_PROGRAMS]
         if self.args.compile_cases:
             cases = [tuple(c.split(":")) for c in self.args.compile_cases.split(",") if c]
         label = self.args.compile_label

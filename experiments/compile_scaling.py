@@ -44,6 +44,9 @@ ARMS = {  # arm -> (robot spec, {space: task file or None for the paper's circle
                                              "pose": "examples/tasks/panda_pose_circle.toml"}),
 }
 PROGRAMS = ("forward", "jacfwd", "grad", "grad_reverse")
+# the benchmark section's own (grad_reverse of a 7-joint arm runs past its time limit;
+# ask for it with --compile-cases)
+BENCHMARK_PROGRAMS = ("forward", "jacfwd", "grad")
 _OP = re.compile(r"=\s*\"?(stablehlo|chlo|mhlo)\.[a-z_]+|^\s*(stablehlo|chlo)\.[a-z_]+",
                  re.MULTILINE)
 
