@@ -32,6 +32,7 @@ import numbers
 
 from jaxvcs.control import controllers
 from jaxvcs.core.errors import InputError
+from jaxvcs.core.flat_args import positional_as_named
 
 IA_DOT_MODES = ("previous_step", "algebraic")
 IA_DOT_SOLVERS = ("newton", "fixed_point", "direct")
@@ -358,13 +359,7 @@ class Config:
     drive_train: tuple = ()
 
     def __init__(self, *args, **kw):
-        if len(args) > len(FLAT):
-            raise TypeError(f"Config() takes at most {len(FLAT)} positional (flat) "
-                            f"values, {len(args)} given")
-        for name, value in zip(FLAT, args):
-            if name in kw:
-                raise TypeError(f"Config() got multiple values for {name!r}")
-            kw[name] = value
+        kw = positional_as_named("Config", FLAT, args, kw)
         unknown = sorted(set(kw) - set(FLAT) - set(PARTS))
         if unknown:
             raise TypeError(f"Config() got unexpected keyword argument(s) {unknown}: known "

@@ -31,6 +31,7 @@ import jax
 from jaxvcs.model.drive_effects import SLOTS
 from jaxvcs.model.drive_train import DriveTrain, effects_named, field_path
 from jaxvcs.model.drive_train import FIELDS as DRIVE_FIELDS
+from jaxvcs.core.flat_args import positional_as_named
 
 
 class Knowledge(NamedTuple):
@@ -124,13 +125,7 @@ class Scenario:
     _fields = tuple(FLAT)
 
     def __init__(self, *args, **kw):
-        if len(args) > len(FLAT):
-            raise TypeError(f"Scenario() takes at most {len(FLAT)} positional (flat) "
-                            f"values, {len(args)} given")
-        for name, value in zip(FLAT, args):
-            if name in kw:
-                raise TypeError(f"Scenario() got multiple values for {name!r}")
-            kw[name] = value
+        kw = positional_as_named("Scenario", FLAT, args, kw)
         effects = kw.pop("effects", None)
         concerns = {c: kw.pop(c) for c in CONCERNS if c in kw}
         built = _from_flat(kw, effects, skip=set(concerns))
