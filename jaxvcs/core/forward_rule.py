@@ -36,10 +36,12 @@ import jax
 import jax.numpy as jnp
 from jax.custom_derivatives import SymbolicZero
 
-# Live input scalars up to which the forward Jacobian is used. Forward mode costs one
-# tangent pass per input scalar, reverse mode about three forward passes plus the
-# checkpoints' recomputation, so forward mode wins at run time up to ~10 inputs and
-# wins at compile time and memory well beyond (measured, experiments/PERFORMANCE.md).
+# Live input scalars up to which the forward Jacobian is used: a judgement from what was
+# measured at 7 gains (the SCARA's checkpointed gradient of 1.2 s: 0.074 s to run against
+# reverse mode's 0.231 s, 11.6 s to compile against 19.7 s; the Panda's 72 s against
+# past 600 s; experiments/PERFORMANCE.md). Forward mode's run time grows with the inputs
+# (one tangent pass each), reverse mode's does not, so past a few tens of inputs reverse
+# mode with checkpoints is the better way.
 MAX_FORWARD_SCALARS = 32
 
 
