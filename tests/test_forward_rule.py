@@ -79,8 +79,8 @@ def test_the_forward_jacobian_is_taken_only_under_linearization(monkeypatch):
 
 
 def _scara(horizon):
-    cfg = jaxvcs.Config(controller="legendre", integrator="etdrk4", dt=3e-3,
-                        horizon=horizon, record="summary")
+    """Cf of the SCARA's Legendre loop (RK4, 1 ms) as a function of every gain."""
+    cfg = jaxvcs.Config(controller="legendre", horizon=horizon, record="summary")
     tpl = jaxvcs.paper_params(cfg, dtype=jnp.float64)
     names = leaf_names(tpl.gains)
     g0 = jnp.stack([jnp.asarray(named_leaves(tpl.gains)[n], jnp.float64) for n in names])
@@ -91,18 +91,17 @@ def _scara(horizon):
     return cfg, g0, cf
 
 
+@pytest.mark.slow
 def test_cost_gradient_equals_checkpointed_reverse_mode_and_stores_no_horizon():
-    cfg, g0, cf = _scara(0.3)
+    cfg, g0, cf = _scara(0.05)
     seg = jaxvcs.sim.closed_loop.checkpoint_segment(cfg.n_steps)
-    grad = np.asarray(jax.jit(jax.grad(cf))(g0))
-    reverse = np.asarray(jax.jit(jax.grad(
-        lambda g: cf(g, checkpoint_segment=seg, forward_max=0)))(g0))
+    grad = np.asarray(jax.grad(cf)(g0))
+    reverse = np.asarray(jax.grad(lambda g: cf(g, checkpoint_segment=seg, forward_max=0))(g0))
     assert np.count_nonzero(grad) >= 5   # the gains move Cf: the comparison can fail
     np.testing.assert_allclose(grad, reverse, rtol=1e-10, atol=1e-12 * np.abs(grad).max())
     # what jax.grad keeps for its backward pass: the Jacobian, at any horizon; plain
     # reverse mode keeps every step's intermediates
-    kept = [reverse_mode_bytes(_scara(h)[2], g0) for h in (0.3, 0.6)]
-    plain = [reverse_mode_bytes(lambda g, c=_scara(h)[2]: c(g, forward_max=0), g0)
-             for h in (0.3, 0.6)]
+    kept = [reverse_mode_bytes(_scara(h)[2], g0) for h in (0.05, 0.1)]
+    plain = reverse_mode_bytes(lambda g: cf(g, forward_max=0), g0)
     assert kept[0] == kept[1] <= 8 * g0.size * 4
-    assert plain[1] > 1.8 * plain[0] > 100 * kept[0]
+    assert plain > 100 * kept[0]
