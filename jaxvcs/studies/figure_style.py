@@ -9,6 +9,7 @@ so it can be reused from Python; :func:`save` writes it.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager, nullcontext
 
 # Okabe & Ito (2008), "Color Universal Design": distinguishable with every common form of
 # colour-vision deficiency, and in greyscale by lightness for the first four.
@@ -72,7 +73,13 @@ def limit_lines(ax, v_max: float, label: str | None = None) -> None:
 def save(fig, path: str, vector: str | None = "pdf", dpi: int = DPI) -> list[str]:
     """Write fig to path (format from the suffix) and, for a .png, the same figure as
     ``vector`` (pdf or svg; None for none) beside it. Atomic (temp file + os.replace).
-    Returns the written paths."""
+    Returns the written paths.
+
+    For two files the layout (the figure's layout engine, at the PNG's dpi) and the tight
+    bounding box are computed once and kept for both: each ``savefig`` would otherwise
+    measure every text of the figure twice more, most of the time of a many-panel figure
+    (the PNG is the same to the pixel; the vector file takes the PNG's layout instead of
+    one measured at 72 dpi, a difference of a fraction of a point)."""
     from matplotlib import rc_context
 
     from jaxvcs.jobs.io import atomic_save_figure
@@ -82,11 +89,44 @@ def save(fig, path: str, vector: str | None = "pdf", dpi: int = DPI) -> list[str
     if ext.lower() == ".png" and vector:
         paths.append(f"{stem}.{vector}")
     with rc_context(getattr(fig, "_jaxvcs_style", {})):
-        for p in paths:
-            kwargs = dict(dpi=dpi) if p.lower().endswith(".png") else {}
-            if p.lower().endswith(".pdf"):
-                kwargs["metadata"] = {"CreationDate": None}   # same figure, same bytes
-            elif p.lower().endswith(".svg"):
-                kwargs["metadata"] = {"Date": None}
-            atomic_save_figure(fig, p, **kwargs)
+        with _laid_out(fig, dpi) if len(paths) > 1 else nullcontext() as bbox:
+            for p in paths:
+                kwargs = dict(dpi=dpi) if p.lower().endswith(".png") else {}
+                if p.lower().endswith(".pdf"):
+                    kwargs["metadata"] = {"CreationDate": None}   # same figure, same bytes
+                elif p.lower().endswith(".svg"):
+                    kwargs["metadata"] = {"Date": None}
+                if bbox is not None:
+                    kwargs["bbox_inches"] = bbox
+                atomic_save_figure(fig, p, **kwargs)
     return paths
+
+
+@contextmanager
+def _laid_out(fig, dpi: float):
+    """Lay fig out once at dpi (its layout engine, as savefig would) and yield the area
+    savefig would write (inches; :rc:`savefig.bbox` "tight" padded by
+    :rc:`savefig.pad_inches`, else None for the whole figure), with the layout engine
+    off so that each savefig draws the kept positions at once; engine and dpi come back."""
+    from matplotlib import rc_context, rcParams
+
+    engine, dpi0 = fig.get_layout_engine(), fig.dpi
+    tight = rcParams["savefig.bbox"] == "tight"
+    if engine is None and not tight:   # nothing to compute before drawing
+        yield None
+        return
+    fig.dpi = dpi
+    try:
+        fig.draw_without_rendering()   # runs the layout engine, like savefig's first draw
+        bbox = None
+        if tight:
+            pad = rcParams["savefig.pad_inches"]
+            bbox = fig.get_tightbbox().padded(pad, pad)   # as savefig measures it
+    finally:
+        fig.dpi = dpi0
+    with rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+        fig.set_layout_engine(None)   # none at all: savefig then draws once, no first pass
+    try:
+        yield bbox
+    finally:
+        fig.set_layout_engine(engine)
