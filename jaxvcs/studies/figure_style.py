@@ -117,7 +117,8 @@ def _laid_out(fig, dpi: float):
         return
     fig.dpi = dpi
     try:
-        fig.draw_without_rendering()   # runs the layout engine, like savefig's first draw
+        if engine is not None:   # what savefig's first draw does first (the rest: no need)
+            engine.execute(fig)
         bbox = None
         if tight:
             pad = rcParams["savefig.pad_inches"]
