@@ -79,7 +79,7 @@ def save(fig, path: str, vector: str | None = "pdf", dpi: int = DPI) -> list[str
     bounding box are computed once and kept for both: each ``savefig`` would otherwise
     measure every text of the figure twice more, most of the time of a many-panel figure
     (the PNG is the same to the pixel; the vector file takes the PNG's layout instead of
-    one measured at 72 dpi, a difference of a fraction of a point)."""
+    one measured at 72 dpi: positions move by about 1 pt at most, the same to the eye)."""
     from matplotlib import rc_context
 
     from jaxvcs.jobs.io import atomic_save_figure
