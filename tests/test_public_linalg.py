@@ -204,3 +204,18 @@ def test_det_of_a_singular_matrix_is_zero(n):
     assert float(L.det(a)) == 0.0
     b = np.random.default_rng(n).normal(size=(n, n))
     assert abs(float(L.det(b)) / np.linalg.det(b) - 1) < 1e-12
+
+
+def test_dpinv_of_a_pose_jacobian_solves_its_gram_without_pivot_selects():
+    """The 6 x 6 Gram of a 6 x 7 Jacobian is symmetric positive definite: dpinv solves it
+    by Cholesky. The pivoted elimination's chains of selects (jnp.where per entry and
+    pivot) made XLA:CPU's multi-output fusion recompute them: a 20-step rollout of the
+    README's plug-in law on the Panda's pose task ran 80 s instead of milliseconds."""
+    from jaxvcs.model.linalg import dpinv
+    a = np.random.default_rng(3).normal(size=(6, 7))
+    jaxpr = jax.make_jaxpr(lambda m: dpinv(m, 1e-2))(jnp.asarray(a))
+    prims = {e.primitive.name for e in jaxpr.jaxpr.eqns}
+    assert "select_n" not in prims and "sqrt" in prims
+    want = a.T @ np.linalg.inv(a @ a.T + 1e-4 * np.eye(6))
+    np.testing.assert_allclose(np.asarray(dpinv(jnp.asarray(a), 1e-2)), want, rtol=1e-10,
+                               atol=1e-12)

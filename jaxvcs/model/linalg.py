@@ -30,8 +30,8 @@ import jax.numpy as jnp
 
 from jaxvcs.core.errors import InputError
 from jaxvcs.model.scalar_form import as_scalar, from_list, to_list
-from jaxvcs.model.smallmat import (mmul, mtrans, mvec, sadjugate3, sdet3, smul, snorm_from_gram3,
-                                   ssum)
+from jaxvcs.model.smallmat import (mmul, mtrans, mvec, sadjugate3, scho_factor,
+                                   scho_solve_factored, sdet3, smul, snorm_from_gram3, ssum)
 
 
 def _real(x, name: str, what: str):
@@ -218,9 +218,19 @@ def dpinv(a, damping=0.0) -> jax.Array:
     gram = mmul(al, mtrans(al)) if wide else mmul(mtrans(al), al)
     gram = [[v + rho2 if i == j else v for j, v in enumerate(row)]
             for i, row in enumerate(gram)]
+    rhs = al if wide else mtrans(al)
+    if len(gram) <= 3:
+        x = solve_lists(gram, rhs)
+    else:
+        # the Gram is symmetric positive definite (damped, or a of full rank): Cholesky,
+        # not pivoted elimination, whose chains of pivot selects XLA:CPU's multi-output
+        # fusion recomputed (a 6 x 7 pose Jacobian's 20-step rollout: 80 s against ms)
+        lower = scho_factor(gram)
+        cols = [scho_solve_factored(lower, [r[j] for r in rhs]) for j in range(len(rhs[0]))]
+        x = [[cols[j][i] for j in range(len(cols))] for i in range(len(gram))]
     if wide:      # a^T g^-1 = (g^-1 a)^T  (g symmetric)
-        return from_list(mtrans(solve_lists(gram, al)), a.dtype)
-    return from_list(solve_lists(gram, mtrans(al)), a.dtype)
+        return from_list(mtrans(x), a.dtype)
+    return from_list(x, a.dtype)
 
 
 def _gram_sym(a: list) -> list:
