@@ -16,6 +16,7 @@ import contextvars
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 # the one-value converters live with the tree-aware ones (jaxvcs.model.scalar_form);
 # imported here too, where the scalar form's arithmetic is
@@ -73,6 +74,16 @@ def _is_const(x, value) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and x == value
 
 
+def _same_type(a, b) -> bool:
+    """Both JAX values (arrays or tracers) of one type (shape, dtype, weak type): then
+    ``a * b`` is ``lax.mul(a, b)`` exactly: the same equation, so the same program
+    (jax.numpy's operators promote and broadcast first, nothing here, inside an inlined
+    jit that costs about twice the op's own trace time: 3000 products traced in
+    0.23-0.31 s against 0.07-0.15 s; the Panda pose loop calls it 19379 -> 3687 times)."""
+    ta = getattr(a, "aval", None)
+    return ta is not None and ta == getattr(b, "aval", None)
+
+
 def smul(a, b):
     """a * b with 0 and 1 folded at trace time."""
     if _is_const(a, 0) or _is_const(b, 0):
@@ -85,7 +96,7 @@ def smul(a, b):
         return sneg(b)
     if _is_const(b, -1):
         return sneg(a)
-    return a * b
+    return lax.mul(a, b) if _same_type(a, b) else a * b
 
 
 def sadd(a, b):
@@ -93,7 +104,7 @@ def sadd(a, b):
         return b
     if _is_const(b, 0):
         return a
-    return a + b
+    return lax.add(a, b) if _same_type(a, b) else a + b
 
 
 def ssub(a, b):
@@ -101,11 +112,13 @@ def ssub(a, b):
         return a
     if _is_const(a, 0):
         return sneg(b)
-    return a - b
+    return lax.sub(a, b) if _same_type(a, b) else a - b
 
 
 def sneg(a):
-    return 0.0 if _is_const(a, 0) else -a
+    if _is_const(a, 0):
+        return 0.0
+    return lax.neg(a) if getattr(a, "aval", None) is not None else -a
 
 
 def ssum(terms):
