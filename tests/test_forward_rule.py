@@ -1,8 +1,8 @@
 """jaxvcs.core.forward_rule: reverse mode of a few inputs by forward mode.
 
 Every derivative of the wrapped function equals the plain function's (a toy with known
-derivatives, then jaxvcs.cost of the SCARA's gains against checkpointed reverse mode
-itself); the forward Jacobian is taken only under linearization and up to the stated
+derivatives, then jaxvcs.cost of the SCARA's gains against its own directional
+derivative); the forward Jacobian is taken only under linearization and up to the stated
 number of live scalars; and what reverse mode keeps for the backward pass no longer
 grows with the horizon (jaxvcs.core.reverse_memory counts it from a trace)."""
 
@@ -92,13 +92,18 @@ def _scara(horizon):
 
 
 @pytest.mark.slow
-def test_cost_gradient_equals_checkpointed_reverse_mode_and_stores_no_horizon():
+def test_cost_gradient_equals_the_directional_derivative_and_stores_no_horizon():
+    """<jax.grad(cost), v> equals the cost's own forward-mode derivative along a random
+    direction v over every gain (one jvp, the rule's plain branch, not its forward
+    Jacobian): an identity that fails for any wrong component. Checkpointed reverse mode
+    itself meets the same identity in tests/test_performance_options.py; compiling it
+    here too cost ~20 s of the suite."""
     cfg, g0, cf = _scara(0.05)
-    seg = jaxvcs.sim.closed_loop.checkpoint_segment(cfg.n_steps)
-    grad = np.asarray(jax.grad(cf)(g0))
-    reverse = np.asarray(jax.grad(lambda g: cf(g, checkpoint_segment=seg, forward_max=0))(g0))
+    grad = np.asarray(jax.jit(jax.grad(cf))(g0))
+    v = jnp.asarray(np.random.default_rng(1).normal(size=g0.shape)) * g0
+    _, directional = jax.jit(lambda g: jax.jvp(cf, (g,), (v,)))(g0)
     assert np.count_nonzero(grad) >= 5   # the gains move Cf: the comparison can fail
-    np.testing.assert_allclose(grad, reverse, rtol=1e-10, atol=1e-12 * np.abs(grad).max())
+    np.testing.assert_allclose(grad @ np.asarray(v), float(directional), rtol=1e-10)
     # what jax.grad keeps for its backward pass: the Jacobian, at any horizon; plain
     # reverse mode keeps every step's intermediates
     kept = [reverse_mode_bytes(_scara(h)[2], g0) for h in (0.05, 0.1)]
