@@ -6,10 +6,11 @@
 For the Puma 560 (URDF), the UR5e and the Panda (position tasks, and the Panda's pose
 task) it compiles the Monte-Carlo kernel of the ``dof`` benchmark section (legendre,
 etdrk4 3 ms, f32, paper_neighbourhood scenarios) twice: with the stacked forms --stacked names
-(``dynamics``: RNEA / mass matrix, ``jaxvcs.model.dynamics.ARRAY_FORM_MIN_LINKS`` = 5;
+(``dynamics``: RNEA / mass matrix, ``Config(dynamics="stacked")``;
 ``integrator``: the ETDRK4 coefficients,
 ``jaxvcs.sim.integrators.STACKED_COEFFICIENTS_MIN_LEAVES`` = 5) and with neither (the
-unrolled forms), a fresh trace for each (jax.clear_caches); then times both in interleaved rounds
+unrolled forms, ``Config(dynamics="unrolled")``), a fresh trace for each (jax.clear_caches,
+for the integrator's threshold, read at trace time); then times both in interleaved rounds
 (best of each) and prints seconds per scenario-step and the ratio stacked / unrolled.
 """
 
@@ -33,7 +34,6 @@ def main(argv=None):
     import jax
     import jax.numpy as jnp
     import jaxvcs
-    from jaxvcs.model import dynamics
     from jaxvcs.sim import integrators
     from jaxvcs.sim.params import tree_astype
     from jaxvcs.studies.loaders import load_robot, load_task
@@ -48,9 +48,10 @@ def main(argv=None):
                         horizon=args.horizon)
     B = args.batch
     programs = {}
-    shipped = (dynamics.ARRAY_FORM_MIN_LINKS, integrators.STACKED_COEFFICIENTS_MIN_LEAVES)
+    shipped = integrators.STACKED_COEFFICIENTS_MIN_LEAVES
     which = args.stacked.split(",")
-    on = (5 if "dynamics" in which else 10 ** 6, 5 if "integrator" in which else 10 ** 6)
+    on = ("stacked" if "dynamics" in which else "unrolled",
+          5 if "integrator" in which else 10 ** 6)
     for name in args.arms.split(","):
         rob, task = cases[name]
         robot, motors, q_guess = load_robot(os.path.join(root, "examples", "robots", rob))
@@ -61,20 +62,20 @@ def main(argv=None):
         sc = jax.tree_util.tree_map(jnp.asarray, tree_astype(
             sample_scenarios("paper_neighbourhood", B, seed=0, base=base), jnp.float32))
         g = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,)), tpl.gains)
-        for form, limits in (("stacked", on), ("unrolled", (10 ** 6, 10 ** 6))):
-            dynamics.ARRAY_FORM_MIN_LINKS, integrators.STACKED_COEFFICIENTS_MIN_LEAVES = limits
-            # a new jit per form and no cached traces: the thresholds are read at trace
-            # time, and a trace cache (ours or an inner jit's) would hand the second form
-            # the first one's program
+        for form, (dyn, leaves) in (("stacked", on), ("unrolled", ("unrolled", 10 ** 6))):
+            integrators.STACKED_COEFFICIENTS_MIN_LEAVES = leaves
+            # a new jit per form and no cached traces: the integrator's threshold is read
+            # at trace time, and a trace cache (ours or an inner jit's) would hand the
+            # second form the first one's program (the dynamics' form is the Config's)
             jax.clear_caches()
-            fn = jax.jit(jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg).cf,
-                                  in_axes=(None, 0, 0)))
+            fn = jax.jit(jax.vmap(lambda p, g, s, c=cfg.replace(dynamics=dyn):
+                                  pair_metrics(p, g, s, c).cf, in_axes=(None, 0, 0)))
             t0 = time.perf_counter()
             comp = fn.lower(tpl, g, sc).compile()
             ct = time.perf_counter() - t0
             cf = jax.block_until_ready(comp(tpl, g, sc))
             programs[(name, form)] = (comp, (tpl, g, sc), cf, ct)
-        dynamics.ARRAY_FORM_MIN_LINKS, integrators.STACKED_COEFFICIENTS_MIN_LEAVES = shipped
+        integrators.STACKED_COEFFICIENTS_MIN_LEAVES = shipped
     walls = {k: [] for k in programs}
     for _ in range(args.rounds):
         for k, (comp, a, _, _) in programs.items():

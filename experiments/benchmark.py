@@ -884,8 +884,9 @@ class _Bench:
         import jax
         from jax.sharding import Mesh, PartitionSpec as P
         import numpy as np
-        from jaxvcs.studies.montecarlo import pair_metrics
+        from jaxvcs.studies.montecarlo import batch_config, pair_metrics
 
+        cfg = batch_config(cfg)   # the Monte-Carlo kernel's dynamics form (auto: unrolled)
         fn = jax.vmap(lambda p, g, s: pair_metrics(p, g, s, cfg).cf, in_axes=(None, 0, 0))
         if n_dev > 1:
             mesh = Mesh(np.array(jax.devices()[:n_dev]), ("s",))

@@ -6,8 +6,9 @@ another's traces, caches or memory.
     python -m experiments.compile_scaling --arm panda --space pose --program jacfwd
 
 Programs, all of the built-in ``jaxvcs.cost`` (float64, ``Config(controller="legendre",
-integrator="etdrk4", dt=3e-3)``, 1.2 s unless --horizon) as functions of every gain of
-the controller (a flat vector):
+integrator="etdrk4", dt=3e-3)``, 1.2 s unless --horizon, ``Config.dynamics`` from
+--dynamics: auto by default, the link-stacked form on the 6- and 7-joint arms) as
+functions of every gain of the controller (a flat vector):
 
 * ``forward``: Cf;
 * ``jacfwd``: ``jax.jacfwd`` of Cf;
@@ -56,8 +57,9 @@ def hlo_ops(text: str) -> int:
     return len(_OP.findall(text))
 
 
-def program(arm: str, space: str, kind: str, horizon: float):
-    """(function of the flat gain vector, its argument) for one measurement."""
+def program(arm: str, space: str, kind: str, horizon: float, dynamics: str = "auto"):
+    """(function of the flat gain vector, its argument) for one measurement; dynamics:
+    Config.dynamics."""
     import jax
     import jax.numpy as jnp
     import jaxvcs
@@ -71,7 +73,7 @@ def program(arm: str, space: str, kind: str, horizon: float):
     task = tasks[space]
     robot, motors, q_guess = load_robot(spec if spec == "scara" else os.path.join(root, spec))
     cfg = jaxvcs.Config(controller="legendre", integrator="etdrk4", dt=3e-3, horizon=horizon,
-                        record="summary")
+                        record="summary", dynamics=dynamics)
     kw = {} if task is None else dict(task=load_task(os.path.join(root, task)),
                                       q_guess=q_guess)
     tpl = jaxvcs.paper_params(cfg, robot=robot, motors=motors, dtype=jnp.float64, **kw)
@@ -88,16 +90,17 @@ def program(arm: str, space: str, kind: str, horizon: float):
     fn = dict(forward=cost, jacfwd=jax.jacfwd(cost), grad=jax.grad(cost),
               grad_reverse=jax.grad(cost))[kind]
     return fn, g0, dict(n_dof=robot.n_dof, n_steps=cfg.n_steps, n_gains=int(g0.shape[0]),
-                        segment=segment)
+                        segment=segment, dynamics=dynamics)
 
 
 def measure(arm: str, space: str, kind: str, horizon: float,
-            compiler_options: dict | None = None) -> dict:
+            compiler_options: dict | None = None, dynamics: str = "auto") -> dict:
     """The figures of one program; compiler_options: XLA options of its compile only
-    (``Lowered.compile(compiler_options=...)``, e.g. ``xla_cpu_use_fusion_emitters``)."""
+    (``Lowered.compile(compiler_options=...)``, e.g. ``xla_cpu_use_fusion_emitters``);
+    dynamics: Config.dynamics."""
     import jax
     jax.config.update("jax_enable_x64", True)
-    fn, arg, info = program(arm, space, kind, horizon)
+    fn, arg, info = program(arm, space, kind, horizon, dynamics)
     t0 = time.perf_counter()
     lowered = jax.jit(fn).lower(arg)
     t_lower = time.perf_counter() - t0
@@ -143,16 +146,16 @@ def main(argv=None):
     ap.add_argument("--mof", action="store_true",
                     help="multi-output fusion on, as the commands run "
                          "(jaxvcs.jobs.xla_flags.use_multi_output_fusion)")
-    ap.add_argument("--stacked", action="store_true",
-                    help="the link-stacked dynamics from 5 links "
-                         "(jaxvcs.model.dynamics.ARRAY_FORM_MIN_LINKS = 5)")
+    from jaxvcs.model.dynamics import DYNAMICS_FORMS
+    ap.add_argument("--dynamics", choices=DYNAMICS_FORMS, default="auto",
+                    help="Config.dynamics: the form RNEA and the mass matrix are traced in "
+                         "(auto, the default: link-stacked on chains of 5 links or more)")
+    ap.add_argument("--stacked", dest="dynamics", action="store_const", const="stacked",
+                    help="the same as --dynamics stacked")
     args = ap.parse_args(argv)
     if args.mof:
         from jaxvcs.jobs.xla_flags import use_multi_output_fusion
         use_multi_output_fusion()
-    if args.stacked:
-        from jaxvcs.model import dynamics
-        dynamics.ARRAY_FORM_MIN_LINKS = 5
     options = {}
     for item in args.xla_option:
         key, _, value = item.partition("=")
@@ -160,8 +163,8 @@ def main(argv=None):
     if args.space not in ARMS[args.arm][1]:
         raise SystemExit(f"compile_scaling: error: --arm {args.arm} has no shipped "
                          f"{args.space} task (has: {', '.join(ARMS[args.arm][1])})")
-    print(json.dumps(measure(args.arm, args.space, args.program, args.horizon, options)),
-          flush=True)
+    print(json.dumps(measure(args.arm, args.space, args.program, args.horizon, options,
+                             args.dynamics)), flush=True)
 
 
 if __name__ == "__main__":

@@ -77,9 +77,10 @@ def kinematics(p, prep, x, t):
 def dynamics(p, prep, x, t):
     jt, m = prep.joint_types, prep.motors
     with materialize_clock(t):
-        d = materialize(mass_matrix_sf(jt, prep.inertials, x["rots"], x["origins"]))
+        d = materialize(mass_matrix_sf(jt, prep.inertials, x["rots"], x["origins"],
+                                       CFG.dynamics))
         bias = materialize(rnea_sf(jt, prep.inertials, x["rots"], x["origins"], x["qd"],
-                                   [0.0] * len(x["qd"]), prep.gravity))
+                                   [0.0] * len(x["qd"]), prep.gravity, CFG.dynamics))
         return acceleration_solve_sf(m, d, x["ia"], x["qd"], bias)
 
 

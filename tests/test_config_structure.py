@@ -222,3 +222,45 @@ def test_a_results_files_config_builds_the_same_config():
     for cfg in (Config(**ALL_FLAT), Config(control_period=3, control_delay=1, horizon=0.5)):
         again = Config(**json.loads(json.dumps(cfg.flat())))
         assert again == cfg and repr(again) == repr(cfg)
+
+
+def test_dynamics_is_a_keyword_field_outside_the_flat_table():
+    """Config.dynamics (issue 28): the traced form of the rigid body, default auto; not
+    one of FLAT's 22, so at its default repr (fingerprints, resume keys) and flat()
+    (results files) are today's; set, both name it, and it builds again from them."""
+    from jaxvcs.sim.config import LATER_FIELDS
+    assert LATER_FIELDS == {"dynamics": "auto"} and "dynamics" not in FLAT
+    assert Config().dynamics == "auto"
+    assert Config(dynamics="auto") == Config() and hash(Config(dynamics="auto")) == hash(Config())
+    assert repr(Config(dynamics="auto")) == repr(Config())
+    assert "dynamics" not in repr(Config(**ALL_FLAT)) and "dynamics" not in Config().flat()
+    import json
+    for form in ("unrolled", "stacked"):
+        cfg = Config(**ALL_FLAT, dynamics=form)
+        assert cfg != Config(**ALL_FLAT) and hash(cfg) != hash(Config(**ALL_FLAT))
+        assert repr(cfg) == repr(Config(**ALL_FLAT))[:-1] + f", dynamics={form!r})"
+        assert list(cfg.flat()) == list(FLAT) + ["dynamics"] and cfg.flat()["dynamics"] == form
+        assert eval(repr(cfg), {"Config": Config}) == cfg
+        assert Config(**json.loads(json.dumps(cfg.flat()))) == cfg
+        assert pickle.loads(pickle.dumps(cfg)) == cfg
+        assert Config(**ALL_PARTS, dynamics=form) == cfg
+    with pytest.raises(TypeError):
+        Config(*TODAY_DEFAULTS.values(), "stacked")   # keyword only: past FLAT's 22
+
+
+def test_replace_keeps_and_sets_dynamics():
+    cfg = Config(horizon=0.3, dynamics="stacked")
+    assert cfg.replace(dt=2e-3).dynamics == "stacked"
+    assert dataclasses.replace(cfg, horizon=0.6).dynamics == "stacked"
+    assert cfg.replace(grid=Grid(horizon=0.6)).dynamics == "stacked"
+    assert cfg.replace(dynamics="auto") == Config(horizon=0.3)
+    assert repr(cfg.replace(dynamics="auto")) == repr(Config(horizon=0.3))
+    assert Config(horizon=0.3).replace(dynamics="unrolled").dynamics == "unrolled"
+
+
+@pytest.mark.parametrize("value", ["scalar", None, 5])
+def test_dynamics_refusal_is_one_line(value):
+    with pytest.raises(InputError) as e:
+        Config(dynamics=value)
+    assert str(e.value) == (f"Config.dynamics = {value!r}: must be one of "
+                            "('auto', 'unrolled', 'stacked')")

@@ -1,5 +1,6 @@
-"""The link-stacked RNEA and mass matrix (jaxvcs.model.dynamics_arrays, used from
-ARRAY_FORM_MIN_LINKS links on when that is set) against the unrolled scalar form, to 1e-12 relative, on
+"""The link-stacked RNEA and mass matrix (jaxvcs.model.dynamics_arrays, traced where
+Config.dynamics asks for it: stacked, or auto on chains of STACKED_FROM_LINKS links or
+more) against the unrolled scalar form, to 1e-12 relative, on
 the shipped arms (the Panda, the UR5e, the Puma 560 as DH and URDF) and the SCARA (its
 prismatic and locked joints, forced through the stacked form); both under vmap, and
 their derivatives (jacfwd) too. Pinocchio checks the default (unrolled) form
@@ -55,26 +56,40 @@ def test_stacked_equals_unrolled(spec):
             assert np.array_equal(d1, d1.T)
 
 
-@pytest.mark.parametrize("threshold", [None, 5])
-def test_dispatch_threshold(monkeypatch, threshold):
-    """Default (None): every arm unrolled, bit for bit; set to 5: the SCARA (4 links) stays
-    unrolled, the Panda takes the stacked form."""
-    from jaxvcs.model import dynamics
-    monkeypatch.setattr(dynamics, "ARRAY_FORM_MIN_LINKS", threshold)
-    for spec, stacked in (("scara", False),
-                          ("examples/robots/panda.urdf", threshold is not None)):
+@pytest.mark.parametrize("form", ["unrolled", "auto", "stacked"])
+def test_dispatch_by_form(form):
+    """The dynamics argument picks the form, bit for bit: unrolled (the default of the
+    scalar-form functions) every arm unrolled; auto: the SCARA (4 links) unrolled, the
+    Panda (7) stacked; stacked: every arm stacked."""
+    from jaxvcs.model.dynamics import STACKED_FROM_LINKS, stacked_form
+    assert STACKED_FROM_LINKS == 5
+    for spec, stacked in (("scara", form == "stacked"),
+                          ("examples/robots/panda.urdf", form != "unrolled")):
         robot = _robot(spec)
         q = jnp.linspace(0.1, 0.7, robot.n_dof)
         rots, origins = frames_sf(robot, to_list(q))
         ine, g, jt = inertials_sf(robot), to_list(robot.gravity), robot.joint_types
         want = (rnea_arrays if stacked else rnea_unrolled_sf)(jt, ine, rots, origins,
                                                                 to_list(q), to_list(q), g)
-        got = rnea_sf(jt, ine, rots, origins, to_list(q), to_list(q), g)
+        assert stacked_form(form, len(jt)) == stacked
+        got = rnea_sf(jt, ine, rots, origins, to_list(q), to_list(q), g, form)
         assert np.array_equal(from_list(got, q.dtype), from_list(want, q.dtype))
         want_d = (mass_matrix_arrays if stacked else mass_matrix_unrolled_sf)(jt, ine, rots,
                                                                                origins)
-        got_d = mass_matrix_sf(jt, ine, rots, origins)
+        got_d = mass_matrix_sf(jt, ine, rots, origins, form)
         assert np.array_equal(from_list(got_d, q.dtype), from_list(want_d, q.dtype))
+        if form == "unrolled":   # the default of the scalar-form functions
+            assert np.array_equal(from_list(rnea_sf(jt, ine, rots, origins, to_list(q),
+                                                    to_list(q), g), q.dtype),
+                                  from_list(want, q.dtype))
+            assert np.array_equal(from_list(mass_matrix_sf(jt, ine, rots, origins), q.dtype),
+                                  from_list(want_d, q.dtype))
+
+
+def test_an_unknown_form_is_refused():
+    from jaxvcs.model.dynamics import stacked_form
+    with pytest.raises(ValueError, match="dynamics = 'scalar': must be one of"):
+        stacked_form("scalar", 7)
 
 
 @pytest.mark.slow

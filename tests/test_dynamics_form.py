@@ -1,8 +1,10 @@
-"""Which form of RNEA and the mass matrix a program traces (jaxvcs.model.dynamics
-.use_array_form), and that the choice is part of every cached program's key: a
-Monte-Carlo chunk compiled with the unrolled form is never served to a run that asked for
-the stacked one (and the two give the same Cf to rounding); ``jaxvcs tune --dynamics``
-picks the form per arm and leaves the process's form as it found it."""
+"""Which form of RNEA and the mass matrix a program traces: ``Config.dynamics``, static
+structure of the simulation (no process-wide switch). Programs of the two forms live side
+by side in one process (different programs, the same values to rounding, no cache
+clearing); ``auto`` is stacked on the Panda and unrolled on the SCARA, except in the
+Monte-Carlo kernel, whose ``auto`` is exactly its unrolled program; a Monte-Carlo chunk of
+one form is never served to a run that asked for the other; ``jaxvcs tune --dynamics``
+sets the run's Configs."""
 
 import os
 
@@ -20,48 +22,116 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EX = os.path.join(ROOT, "examples")
 
 
-@pytest.fixture
-def restore_form():
-    before = dynamics.ARRAY_FORM_MIN_LINKS
-    yield
-    dynamics.use_array_form(before)
+def _params(robot_file, task_file, cfg, dtype=jnp.float64):
+    robot, motors, q_guess = load_robot(os.path.join(EX, "robots", robot_file))
+    return jaxvcs.paper_params(cfg, robot=robot, motors=motors, dtype=dtype,
+                               task=load_task(os.path.join(EX, "tasks", task_file)),
+                               q_guess=q_guess)
 
 
-def test_the_form_is_in_the_monte_carlo_key_and_both_forms_agree(restore_form):
-    robot, motors, q_guess = load_robot(os.path.join(EX, "robots", "planar2.urdf"))
+def test_no_process_wide_switch_is_left():
+    for name in ("ARRAY_FORM_MIN_LINKS", "use_array_form", "array_form_key"):
+        assert not hasattr(dynamics, name), name
+    assert dynamics.DYNAMICS_FORMS == ("auto", "unrolled", "stacked")
+    assert [dynamics.stacked_form("auto", n) for n in (4, 5, 7)] == [False, True, True]
+    assert not dynamics.stacked_form("unrolled", 7) and dynamics.stacked_form("stacked", 2)
+
+
+def test_both_forms_in_one_process_differ_as_programs_and_agree_in_value():
+    """A Panda plant step traced with each form: two programs (the stacked one smaller),
+    one jitted function traced once per form, the same state to rounding; auto is the
+    stacked program (7 links), and the SCARA's auto is its unrolled one (4 links)."""
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.01, integrator="etdrk4", dt=1e-3)
+    p = _params("panda.urdf", "panda_circle.toml", cfg)
+    n = p.robot.n_dof
+    state = jaxvcs.PlantState(q=p.q0 + 0.1, qd=jnp.linspace(-0.5, 0.5, n),
+                              ia=jnp.linspace(0.2, -0.2, n))
+    v = jnp.linspace(-3.0, 3.0, n)
+    traces = []
+
+    def step(params, s, config):
+        traces.append(config.dynamics)
+        return jaxvcs.plant_step(params, s, v, 0.0, config)
+
+    f = jax.jit(step, static_argnums=2)
+    text = {form: str(jax.make_jaxpr(lambda s, c=cfg.replace(dynamics=form):
+                                     step(p, s, c))(state))
+            for form in dynamics.DYNAMICS_FORMS}
+    assert text["unrolled"] != text["stacked"]
+    assert text["auto"] == text["stacked"]
+    assert text["stacked"].count("\n") < text["unrolled"].count("\n")
+    traces.clear()
+    out = {form: f(p, state, cfg.replace(dynamics=form)) for form in ("unrolled", "stacked")}
+    out["unrolled again"] = f(p, state, cfg.replace(dynamics="unrolled"))
+    assert traces == ["unrolled", "stacked"]   # one trace per form, each kept
+    for field in ("q", "qd", "ia"):
+        a, b, c = (getattr(out[k], field) for k in ("unrolled", "stacked", "unrolled again"))
+        assert np.array_equal(a, c)
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * float(jnp.abs(a).max()))
+    assert not np.array_equal(np.asarray(out["unrolled"].qd), np.asarray(out["stacked"].qd))
+
+    scara = jaxvcs.paper_params(cfg, dtype=jnp.float64)
+    s0 = jaxvcs.PlantState(q=scara.q0, qd=jnp.full(3, 0.1), ia=jnp.zeros(3))
+    scara_text = {form: str(jax.make_jaxpr(
+        lambda s, c=cfg.replace(dynamics=form): jaxvcs.plant_step(scara, s, jnp.ones(3),
+                                                                  0.0, c))(s0))
+        for form in dynamics.DYNAMICS_FORMS}
+    assert scara_text["auto"] == scara_text["unrolled"] != scara_text["stacked"]
+
+
+def test_the_monte_carlo_kernel_at_auto_is_its_unrolled_program():
+    """The batch is run-time dominated: Monte Carlo resolves auto to unrolled, also on a
+    7-joint arm, whose single rollouts take the stacked form; an explicit stacked is kept."""
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.01, integrator="etdrk4", dt=1e-3,
+                        record="summary")
+    assert montecarlo.batch_config(cfg) == cfg.replace(dynamics="unrolled")
+    stacked = cfg.replace(dynamics="stacked")
+    assert montecarlo.batch_config(stacked) is stacked
+    p = _params("panda.urdf", "panda_circle.toml", cfg, jnp.float32)
+    sc = jax.tree_util.tree_map(lambda x: jnp.stack([jnp.asarray(x)] * 2), p.scenario)
+    g = jax.tree_util.tree_map(lambda x: jnp.stack([jnp.asarray(x)] * 2), p.gains)
+
+    def kernel_text(config):
+        fn = jax.vmap(lambda t, gg, s: montecarlo.pair_metrics(t, gg, s, config).cf,
+                      in_axes=(None, 0, 0))
+        return jax.jit(fn).lower(p, g, sc).as_text()
+
+    auto = kernel_text(montecarlo.batch_config(cfg))
+    assert auto == kernel_text(cfg.replace(dynamics="unrolled"))
+    assert auto != kernel_text(stacked)
+    assert kernel_text(cfg) == kernel_text(stacked)   # a single rollout's auto: stacked
+
+
+def test_the_form_is_in_the_monte_carlo_key_and_both_forms_agree():
     cfg = jaxvcs.Config(controller="legendre", horizon=0.05, record="summary")
-    tpl = jaxvcs.paper_params(cfg, robot=robot, motors=motors, dtype=jnp.float64,
-                              task=load_task(os.path.join(EX, "tasks", "planar2_circle.toml")),
-                              q_guess=q_guess)
+    tpl = _params("planar2.urdf", "planar2_circle.toml", cfg)
     # the template's own scenario twice, the second with 20 % more payload
     sc = jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * 2), tpl.scenario)
     sc = sc._replace(payload=np.asarray(sc.payload) * np.asarray([1.0, 1.2]) + [0.0, 0.1])
-    cf = {}
-    for form in (None, 1):   # 1: every chain stacked, the 2-link arm's too
-        dynamics.use_array_form(form)
+    cf, programs = {}, {}
+    for form in ("auto", "unrolled", "stacked"):   # stacked: the 2-link arm's too
         n = len(montecarlo._COMPILED)
-        cf[form] = np.asarray(montecarlo.run_batch(tpl, sc, cfg, chunk_size=2)
-                              .metrics["cf"])
-        assert len(montecarlo._COMPILED) == n + 1, "a program of the other form was served"
-    assert np.all(np.isfinite(cf[None])) and np.all(cf[None] > 0)
-    np.testing.assert_allclose(cf[1], cf[None], rtol=1e-12)
-    assert dynamics.array_form_key() == "stacked from 1 links"
-    dynamics.use_array_form(None)
-    assert dynamics.array_form_key() == "unrolled"
-    with pytest.raises(ValueError, match="min_links"):
-        dynamics.use_array_form(0)
+        cf[form] = np.asarray(montecarlo.run_batch(tpl, sc, cfg.replace(dynamics=form),
+                                                   chunk_size=2).metrics["cf"])
+        programs[form] = len(montecarlo._COMPILED) - n
+    # auto is the unrolled program (the key holds the resolved Config); stacked is another
+    assert programs["stacked"] == 1, "a program of the other form was served"
+    assert programs["unrolled"] == 0   # auto's program, traced first, is served
+    assert np.array_equal(cf["auto"], cf["unrolled"])
+    assert np.all(np.isfinite(cf["unrolled"])) and np.all(cf["unrolled"] > 0)
+    np.testing.assert_allclose(cf["stacked"], cf["unrolled"], rtol=1e-12)
 
 
 @pytest.mark.parametrize("robot, choice, form", [
-    ("ur5e", "auto", dynamics.STACKED_FROM_LINKS),
-    ("ur5e", "unrolled", None),
-    ("planar2", "auto", None),
-    ("planar2", "stacked", 1),
+    ("ur5e", "auto", "stacked"),
+    ("ur5e", "unrolled", "unrolled"),
+    ("planar2", "auto", "unrolled"),
+    ("planar2", "stacked", "stacked"),
 ])
-def test_tune_picks_the_form_per_arm(robot, choice, form, restore_form, tmp_path):
+def test_tune_sets_the_form_in_the_runs_configs(robot, choice, form, tmp_path):
     from jaxvcs.cli import build_parser
     from jaxvcs.cli.tune import check_args
-    from jaxvcs.cli.tune_run import _use_dynamics
+    from jaxvcs.cli.tune_run import _held_out_config, dynamics_note, traced_form
     task = dict(ur5e="ur5e_circle.toml", planar2="planar2_circle.toml")[robot]
     parser, _ = build_parser(asked="tune")
     args = parser.parse_args(["tune", "--robot", os.path.join(EX, "robots", f"{robot}.urdf"),
@@ -69,6 +139,14 @@ def test_tune_picks_the_form_per_arm(robot, choice, form, restore_form, tmp_path
                               "--bound", "none", "--train", "2", "--holdout", "2",
                               "--horizon", "0.1", "--out", str(tmp_path / "t.json")])
     setup = check_args(args)
-    dynamics.use_array_form(None)
-    _use_dynamics(args, setup)
-    assert dynamics.ARRAY_FORM_MIN_LINKS == form
+    for cfg in setup["configs"].values():
+        assert cfg.dynamics == choice
+        # a default choice leaves the repr (the run's fingerprint) as it was
+        assert ("dynamics=" in repr(cfg)) == (choice != "auto")
+    assert traced_form(setup) == form
+    # the held-out batches take the run's form, not Monte Carlo's auto
+    assert _held_out_config(setup, setup["configs"]["val"]).dynamics == form
+    note = dynamics_note(args, setup)
+    assert (note is not None) == (choice == "auto" and form == "stacked")
+    if note:
+        assert "link-stacked dynamics (6 links" in note

@@ -144,7 +144,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "on the Panda the gradient program compiles about 2x faster and a "
                         "B = 256 batch step runs 2x slower); auto: stacked on chains of "
                         f"{STACKED_FROM_LINKS} links or more, where a tuning run's time is "
-                        "mostly compiling (jaxvcs.model.dynamics.use_array_form)")
+                        "mostly compiling (Config.dynamics)")
     p.add_argument("--baseline", choices=BASELINES, default="auto",
                    help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
                         "the cma package is missing, random search with a warning, named "
@@ -441,8 +441,11 @@ def _check_args(args):
         args.v_margin = scaled_to_limit(DEFAULT_V_MARGIN, v_limit)
     args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule, v_limit)
     built = study["study"]
+    # --dynamics: the Configs' form of the dynamics (Config.dynamics), traced into every
+    # program of the run
     built = built.with_configs(built.names[0], {
-        k: c.replace(nominal_cap=args.nominal_cap) for k, c in study["configs"].items()})
+        k: c.replace(nominal_cap=args.nominal_cap, dynamics=args.dynamics)
+        for k, c in study["configs"].items()})
     built.validate()   # tables, gains, path, step: before any compilation
     configs = built.runs[built.names[0]].configs
     from jaxvcs.cli.rerun import check_same_motors

@@ -56,27 +56,14 @@ class _Tuned(NamedTuple):
 def run_phases(args, setup, t_start) -> int:
     """The run after the check phase: the gradient tuner, the baseline, the held-out
     validation and its gate, the nominal comparison, the printout and the files; every
-    program of it traced with --dynamics' form of the dynamics, and the process's form
-    as it was afterwards."""
-    import jax
-
-    from jaxvcs.model import dynamics
-    before = dynamics.ARRAY_FORM_MIN_LINKS
-    _use_dynamics(args, setup)   # before anything of the run is traced
-    try:
-        return _phases(args, setup, t_start)
-    finally:
-        if dynamics.ARRAY_FORM_MIN_LINKS != before:
-            dynamics.use_array_form(before)
-            # a jitted function traced in this run keeps the form it was traced with: a
-            # later caller in this process (a test, a notebook) gets its own form again
-            jax.clear_caches()
-
-
-def _phases(args, setup, t_start) -> int:
+    program of it traced with --dynamics' form of the dynamics (the run's Configs carry
+    it: Config.dynamics, static structure of each program)."""
     from jaxvcs.jobs.run_folder import announce
     announce(args)
     for note in setup["notes"]:
+        _log(args, note)
+    note = dynamics_note(args, setup)
+    if note:
         _log(args, note)
     meta = _meta(args, setup)
     res = _gradient_tuner(args, setup, meta)
@@ -96,18 +83,31 @@ def _phases(args, setup, t_start) -> int:
     return _write_results(args, setup, meta, tuned, val, gates, ver, nominal, wall)
 
 
-def _use_dynamics(args, setup) -> None:
-    """--dynamics: the form of RNEA and the mass matrix every program of this run traces
-    (jaxvcs.model.dynamics.use_array_form; auto: stacked on chains of
-    STACKED_FROM_LINKS links or more)."""
-    from jaxvcs.model.dynamics import STACKED_FROM_LINKS, use_array_form
+def traced_form(setup) -> str:
+    """``stacked`` or ``unrolled``: the form of RNEA and the mass matrix this run's
+    programs trace (the training Config's dynamics on this arm; auto: stacked on chains
+    of STACKED_FROM_LINKS links or more)."""
+    from jaxvcs.model.dynamics import stacked_form
+    stacked = stacked_form(setup["configs"]["train"].dynamics,
+                           len(setup["template"].robot.joint_types))
+    return "stacked" if stacked else "unrolled"
+
+
+def dynamics_note(args, setup) -> str | None:
+    """The line that says auto chose the link-stacked form (None otherwise)."""
+    if args.dynamics != "auto" or traced_form(setup) != "stacked":
+        return None
     n_links = len(setup["template"].robot.joint_types)
-    if args.dynamics == "auto" and n_links < STACKED_FROM_LINKS:
-        return   # unrolled, as every chain is unless the process asked otherwise
-    use_array_form(dict(auto=STACKED_FROM_LINKS, stacked=1, unrolled=None)[args.dynamics])
-    if args.dynamics == "auto":
-        _log(args, f"tune: link-stacked dynamics ({n_links} links; --dynamics unrolled "
-                   "for the unrolled form)")
+    return (f"tune: link-stacked dynamics ({n_links} links; --dynamics unrolled for the "
+            "unrolled form)")
+
+
+def _held_out_config(setup, config):
+    """config with its dynamics resolved to this run's form (:func:`traced_form`): the
+    held-out batches take the tuning run's form, as every program of it does (a run is
+    mostly compiling), where ``run_batch`` alone would resolve auto to unrolled
+    (jaxvcs.studies.montecarlo.batch_config). No resume file: no fingerprint hashes it."""
+    return config.replace(dynamics=traced_form(setup))
 
 
 def _meta(args, setup) -> dict:
@@ -117,7 +117,6 @@ def _meta(args, setup) -> dict:
 
     import jaxvcs
     from jaxvcs.jobs.io import provenance
-    from jaxvcs.model.dynamics import array_form_key
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, cfg_val = setup["configs"]["train"], setup["configs"]["val"]
     template, base_gains = setup["template"], setup["start"]
@@ -135,7 +134,7 @@ def _meta(args, setup) -> dict:
                 tuner_settings=dataclasses.asdict(settings),
                 config_train=cfg_train.flat(),
                 config_validation=cfg_val.flat(),
-                dynamics=array_form_key(),
+                dynamics=traced_form(setup),
                 reference=setup["reference"],
                 v_max=list(spec.joint_limits or (spec.v_limit,) * template.robot.n_dof),
                 v_limit=spec.v_limit, v_target=spec.v_target, nominal_cap=args.nominal_cap,
@@ -162,7 +161,6 @@ def _gradient_tuner(args, setup, meta):
     from jaxvcs.jobs.compile_cache import first_call_reported
     from jaxvcs.jobs.io import atomic_write_json
     from jaxvcs.jobs.run_folder import continue_hint
-    from jaxvcs.model.dynamics import array_form_key
     from tuning.objective import make_value_and_grad
     from tuning.tuner import CheckpointMismatch, fingerprint, format_row, tune
 
@@ -175,10 +173,12 @@ def _gradient_tuner(args, setup, meta):
     ckpt = args.out[:-5] + ".ckpt.json" if args.resume else None
     run_fp = fingerprint(repr(cfg_train), repr(spec), args.grad_mode, args.p0_seed,
                          template, train)
-    # the traced gradient program is saved and reused by an identical later run
+    # the traced gradient program is saved and reused by an identical later run (run_fp
+    # hashes repr(cfg_train), which names its dynamics form wherever it is not auto, and
+    # the template, whose chain decides auto's)
     vg = first_call_reported(vg, f"the {args.grad_mode}-mode gradient, {args.train} "
                                  "scenarios",
-                             key=f"tune|{run_fp}|{space.to_json()}|{array_form_key()}",
+                             key=f"tune|{run_fp}|{space.to_json()}",
                              code=(registry.get(cfg_train.controller), template, space))
     _log(args, f"tune: {args.controller}, gains {list(space.names)}, {args.train} training "
                f"scenarios ({args.scenarios}, seed {args.train_seed}), {args.dtype}, dt = "
@@ -278,6 +278,7 @@ def _validation(args, setup, tuned: _Tuned) -> tuple:
     res, method, base_res = tuned.res, tuned.method, tuned.base_res
     space, spec = setup["space"], setup["spec"]
     cfg_val, template, dtype = setup["configs"]["val"], setup["template"], setup["dtype"]
+    cfg_val = _held_out_config(setup, cfg_val)
     holdout, plant, base_gains = setup["holdout"], setup["plant"], setup["start"]
     per_joint = spec.joint_limits is not None   # the joints' limits differ
     _log(args, f"validation on {args.holdout} held-out scenarios (seed {args.holdout_seed}), "

@@ -32,42 +32,30 @@ from jaxvcs.model.smallmat import (from_list, matvec, mcol, mtvec, mvec, sadd, s
                                    to_list, vadd, vcross, vdot, vscale, vsub)
 
 
-# From this many links on, RNEA and the mass matrix take the link-stacked form
-# (jaxvcs.model.dynamics_arrays: prefix sums over one array per quantity, a program of the
-# same size for any chain) instead of the unrolled scalars; None: never. Off by default,
-# measured (issue 28, experiments/PERFORMANCE.md "Compile time against the arm"): for the
-# Panda the stacked form cuts the forward loop from 14359 to ~9900 StableHLO ops (with the
-# other changes to 8804) but runs 2.19x slower per scenario-step (B = 256, f32, the dof
-# kernel, same process): its per-link stacks, prefix sums and slices split XLA:CPU's
-# fused elementwise kernels, which is why the scalar form was chosen. Set it (e.g. 5)
-# before tracing where compile time matters more than run time (a long gradient program
-# of a 7-joint arm compiled once, run a few times). The SCARA's 4 links stay unrolled.
-ARRAY_FORM_MIN_LINKS: int | None = None
-# Where a gradient program's compile outweighs the stacked form's run time (``jaxvcs tune
-# --dynamics auto``): the Panda's pose task, the tune_panda benchmark's short run, took
-# 101.7 -> 68.6 s with the same gains and held-out table (experiments/PERFORMANCE.md);
-# the SCARA's 4 links stay unrolled.
+# The forms of RNEA and the mass matrix (Config.dynamics, a static choice traced into
+# the program): ``unrolled`` scalars link by link, ``stacked`` the link-stacked arrays of
+# jaxvcs.model.dynamics_arrays (prefix sums over one array per quantity, a program of the
+# same size for any chain; the same forces and matrix to rounding), ``auto`` stacked on
+# chains of STACKED_FROM_LINKS links or more and unrolled below.
+DYNAMICS_FORMS = ("auto", "unrolled", "stacked")
+# auto's threshold. A 7-joint arm's gradient programs compile about twice as fast stacked
+# (the Panda's pose task under multi-output fusion: forward / jacfwd / grad 8.0 / 20.5 /
+# 21.9 s unrolled, 5.4 / 10.5 / 15.3 s stacked; the tune_panda benchmark's short run
+# 101.7 -> 68.6 s with the same gains and held-out table, experiments/PERFORMANCE.md) but
+# a batched step runs slower (B = 256: 2.05x; its per-link stacks, prefix sums and slices
+# split XLA:CPU's fused elementwise kernels), which is why the Monte-Carlo study resolves
+# auto to unrolled (jaxvcs.studies.montecarlo). The SCARA's 4 links stay unrolled.
 STACKED_FROM_LINKS = 5
 
 
-def use_array_form(min_links: int | None) -> None:
-    """Trace RNEA and the mass matrix of chains of ``min_links`` links or more in the
-    link-stacked form from now on (None: unrolled for every chain, the default). For a
-    whole process, set before anything is traced: a jitted function keeps the form it was
-    first traced with. Programs saved across runs carry :func:`array_form_key` in their
-    keys (jaxvcs.studies.montecarlo, jaxvcs.studies.sensitivity, jaxvcs tune)."""
-    global ARRAY_FORM_MIN_LINKS
-    if min_links is not None and (isinstance(min_links, bool) or not isinstance(min_links, int)
-                                  or min_links < 1):
-        raise ValueError(f"use_array_form: min_links = {min_links!r} must be None or an "
-                         "int >= 1")
-    ARRAY_FORM_MIN_LINKS = min_links
-
-
-def array_form_key() -> str:
-    """Which dynamics form is traced now, for the keys of saved and cached programs."""
-    return ("unrolled" if ARRAY_FORM_MIN_LINKS is None
-            else f"stacked from {ARRAY_FORM_MIN_LINKS} links")
+def stacked_form(dynamics: str, n_links: int) -> bool:
+    """Whether a chain of n_links links is traced in the link-stacked form under the
+    choice ``dynamics`` (one of :data:`DYNAMICS_FORMS`; static)."""
+    if dynamics == "auto":
+        return n_links >= STACKED_FROM_LINKS
+    if dynamics not in ("unrolled", "stacked"):
+        raise ValueError(f"dynamics = {dynamics!r}: must be one of {DYNAMICS_FORMS}")
+    return dynamics == "stacked"
 
 
 def inertials_sf(robot: Robot) -> list:
@@ -77,15 +65,16 @@ def inertials_sf(robot: Robot) -> list:
 
 
 def rnea_sf(joint_types: tuple, inertials: list, rots: list, origins: list, qd: list,
-            qdd: list, gravity: list) -> list:
+            qdd: list, gravity: list, dynamics: str = "unrolled") -> list:
     """Generalized forces (n_dof list) in scalar form; see :func:`rnea_from_frames`.
 
     qdd entries (or gravity) may be literal zeros: their products fold away, which is
-    what makes the bias forces (qdd = 0) cheaper than a full inverse dynamics. A chain of
-    ARRAY_FORM_MIN_LINKS links or more (when set; default off) is computed by
-    :func:`jaxvcs.model.dynamics_arrays.rnea_arrays` (the same forces, to rounding).
+    what makes the bias forces (qdd = 0) cheaper than a full inverse dynamics.
+    dynamics (static, :data:`DYNAMICS_FORMS`; a simulation passes Config.dynamics): where
+    :func:`stacked_form` says so, :func:`jaxvcs.model.dynamics_arrays.rnea_arrays` (the
+    same forces, to rounding), else :func:`rnea_unrolled_sf`.
     """
-    if ARRAY_FORM_MIN_LINKS is not None and len(joint_types) >= ARRAY_FORM_MIN_LINKS:
+    if stacked_form(dynamics, len(joint_types)):
         return rnea_arrays(joint_types, inertials, rots, origins, qd, qdd, gravity)
     return rnea_unrolled_sf(joint_types, inertials, rots, origins, qd, qdd, gravity)
 
@@ -143,11 +132,13 @@ def rnea_unrolled_sf(joint_types: tuple, inertials: list, rots: list, origins: l
     return tau[::-1]
 
 
-def mass_matrix_sf(joint_types: tuple, inertials: list, rots: list, origins: list) -> list:
-    """D(q) as an n_dof x n_dof list; see :func:`mass_matrix_from_frames`. A chain of
-    ARRAY_FORM_MIN_LINKS links or more (when set; default off): :func:`jaxvcs.model.dynamics_arrays.
-    mass_matrix_arrays` (composite bodies, the same matrix to rounding)."""
-    if ARRAY_FORM_MIN_LINKS is not None and len(joint_types) >= ARRAY_FORM_MIN_LINKS:
+def mass_matrix_sf(joint_types: tuple, inertials: list, rots: list, origins: list,
+                   dynamics: str = "unrolled") -> list:
+    """D(q) as an n_dof x n_dof list; see :func:`mass_matrix_from_frames`. dynamics
+    (static, as :func:`rnea_sf`): where :func:`stacked_form` says so,
+    :func:`jaxvcs.model.dynamics_arrays.mass_matrix_arrays` (composite bodies, the same
+    matrix to rounding), else :func:`mass_matrix_unrolled_sf`."""
+    if stacked_form(dynamics, len(joint_types)):
         return mass_matrix_arrays(joint_types, inertials, rots, origins)
     return mass_matrix_unrolled_sf(joint_types, inertials, rots, origins)
 

@@ -138,7 +138,8 @@ def _rhs_sf_body(config, params, prep, x, t, ia_dot_meas, noise, phi):
     else:
         v_cmd, v, ctrl_dot, aux, ia_dot = close_loop(ia_dot_meas)
 
-    qdd = acceleration_sf(prep, kin, x.qd, x.ia, drive.tau if effects else None)
+    qdd = acceleration_sf(prep, kin, x.qd, x.ia, drive.tau if effects else None,
+                          config.dynamics)
     err = snorm(vsub(xd, pos))
     arr = lambda v: to_sf(v, dtype)
     x_dot_state = Continuous(q=arr(x.qd), qd=arr(qdd), ia=arr(ia_dot), ctrl=arr(ctrl_dot),

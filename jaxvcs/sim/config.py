@@ -11,7 +11,9 @@ keys) holds
   continuous-time control;
 * ``guard`` (:class:`Guard`): the divergence bounds a step may not pass;
 * ``record``, ``noise``, ``drive_train``: what a rollout returns, the measurement-noise
-  switch, the drive-train effects beyond the paper's ideal motor.
+  switch, the drive-train effects beyond the paper's ideal motor;
+* ``dynamics``: the form the rigid-body dynamics is traced in (unrolled scalars or
+  link-stacked arrays; :data:`jaxvcs.model.dynamics.DYNAMICS_FORMS`).
 
 Each part checks its own fields (one-line :class:`~jaxvcs.core.errors.InputError`, named
 by the flat field as always); ``Config`` checks what spans parts (the controller's
@@ -21,7 +23,9 @@ Today's flat keywords keep working through one table, :data:`FLAT` (flat name ->
 path): ``Config(dt=3e-3, control_period=5)`` builds the parts, ``config.dt`` and
 ``config.control_period`` read them, ``config.replace(dt=...)`` writes them, and
 ``repr(config)`` / :meth:`Config.flat` print them in today's order, so a run's
-fingerprint and its results file's ``config`` are unchanged.
+fingerprint and its results file's ``config`` are unchanged. Fields added since
+(:data:`LATER_FIELDS`: ``dynamics``) are printed after them only where they are not at
+their default, so a Config that leaves them there keeps today's repr and results file.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ import numbers
 from jaxvcs.control import controllers
 from jaxvcs.core.errors import InputError
 from jaxvcs.core.flat_args import positional_as_named
+from jaxvcs.model.dynamics import DYNAMICS_FORMS
 
 IA_DOT_MODES = ("previous_step", "algebraic")
 IA_DOT_SOLVERS = ("newton", "fixed_point", "direct")
@@ -268,6 +273,12 @@ FLAT_DEFAULTS = {
     "transient_time": 0.0, "transient_integrator": "rk4", "transient_dt": None,
     "drive_train": (),
 }
+# Top-level fields added after FLAT's 22 (keyword-only, read as config.<name>) -> default:
+# repr(config) and Config.flat() print one only where it is not its default, so every
+# Config that leaves it there keeps today's repr (a tuning run's fingerprint, a
+# Monte-Carlo resume key) and results file; one set elsewhere is printed (a program key
+# built from the repr, a persistent compile cache's, tells the forms apart).
+LATER_FIELDS = {"dynamics": "auto"}
 
 
 def _read(obj, name, skip=0):
@@ -339,6 +350,23 @@ class Config:
         ``stribeck``, ``lugre`` (friction, one of the two), ``current_limit``,
         ``cogging``, ``thermal`` (:mod:`jaxvcs.model.drive_train`); their parameters are
         Scenario fields. () (default): the paper's motor.
+      dynamics: the form RNEA and the mass matrix are traced in (static structure, a
+        speed choice only: the same results to rounding, 1e-12 relative):
+        ``unrolled`` scalars link by link (fast to run, its program grows with the
+        chain), ``stacked`` the link-stacked arrays (:mod:`jaxvcs.model.dynamics_arrays`:
+        a program of about one size for any chain, faster to compile, slower to run),
+        ``auto`` (default) stacked on chains of ``STACKED_FROM_LINKS`` (5) links or more,
+        unrolled below (the SCARA's 4 links: unrolled). Where a program is compiled once
+        and run a few times, compile dominates: single rollouts, ``jaxvcs.cost`` and its
+        ``jax.jacfwd`` / ``jax.grad``, ``jaxvcs tune``, the sensitivity and the bound take
+        auto's rule (measured on the Panda's pose task, 1.2 s, etdrk4 3 ms, f64, under
+        multi-output fusion: XLA compile of forward / jacfwd / grad 8.0 / 20.5 / 21.9 s
+        unrolled, 5.4 / 10.5 / 15.3 s stacked; the SCARA's 2.4 / 4.8 / 6.1 s). A batched
+        Monte-Carlo kernel is run-time dominated (a B = 256 batch step runs 2.05x slower
+        stacked), so the Monte-Carlo study (:mod:`jaxvcs.studies.montecarlo`) resolves
+        ``auto`` to ``unrolled`` before tracing; an explicit ``stacked`` is honoured.
+        Keyword only (not in :data:`FLAT`); printed by repr and :meth:`flat` only where
+        it is not ``auto``.
     """
 
     controller: str = "legendre"
@@ -357,13 +385,16 @@ class Config:
     noise: bool = False
     # [issue 23] drive-train effects (jaxvcs.model.drive_train.EFFECTS); (): the paper's motor
     drive_train: tuple = ()
+    # [issue 28] the dynamics' traced form (jaxvcs.model.dynamics.DYNAMICS_FORMS)
+    dynamics: str = "auto"
 
     def __init__(self, *args, **kw):
         kw = positional_as_named("Config", FLAT, args, kw)
-        unknown = sorted(set(kw) - set(FLAT) - set(PARTS))
+        unknown = sorted(set(kw) - set(FLAT) - set(PARTS) - set(LATER_FIELDS))
         if unknown:
             raise TypeError(f"Config() got unexpected keyword argument(s) {unknown}: known "
-                            f"are the parts {list(PARTS)} and the flat names {list(FLAT)}")
+                            f"are the parts {list(PARTS)} and the flat names "
+                            f"{list(FLAT) + list(LATER_FIELDS)}")
         # flat names of a part given whole go on top of it (as replace does): that part
         # is taken apart into its flat names
         opened = {FLAT[n][0] for n in kw if n in FLAT and FLAT[n][0] in PARTS
@@ -408,10 +439,12 @@ class Config:
             raise TypeError(f"Config.sampling = {sampling!r}: must be None or a Sampling")
         if sampling is not None and not sampling.period:
             sampling = None   # period 0: continuous-time control, stored one way
+        dynamics = kw.get("dynamics", LATER_FIELDS["dynamics"])
+        _one_of("dynamics", dynamics, DYNAMICS_FORMS)
         from jaxvcs.model.drive_train import check_effects
         values = dict(law, controller=controller, grid=grid, sampling=sampling, guard=guard,
                       record=flat("record"), noise=bool(noise),
-                      drive_train=check_effects(flat("drive_train")))
+                      drive_train=check_effects(flat("drive_train")), dynamics=dynamics)
         for name, value in values.items():
             object.__setattr__(self, name, value)
         self._check_parts_together()
@@ -447,9 +480,14 @@ class Config:
         return self.grid.steps_of_dt
 
     def flat(self) -> dict:
-        """{flat name: value} of every field, in FLAT's order (today's field order): what
-        a results file records as its ``config``."""
-        return {name: _read(self, name) for name in FLAT}
+        """{flat name: value} of every field, in FLAT's order (today's field order), then
+        those of :data:`LATER_FIELDS` not at their default: what a results file records
+        as its ``config`` (and ``Config(**flat)`` builds again)."""
+        out = {name: _read(self, name) for name in FLAT}
+        for name, default in LATER_FIELDS.items():
+            if getattr(self, name) != default:
+                out[name] = getattr(self, name)
+        return out
 
     def replace(self, **changes) -> "Config":
         """A copy with parts (``grid=Grid(...)``, ...) and / or fields (by flat name,
@@ -531,5 +569,5 @@ def sampled_data_refusal(config: "Config") -> str | None:
     return None
 
 
-__all__ = ["Config", "FLAT", "FLAT_DEFAULTS", "GRADED", "Graded", "Grid", "Guard", "PARTS",
-           "Sampling", "sampled_data_refusal"]
+__all__ = ["Config", "FLAT", "FLAT_DEFAULTS", "GRADED", "Graded", "Grid", "Guard",
+           "LATER_FIELDS", "PARTS", "Sampling", "sampled_data_refusal"]

@@ -103,17 +103,20 @@ def task_model_sf(params: Params, prep, task: TaskTerms, xd_ddot: list) -> Model
     return model_sf(params, prep, task, xd_ddot)
 
 
-def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None) -> list:
+def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None,
+                    dynamics: str = "unrolled") -> list:
     """qddot of the motor-driven rigid body (10) for the currents ia, per joint (the
     symmetric form, :mod:`jaxvcs.model.motor`: right for unequal gear ratios).
     tau_load: None, or motor-side load torques (N m, per motor: friction, cogging;
-    jaxvcs.model.drive_train) subtracted from Km Ia."""
+    jaxvcs.model.drive_train) subtracted from Km Ia. dynamics: the traced form of the
+    mass matrix and the bias forces (static; Config.dynamics,
+    :func:`jaxvcs.model.dynamics.stacked_form`)."""
     jt = prep.joint_types
     m = prep.motors
     inertials = prep.inertials
-    d = materialize(mass_matrix_sf(jt, inertials, kin.rots, kin.origins))
+    d = materialize(mass_matrix_sf(jt, inertials, kin.rots, kin.origins, dynamics))
     bias = materialize(rnea_sf(jt, inertials, kin.rots, kin.origins, qd, [0.0] * len(qd),
-                               prep.gravity))
+                               prep.gravity, dynamics))
     return acceleration_solve_sf(m, d, ia, qd, bias, tau_load)
 
 
@@ -130,12 +133,14 @@ class Flow(NamedTuple):
     drive: Any = ()   # [issue 23] jaxvcs.model.drive_train.DriveState (lists), () when none
 
 
-def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list, effects: tuple = ()):
+def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list, effects: tuple = (),
+                dynamics: str = "unrolled"):
     """d/dt of :class:`Flow` under the applied voltage v (V, already clipped), and the
     samples at (x, t): x, xd (the task's natural coordinates, m-sized: a pose's (p, log R)
     and (p_d, r_d)), err = ||X~||, det_j (the closed loop's singularity measure, on the
     task Jacobian), ia_dot.
-    effects: Config.drive_train (friction, current limit, ...: jaxvcs.model.drive_train)."""
+    effects: Config.drive_train (friction, current limit, ...: jaxvcs.model.drive_train).
+    dynamics: Config.dynamics, the traced form of the rigid body (:func:`acceleration_sf`)."""
     with materialize_clock(t):
         dtype = jnp.result_type(x.cf)
         kin = kinematics_sf(prep, x.q, x.qd)
@@ -146,7 +151,7 @@ def flow_rhs_sf(params: Params, prep, x: Flow, t, v: list, phi: list, effects: t
             m, tau, drive_dot = terms
             v = drive_train.driver_sf(effects, params.scenario, m, v, x.qd, phi)
         ia_dot = current_rate_sf(m, x.ia, x.qd, v, phi)
-        qdd = acceleration_sf(prep, kin, x.qd, x.ia, tau)
+        qdd = acceleration_sf(prep, kin, x.qd, x.ia, tau, dynamics)
         ref = params.task.evaluate(t)
         xd = to_list(ref[0])
         # X~ = xd - x of the space's terms (the pose: (p_d - p, e)), the record's natural
@@ -197,7 +202,8 @@ def step_sf(config: Config, params: Params, prep, x: Flow, v: list, t, phi: list
     rates = drive_train.stiff_rates(config.drive_train, params.scenario, prep.motors, x.qd,
                                     x.drive)
     return integrate(config, lambda x, t: flow_rhs_sf(params, prep, x, t, v, phi,
-                                                      config.drive_train), x, t,
+                                                      config.drive_train, config.dynamics),
+                     x, t,
                      stage_carry, prep.motors, drive_rates=rates)
 
 
@@ -300,11 +306,12 @@ def quoted_shape(x) -> str:
 
 
 def plant_derivatives(params: Params, plant_state: PlantState, v, t, phi=None,
-                      prep=None, effects: tuple = ()) -> PlantState:
+                      prep=None, effects: tuple = (), dynamics: str = "auto") -> PlantState:
     """d/dt (q, qdot, Ia[, drive]) of the true plant under the applied voltage v (n,), V
     (clipped to +-v_max), at time t (s). phi: disturbance (n,), V; by default phi(t).
     prep: ``jaxvcs.sim.prepare.prepare(params)`` to reuse (built if None).
-    effects: the drive-train effects (Config.drive_train; jaxvcs.model.drive_train)."""
+    effects: the drive-train effects (Config.drive_train; jaxvcs.model.drive_train).
+    dynamics: the traced form of the rigid body (Config.dynamics; static)."""
     check_shapes("plant_derivatives", params, plant_state, v, effects)
     prep = _prepare(params, prep)
     q = jnp.asarray(plant_state.q)
@@ -314,7 +321,7 @@ def plant_derivatives(params: Params, plant_state: PlantState, v, t, phi=None,
     x = Flow(q=to_sf(q), qd=to_sf(jnp.asarray(plant_state.qd)),
              ia=to_sf(jnp.asarray(plant_state.ia)), cf=jnp.zeros((), q.dtype),
              drive=to_sf(plant_state.drive))
-    d, _ = flow_rhs_sf(params, prep, x, t, v, phi, tuple(effects))
+    d, _ = flow_rhs_sf(params, prep, x, t, v, phi, tuple(effects), dynamics)
     return PlantState(*from_sf((d.q, d.qd, d.ia, d.drive), q.dtype))
 
 

@@ -88,7 +88,6 @@ from jaxvcs.studies.scenarios import batch_size, has_noise
 # BatchResult.metrics'
 from jaxvcs.studies.metrics import METRICS, Metrics, from_final
 from jaxvcs.control import controllers
-from jaxvcs.model.dynamics import array_form_key
 
 AXIS = "scenario"
 REASONS = ("non_finite", "diverged", "singular_jacobian", "error_bound")
@@ -185,6 +184,16 @@ def pair_metrics(template: Params, gains, scenario: Scenario, config: Config,
     return from_final(r.cf, r.final_error, r.stats, config.steps_of_dt)
 
 
+def batch_config(config: Config) -> Config:
+    """The Config a batched Monte-Carlo kernel is traced with: ``Config.dynamics`` ``auto``
+    resolved to ``unrolled`` (a batch is run-time dominated: a B = 256 batch step of a
+    7-joint arm runs 2.05x slower in the link-stacked form, whose smaller program pays
+    off where it is compiled once and run a few times, not here); an explicit form is
+    kept. Applied to the program, not to the run's fingerprint (the resume key hashes
+    the Config as given)."""
+    return config.replace(dynamics="unrolled") if config.dynamics == "auto" else config
+
+
 _COMPILED: dict = {}   # (config, mesh, tree structure, avals) -> compiled chunk program
 
 
@@ -197,11 +206,13 @@ def _mesh(devices) -> Mesh | None:
 
 def _chunk_program(config: Config, mesh: Mesh | None, args, trace_points: int | None = None):
     """The compiled (template, gains chunk, scenario chunk) -> metrics program, cached
-    (with trace_points: :func:`jaxvcs.studies.montecarlo_traces.traced_metrics`'s)."""
+    (with trace_points: :func:`jaxvcs.studies.montecarlo_traces.traced_metrics`'s).
+    Traced with :func:`batch_config`'s Config, which the key holds (its repr names the
+    dynamics' form, Config.dynamics, wherever it is not auto)."""
+    config = batch_config(config)
     leaves, tree = jax.tree_util.tree_flatten(args)
     mesh_key = None if mesh is None else tuple(d.id for d in mesh.devices.flat)
-    key = (config, mesh_key, tree, tuple((x.shape, str(x.dtype)) for x in leaves),
-           array_form_key())   # the dynamics form is traced in (jaxvcs.model.dynamics)
+    key = (config, mesh_key, tree, tuple((x.shape, str(x.dtype)) for x in leaves))
     if trace_points:
         key = key + (("trace_points", int(trace_points)),)
     if key in _COMPILED:
@@ -768,6 +779,6 @@ to_jsonable = jsonable  # kept as this module's name for it
 
 
 __all__ = ["BatchResult", "FailureCriteria", "METRICS", "Progress", "REASONS",
-           "ResumeMismatch", "ResumeWriteWarning", "atomic_write_text", "auto_grid", "cvar",
+           "ResumeMismatch", "ResumeWriteWarning", "atomic_write_text", "auto_grid", "batch_config", "cvar",
            "default_chunk_size", "failure_reasons", "fitted_step", "gains_grid", "precision_check", "run_batch", "run_grid", "step_check", "STEP_CHECK_LIMIT",
            "summarize", "to_jsonable"]

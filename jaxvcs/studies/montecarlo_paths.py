@@ -114,8 +114,11 @@ def scenario_params(template: Params, scenarios: Scenario, index: int) -> Params
 
 
 def full_config(config: Config) -> Config:
-    """config with a full record (the batch's is ``summary``)."""
-    return config.replace(record="full")
+    """config with a full record (the batch's is ``summary``) and the batch's dynamics
+    form (:func:`jaxvcs.studies.montecarlo.batch_config`: ``auto`` is ``unrolled``
+    there), so a re-run replays the batch's scenario with the same operations."""
+    from jaxvcs.studies.montecarlo import batch_config
+    return batch_config(config).replace(record="full")
 
 
 def record_fn(config: Config):

@@ -141,13 +141,14 @@ class _Plant(NamedTuple):
     inertials: list
     gravity: list
     motors: dict
+    dynamics: str = "auto"   # the traced form of the rigid body (Config.dynamics; static)
 
 
-def _plant(params: Params) -> _Plant:
+def _plant(params: Params, dynamics: str = "auto") -> _Plant:
     robot, motors = true_plant(params)
     return _Plant(joint_types=robot.joint_types, table=dh_table(robot),
                   inertials=inertials_sf(robot), gravity=to_list(robot.gravity),
-                  motors=motor_lists(motors))
+                  motors=motor_lists(motors), dynamics=dynamics)
 
 
 def _frames(plant: _Plant, q: list):
@@ -168,20 +169,22 @@ def _rhs(plant: _Plant, task, x: PlantState, t, v: list, phi: list, eps):
     cost rate is ||X~|| of the task's space (smoothed by eps)."""
     rots, origins = _frames(plant, x.q)
     jt, m = plant.joint_types, plant.motors
-    d = mass_matrix_sf(jt, plant.inertials, rots, origins)
+    d = mass_matrix_sf(jt, plant.inertials, rots, origins, plant.dynamics)
     bias = rnea_sf(jt, plant.inertials, rots, origins, x.qd, [0.0] * len(x.qd),
-                   plant.gravity)
+                   plant.gravity, plant.dynamics)
     qdd = acceleration_solve_sf(m, d, x.ia, x.qd, bias)
     xd, _ = desired_sf(task, t)
     return PlantState(q=list(x.qd), qd=qdd, ia=current_rate_sf(m, x.ia, x.qd, v, phi),
                       cf=running_cost(_task_error(space_of(task), rots, origins, xd), eps))
 
 
-def plant_derivatives(params: Params, x: PlantState, t, v, phi, eps=0.0) -> PlantState:
+def plant_derivatives(params: Params, x: PlantState, t, v, phi, eps=0.0,
+                      dynamics: str = "auto") -> PlantState:
     """d/dt of the open-loop plant state (arrays) of the scenario's true plant under the
-    applied voltage v (n,) V and the disturbance phi (n,) V; eps smooths the cost rate."""
+    applied voltage v (n,) V and the disturbance phi (n,) V; eps smooths the cost rate;
+    dynamics: the traced form of the rigid body (Config.dynamics; static)."""
     xs = to_sf(x)
-    dx = _rhs(_plant(params), params.task, xs, t, to_list(jnp.asarray(v)),
+    dx = _rhs(_plant(params, dynamics), params.task, xs, t, to_list(jnp.asarray(v)),
               to_list(jnp.asarray(phi)), eps)
     dtype = jnp.result_type(x.cf)
     return from_sf(dx, dtype)
@@ -261,7 +264,7 @@ def simulate_open_loop(params: Params, config: Config, voltages, hold: str = "zo
     """
     if hold not in HOLDS:
         raise ValueError(f"hold = {hold!r}: must be one of {HOLDS}")
-    plant = _plant(params)
+    plant = _plant(params, config.dynamics)
     x0 = _start(params, config)
     dtype = x0.cf.dtype
     v = jnp.asarray(voltages, dtype)
@@ -320,7 +323,7 @@ def policy_rollout(u, params: Params, config: Config, knot_dt: float,
     current). (Cancelling R Ia itself instead removes the electrical damping: measured,
     the tail then oscillates, Cf* 0.0138 against 0.0104 m s.)
     """
-    plant = _plant(params)
+    plant = _plant(params, config.dynamics)
     x0 = _start(params, config)
     dtype = x0.cf.dtype
     ks = _knot_steps(config, knot_dt)
@@ -354,7 +357,7 @@ def policy_rollout(u, params: Params, config: Config, knot_dt: float,
             m = plant.motors
             rots, origins = _frames(plant, x.q)
             bias = rnea_sf(plant.joint_types, plant.inertials, rots, origins, x.qd,
-                           [0.0] * len(x.q), plant.gravity)
+                           [0.0] * len(x.q), plant.gravity, plant.dynamics)
             on = (t >= resistive_from).astype(dtype)
             load = [on * m["R"][i] * (m["r"][i] * bias[i] + m["bm_r"][i] * x.qd[i])
                     / m["Km"][i] for i in range(len(x.q))]

@@ -51,7 +51,6 @@ import numpy as np
 from jax.sharding import PartitionSpec
 
 from jaxvcs.control import controllers
-from jaxvcs.model.dynamics import array_form_key
 from jaxvcs.core.autodiff import value_and_jacfwd
 from jaxvcs.core.errors import InputError
 from jaxvcs.jobs import compile_cache
@@ -195,7 +194,7 @@ def _program(config, mesh, parameters, group, args, mode="forward", segment=None
     leaves, tree = jax.tree_util.tree_flatten(args)
     mesh_key = None if mesh is None else tuple(d.id for d in mesh.devices.flat)
     key = ("sensitivity", mode, segment, config, mesh_key, parameters, group, tree,
-           tuple((x.shape, str(x.dtype)) for x in leaves), array_form_key())
+           tuple((x.shape, str(x.dtype)) for x in leaves))
     if key in _COMPILED:
         return _COMPILED[key], 0.0
     chunk = jax.tree_util.tree_leaves(args[2])[0].shape[0]
