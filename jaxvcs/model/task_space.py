@@ -143,11 +143,21 @@ class TaskSpace:
         return (lambda q: err(robot, jnp.asarray(q), self.name, xd),
                 lambda q: jac(robot, jnp.asarray(q), self.name, xd))
 
+    def path_functions(self, robot: Robot):
+        """None, or a function xd -> (q -> X~, q -> task Jacobian) against xd, for the
+        checks along a path (:func:`jaxvcs.sim.validation.validate_path`; build it once
+        per path), where a space has faster ones than :meth:`newton_functions`: their
+        values need not equal the start's bit for bit. None: the space's own (the
+        start's programs, compiled once)."""
+        return None
+
     def inverse_kinematics(self, robot: Robot, xd, q_guess, tol: float | None = None,
-                           max_iter: int = 100) -> np.ndarray:
+                           max_iter: int = 100, fns=None) -> np.ndarray:
         """Joint position with zero task error against xd from q_guess (Newton steps,
-        least squares; concrete values). ValueError if it does not converge."""
-        return _newton_inverse_kinematics(robot, self, xd, q_guess, tol, max_iter)
+        least squares; concrete values). ValueError if it does not converge. fns: the
+        (error, Jacobian) pair to step with (:meth:`path_functions`); None: the space's
+        own."""
+        return _newton_inverse_kinematics(robot, self, xd, q_guess, tol, max_iter, fns)
 
     def coordinate_names(self) -> list[str]:
         """Names of the task coordinates, in the record's order."""
@@ -199,7 +209,9 @@ class Position(TaskSpace):
         return (lambda q: xd - fk(robot, jnp.asarray(q)),
                 lambda q: jac(robot, jnp.asarray(q)))
 
-    def inverse_kinematics(self, robot, xd, q_guess, tol=None, max_iter=100):
+    def inverse_kinematics(self, robot, xd, q_guess, tol=None, max_iter=100, fns=None):
+        if fns is not None:
+            return _newton_inverse_kinematics(robot, self, xd, q_guess, tol, max_iter, fns)
         return inverse_kinematics(robot, xd, q_guess, tol=tol, max_iter=max_iter)
 
     def coordinate_names(self):
@@ -289,6 +301,19 @@ class Pose(TaskSpace):
             e = so3.log_sf(mmul(so3.exp_sf(to_list(jnp.asarray(xd))[3:]), mtrans(rots[-1])))
             ang = mmul(so3.right_jacobian_inverse_sf(e), ang)
         return from_list(lin + ang, robot.dh.dtype)
+
+    def path_functions(self, robot):
+        # The Jacobian with the robot's tables as constants of the program: with them
+        # as arguments, under XLA:CPU's multi-output fusion (the commands' setting,
+        # jaxvcs.jobs.xla_flags) the 7-joint pose Jacobian is one loop fusion that ran
+        # ~10 ms a call (the Panda; ~120 calls in a path check: over 1 s of a warm
+        # montecarlo), with them folded in ~0.8 ms, the values equal to float32
+        # rounding (1 ulp measured), which a check does not see. The error is the
+        # start's program (fast either way).
+        err = jax.jit(task_error, static_argnums=2)
+        jac = jax.jit(lambda q, xd: task_jacobian(robot, q, self.name, xd))
+        return lambda xd: (lambda q: err(robot, q, self.name, xd),
+                           lambda q: jac(q, xd))
 
     def coordinate_names(self):
         return list(_XYZ) + ["rx", "ry", "rz"]
@@ -414,22 +439,24 @@ def task_inverse_kinematics(robot: Robot, space, xd, q_guess, tol: float | None 
     return _newton_inverse_kinematics(robot, resolve(space), xd, q_guess, tol, max_iter)
 
 
-def _newton_inverse_kinematics(robot: Robot, space: TaskSpace, xd, q_guess, tol, max_iter
-                               ) -> np.ndarray:
-    err_fn = jax.jit(task_error, static_argnums=2)
-    jac_fn = jax.jit(task_jacobian, static_argnums=2)
+def _newton_inverse_kinematics(robot: Robot, space: TaskSpace, xd, q_guess, tol, max_iter,
+                               fns=None) -> np.ndarray:
     q = np.asarray(q_guess, float)
     xd = np.asarray(xd, float)
+    if fns is None:
+        err_fn = jax.jit(task_error, static_argnums=2)
+        jac_fn = jax.jit(task_jacobian, static_argnums=2)
+        fns = (lambda q: err_fn(robot, q, space.name, xd),
+               lambda q: jac_fn(robot, q, space.name, xd))
     if tol is None:
         tol = 50 * float(jnp.finfo(robot.dh.dtype).eps) * max(1.0, np.abs(xd).max())
     err = np.inf
     for _ in range(max_iter):
-        r = np.asarray(err_fn(robot, q, space.name, xd))
+        r = np.asarray(fns[0](q))
         err = float(np.linalg.norm(r))
         if err < tol:
             return q
-        q = q + np.linalg.lstsq(np.asarray(jac_fn(robot, q, space.name, xd)), r,
-                                rcond=None)[0]
+        q = q + np.linalg.lstsq(np.asarray(fns[1](q)), r, rcond=None)[0]
     raise ValueError(f"inverse kinematics ({space.name} task): no solution for "
                      f"{xd.tolist()} from q_guess = {np.asarray(q_guess).tolist()} (residual "
                      f"{err:.3g}); is the target inside the workspace and away from "
