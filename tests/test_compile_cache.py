@@ -90,3 +90,82 @@ def test_damaged_executable_falls_back_to_the_saved_program(runs):
     # (it would serialize without its kernels and fail at its first call)
     assert runs["after_damage"] == []
     assert fourth["totals"]["executable_loads"] == 0 and fourth["out"] == first["out"]
+
+
+@pytest.fixture
+def results_folder(tmp_path):
+    """remembered() keeps its values in this folder for the test (the suite's cache folder
+    is restored after)."""
+    import jax
+    old = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+    yield tmp_path
+    jax.config.update("jax_compilation_cache_dir", old)
+
+
+def test_remembered_keeps_a_value_with_its_bits_and_never_a_failure(results_folder):
+    from typing import NamedTuple
+
+    import numpy as np
+
+    from jaxvcs.jobs.compile_cache import remembered
+    from jaxvcs.model.robots.scara import scara
+
+    calls = []
+    value = np.array([0.1, 1 / 3, np.pi, -2.0 ** -40])
+
+    def compute():
+        calls.append(1)
+        return value
+
+    inputs = (scara(), np.arange(3.0))
+    first = remembered("test value", inputs, compute)
+    second = remembered("test value", (scara(), np.arange(3.0)), compute)
+    assert len(calls) == 1, "the second call must read the kept value"
+    assert first is value and second.dtype == value.dtype
+    assert np.array_equal(second.view(np.uint64), value.view(np.uint64))
+    assert os.listdir(results_folder / "results")
+    # another leaf value, another what: computed again
+    remembered("test value", (scara(), np.arange(3.0) + 1e-12), compute)
+    remembered("another value", inputs, compute)
+    assert len(calls) == 3
+    # a passed check (None) is kept, a failure never
+    checks = []
+
+    def check():
+        checks.append(1)
+
+    def failing():
+        checks.append(1)
+        raise ValueError("refused")
+    assert remembered("test check", inputs, check) is None
+    assert remembered("test check", inputs, check) is None
+    assert len(checks) == 1
+    for _ in range(2):
+        with pytest.raises(ValueError, match="refused"):
+            remembered("test failure", inputs, failing)
+    assert len(checks) == 3
+
+    class Mine(NamedTuple):   # a class outside jaxvcs: its source is not in the key
+        x: object
+    remembered("test plug-in", Mine(np.ones(2)), compute)
+    remembered("test plug-in", Mine(np.ones(2)), compute)
+    assert len(calls) == 5
+
+
+def test_paper_params_second_start_reads_q0(results_folder, monkeypatch):
+    import numpy as np
+
+    from jaxvcs.studies import paper
+
+    solves = []
+    solve = paper.start_inside_limits
+
+    def counted(*args, **kwargs):
+        solves.append(1)
+        return solve(*args, **kwargs)
+    monkeypatch.setattr(paper, "start_inside_limits", counted)
+    first = np.asarray(paper.paper_params().q0)
+    second = np.asarray(paper.paper_params().q0)
+    assert len(solves) == 1
+    assert np.array_equal(first.view(np.uint64), second.view(np.uint64))

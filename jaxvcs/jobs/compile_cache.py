@@ -11,6 +11,10 @@ compiled executable, so a second run skips tracing and lowering as well. The fol
 * ``$JAXVCS_COMPILE_CACHE`` if set, ``off`` (or ``0``, ``none``, empty) to switch it off;
 * otherwise ``$XDG_CACHE_HOME/jaxvcs/xla``, i.e. ``~/.cache/jaxvcs/xla`` by default.
 
+Small start-up values whose programs would otherwise be traced and lowered again in
+every process only to be found in XLA's cache (a start's inverse kinematics, a passed
+input check) are kept beside the programs by :func:`remembered`, keyed the same way.
+
 Deleting the folder is always safe (the next run compiles again). The library itself
 never switches the cache on: a script that wants it calls :func:`enable` too.
 
@@ -295,11 +299,7 @@ def compile_traced(fn, args, key: str, label: str, code=()):
             return jax.jit(fn).lower(*args).compile()
         if _SOURCE is None:
             _SOURCE = _source_digest()
-        import jaxlib
-        devices = ",".join(f"{d.platform}{d.id}" for d in jax.devices())
-        machine = "|".join([_FORMAT.decode().strip(), jax.__version__, jaxlib.__version__,
-                            devices, _host_cpu(), os.environ.get("XLA_FLAGS", ""),
-                            str(jax.config.jax_enable_x64)])
+        machine = _machine()
         from jax import export
         # the saved program takes and returns flat leaves: JAX serializes only its own
         # pytree types, and the tree (static fields included) is part of ``key``
@@ -378,6 +378,73 @@ def compile_traced(fn, args, key: str, label: str, code=()):
                 and not _compiled_custom_calls(program)):
             _save_executable(program, exec_path)
         return flat_call(program)
+
+
+def _machine() -> str:
+    """What a saved program's or result's key holds of this process beyond the code: the
+    file format, the JAX and jaxlib versions, the devices, the host CPU, XLA_FLAGS (they
+    change how XLA compiles, so the bits of a result) and x64."""
+    import jax
+    import jaxlib
+    devices = ",".join(f"{d.platform}{d.id}" for d in jax.devices())
+    return "|".join([_FORMAT.decode().strip(), jax.__version__, jaxlib.__version__,
+                     devices, _host_cpu(), os.environ.get("XLA_FLAGS", ""),
+                     str(jax.config.jax_enable_x64)])
+
+
+def remembered(what: str, inputs, compute, code=()):
+    """compute() (a NumPy array or None), kept across runs: a second run with the same
+    inputs reads the saved value instead of tracing, compiling and running what computed
+    it (e.g. a start's inverse kinematics, a passed check: their programs are otherwise
+    traced and lowered again in every process only to find them in XLA's cache).
+
+    Saved in ``cache_dir()/results`` (with :func:`enable` on only; else compute() each
+    time), keyed like a saved program (:func:`compile_traced`): ``what``, the pytree
+    structure and every leaf's dtype, shape and bytes of ``inputs``, the jaxvcs source and
+    :func:`_machine` (JAX, the devices, XLA_FLAGS, x64: a value computed under other flags
+    may differ in its last bits). Nothing is kept for inputs or ``code`` with classes
+    outside jaxvcs (:func:`own_code`: a plug-in's source is not in the key) or with
+    leaves that are not numbers; an exception of compute() propagates and nothing is
+    kept, so only a value (or a passed check, None) is ever reused. A float array comes
+    back with its dtype and bits."""
+    import hashlib
+    import io
+
+    import jax
+    import numpy as np
+    global _SOURCE
+    folder = jax.config.jax_compilation_cache_dir
+    if not folder or jax.process_count() > 1 or not own_code(inputs, *code):
+        return compute()
+    leaves, tree = jax.tree_util.tree_flatten(inputs)
+    h = hashlib.sha256(f"{what}|{tree}".encode())
+    for leaf in leaves:
+        try:
+            a = np.asarray(leaf)
+        except Exception:   # noqa: BLE001 - e.g. a typed PRNG key: not kept
+            return compute()
+        if a.dtype.kind not in "biufcU":
+            return compute()
+        h.update(f"|{a.dtype.str}{a.shape}|".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    if _SOURCE is None:
+        _SOURCE = _source_digest()
+    h.update(f"|{_SOURCE}|{_machine()}".encode())
+    path = os.path.join(folder, "results", h.hexdigest()[:32] + ".npy")
+    entry = _read_entry(path)
+    if entry is not None:
+        try:
+            return None if entry == b"" else np.load(io.BytesIO(entry), allow_pickle=False)
+        except Exception as e:   # noqa: BLE001 - intact bytes this build cannot read
+            _damaged(path, type(e).__name__)
+    value = compute()
+    if value is None:
+        _write_entry(path, b"")
+    else:
+        buf = io.BytesIO()
+        np.save(buf, np.asarray(value), allow_pickle=False)
+        _write_entry(path, buf.getvalue())
+    return value
 
 
 def _compiled_custom_calls(program) -> bool:

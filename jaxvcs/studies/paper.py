@@ -114,24 +114,45 @@ def paper_params(config: Config = Config(), *, p0=None, p0_seed: int = 0, dtype=
     """
     robot = scara() if robot is None else robot
     motors = make_motors(robot.n_dof) if motors is None else motors
-    if task is None:
-        task, start = paper_circle(), CENTER
+    given = task is not None
+    if not given:
+        task = paper_circle()
     else:
-        from jaxvcs.sim.pieces import check_trajectory
         try:
             task = as_trajectory(task)
         except TypeError as e:
             raise InputError(str(e)) from None
-        check_trajectory(task, config.horizon)   # before its numbers are used
-        start = np.asarray(task.evaluate(jnp.asarray(0.0))[0], float)
-    if q0 is None:
+
+    def start():
+        """The task's start Xd(0): the paper circle's centre, a given task's after its
+        checks (before its numbers are used)."""
+        if not given:
+            return CENTER
+        from jaxvcs.sim.pieces import check_trajectory
+        check_trajectory(task, config.horizon)
+        return np.asarray(task.evaluate(jnp.asarray(0.0))[0], float)
+
+    def start_q0():
+        xd = start()
         guess = q_guess if q_guess is not None else (Q_GUESS if robot.n_dof == 3
                                                       else np.zeros(robot.n_dof))
-        space = space_of(task) if task is not None else "position"
+        space = space_of(task)
         check_joints(space, robot.n_dof, robot.name)
         # [issue 30] inside the robot's joint limits (unchanged where the plain solve
         # already is): wrapped by whole turns, else searched inside, else refused
-        q0 = start_inside_limits(robot, space, start, guess)
+        return start_inside_limits(robot, space, xd, guess)
+
+    if q0 is None:
+        # a second run of the same start reads its q0 (bits included) from the compile
+        # cache, with the checks it passed, instead of tracing and running the inverse
+        # kinematics' programs again (jaxvcs.jobs.compile_cache.remembered; off without
+        # the cache, and for a plug-in's trajectory)
+        from jaxvcs.jobs.compile_cache import remembered
+        q0 = remembered(f"jaxvcs.studies.paper_params q0|given task {given}",
+                        (robot, task, None if q_guess is None else np.asarray(q_guess, float),
+                         np.float64(config.horizon)), start_q0)
+    elif given:
+        start()
     if p0 is None:
         p0 = random_p0(config.n_terms, p0_seed)
     p0 = np.asarray(p0, float)

@@ -150,10 +150,19 @@ class Study(NamedTuple):
         """:func:`jaxvcs.sim.validation.validate` of every run's template on each of its
         Configs (the path is checked on the first grid only: the others are the same
         path on another step): tables, gains, path, step, before any compilation."""
+        from jaxvcs.control import controllers
+        from jaxvcs.jobs.compile_cache import remembered
         from jaxvcs.sim.validation import validate
         for run in self.runs.values():
             for i, config in enumerate(run.configs.values()):
-                validate(run.template, config, check_path=i == 0)
+                # a check the same template and Config passed before is not run again
+                # (its path check traces and runs the task's programs): the compile
+                # cache keeps the pass (jaxvcs.jobs.compile_cache.remembered; never a
+                # failure, nothing for a plug-in's code)
+                remembered(f"jaxvcs.sim.validation.validate|{config!r}|path {i == 0}",
+                           run.template,
+                           lambda: validate(run.template, config, check_path=i == 0),
+                           code=(controllers.get(run.spec),))
 
 
 def load_plant(spec: StudySpec) -> Plant:
