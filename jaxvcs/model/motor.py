@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.core.errors import InputError
+from jaxvcs.core.host_arrays import host_array
 from jaxvcs.model.smallmat import scho_solve_spd
 
 
@@ -92,7 +93,7 @@ def make_motors(n: int, R=1.26, L=0.001, Km=0.26, Kb=0.26, Jm=0.0002, Bm=0.001, 
             raise InputError(f"motor {name} = {arr.tolist()}: must be > 0")
         if not np.all(arr >= 0):
             raise InputError(f"motor {name} = {arr.tolist()}: must be >= 0")
-        out[name] = jnp.asarray(arr, dt)
+        out[name] = host_array(arr, dt)   # no compiled conversions
     return Motors(**out)
 
 

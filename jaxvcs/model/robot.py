@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.core.errors import InputError
+from jaxvcs.core.host_arrays import host_array
 
 REVOLUTE = "revolute"
 PRISMATIC = "prismatic"
@@ -182,14 +183,14 @@ def make_robot(dh, mass, com, inertia, joint_types, gravity=(0.0, 0.0, -9.81),
             raise InputError("dh columns a and alpha must be 0 with general joint frames "
                              "(the fixed parts F_i replace Tx(a) Rx(alpha))")
     dt = dtype or jnp.result_type(float)
-    out = {k: jnp.asarray(v, dt) for k, v in arrays.items()}
+    out = {k: host_array(v, dt) for k, v in arrays.items()}   # no compiled conversions
     if limits is not None:
         n_dof = sum(jt != LOCKED for jt in joint_types)
         vals = [np.asarray(v, float) for v in limits]
         if any(v.shape != (n_dof,) for v in vals):
             raise InputError(f"limits: each of lower, upper, velocity, effort must have "
                              f"shape ({n_dof},)")
-        out["limits"] = JointLimits(*(jnp.asarray(v, dt) for v in vals))
+        out["limits"] = JointLimits(*(host_array(v, dt) for v in vals))
     return Robot(**out, joint_types=joint_types, name=name,
                  joint_names=tuple(joint_names))
 

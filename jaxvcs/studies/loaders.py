@@ -174,9 +174,8 @@ def _check_task_keys(data: dict, where: str) -> None:
 def orientation_from_table(data: dict, where: str):
     """An orientation path from {kind, numbers}: ``held`` (rotvec (3,) rad) or ``slerp``
     (rotvecs (k, 3) rad, k >= 2, times (k,) s increasing, >= 0)."""
-    import jax.numpy as jnp
-
     from jaxvcs.control import task_paths
+    from jaxvcs.core.host_arrays import host_array   # no compiled conversions
     kind = data.get("kind")
     if kind not in ORIENTATION_KINDS:
         raise ValueError(f"{where}: kind = {kind!r} must be one of {list(ORIENTATION_KINDS)}")
@@ -186,22 +185,21 @@ def orientation_from_table(data: dict, where: str):
         raise ValueError(f"{where}: unknown keys {sorted(unknown)} for kind {kind!r}; its "
                          f"keys are {sorted(keys)}")
     if kind == "held":
-        return task_paths.HeldOrientation(jnp.asarray(_vec(data, "rotvec", where, (3,))))
+        return task_paths.HeldOrientation(host_array(_vec(data, "rotvec", where, (3,))))
     rv, times = _vec(data, "rotvecs", where), _vec(data, "times", where)
     if rv.ndim != 2 or rv.shape[1] != 3 or rv.shape[0] < 2 or times.shape != rv.shape[:1]:
         raise ValueError(f"{where}: rotvecs must be (k, 3) with k >= 2 and times (k,); got "
                          f"{rv.shape} and {times.shape}")
     if not (np.all(np.diff(times) > 0) and np.all(times >= 0)):
         raise ValueError(f"{where}: times = {times.tolist()} must be >= 0 and increase")
-    return task_paths.SlerpOrientation(rotvecs=jnp.asarray(rv), times=jnp.asarray(times))
+    return task_paths.SlerpOrientation(rotvecs=host_array(rv), times=host_array(times))
 
 
 def path_from_table(data: dict, where: str = "task"):
     """The 3-D path of a task table {kind, numbers} (:func:`task_from_table` without the
     space)."""
-    import jax.numpy as jnp
-
     from jaxvcs.control import reference as ref
+    from jaxvcs.core.host_arrays import host_array   # no compiled conversions
     kind = data.get("kind")
     if kind not in TASK_KINDS:
         raise ValueError(f"{where}: kind = {kind!r} must be one of {list(TASK_KINDS)}")
@@ -219,8 +217,8 @@ def path_from_table(data: dict, where: str = "task"):
     v = lambda k, shape=None: _vec(data, k, where, shape)
     r = lambda k, shape=(), default=None: _ranged(data, k, where, shape, default)
     if kind == "circle":
-        return ref.Circle(center=jnp.asarray(v("center", (3,))),
-                          radius=jnp.asarray(r("radius")), rate=jnp.asarray(r("rate")))
+        return ref.Circle(center=host_array(v("center", (3,))),
+                          radius=host_array(r("radius")), rate=host_array(r("rate")))
     if kind == "line":
         return ref.line(v("start", (3,)), v("end", (3,)), float(r("duration")),
                         float(r("start_time", default=0.0)))
@@ -234,12 +232,12 @@ def path_from_table(data: dict, where: str = "task"):
             raise ValueError(f"{where}: times = {times.tolist()} must increase")
         r("times", times.shape)
         cls = ref.Polyline if kind == "polyline" else ref.Spline
-        return cls(points=jnp.asarray(pts), times=jnp.asarray(times))
+        return cls(points=host_array(pts), times=host_array(times))
     if kind == "lissajous":
-        return ref.Lissajous(center=jnp.asarray(v("center", (3,))),
-                             amplitude=jnp.asarray(r("amplitude", (3,))),
-                             frequency=jnp.asarray(r("frequency", (3,))),
-                             phase=jnp.asarray(v("phase", (3,))))
+        return ref.Lissajous(center=host_array(v("center", (3,))),
+                             amplitude=host_array(r("amplitude", (3,))),
+                             frequency=host_array(r("frequency", (3,))),
+                             phase=host_array(v("phase", (3,))))
     height = data.get("height")
     return ref.figure_eight(v("center", (3,)), float(r("width")), float(r("period")),
                             None if height is None else float(r("height")))

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvcs.core.errors import InputError
+from jaxvcs.core.host_arrays import host_array
 from jaxvcs.model.joint_limits import start_inside_limits
 from jaxvcs.model.task_space import check_joints, space_of
 from jaxvcs.model.motor import make_motors
@@ -82,7 +83,7 @@ def paper_scenario(n_links: int = 4, n_dof: int = 3, seed: int = 0, **overrides)
     if unknown:
         raise InputError(f"unknown scenario fields {sorted(unknown)}: known are {sorted(values)}")
     values.update(overrides)
-    out = {k: jnp.asarray(v, float) for k, v in values.items()}
+    out = {k: host_array(v, float) for k, v in values.items()}   # no compiled conversions
     return Scenario(**out, key=jax.random.key_data(jax.random.PRNGKey(seed)))
 
 
@@ -167,5 +168,5 @@ def paper_params(config: Config = Config(), *, p0=None, p0_seed: int = 0, dtype=
     params = Params(robot=robot, motors=motors, task=task, gains=gains,
                     scenario=scenario if scenario is not None
                     else paper_scenario(robot.n_links, robot.n_dof),
-                    q0=jnp.asarray(q0), p0=jnp.asarray(p0))
+                    q0=host_array(q0), p0=host_array(p0))
     return tree_astype(params, dtype or jnp.result_type(float))

@@ -20,6 +20,7 @@ from jaxvcs.control.controllers.base import Controller, register
 from jaxvcs.control.controllers.common import (Measurement, Model, check_positive_gains,
                                                mu_vector_sf, nominal_voltage_sf, paper_kp,
                                                robust_term_sf)
+from jaxvcs.core.host_arrays import host_array
 from jaxvcs.model.scalar_form import from_list, to_list, to_sf
 from jaxvcs.model.smallmat import snorm, vadd, vdot, vscale
 
@@ -72,7 +73,7 @@ class BasisRobust(Controller):
     tunable = ("k0", "k1", "T", "lam", "beta", "gamma")
 
     def default_gains(self, robot=None, motors=None) -> LegendreGains:
-        f = lambda v: jnp.asarray(v, float)
+        f = lambda v: host_array(v, float)   # no compiled conversions
         return LegendreGains(kp=paper_kp(), lam=f(1.0), beta=f(1.0), gamma=f(1000.0),
                              omega=f(2.0))
 
