@@ -92,6 +92,33 @@ def test_damaged_executable_falls_back_to_the_saved_program(runs):
     assert fourth["totals"]["executable_loads"] == 0 and fourth["out"] == first["out"]
 
 
+def _run_moved(folder, pad: int, source: str):
+    """SCRIPT with its program pad lines further down and another jaxvcs source digest
+    (what an edit of jaxvcs that moves code does to the saved program's key)."""
+    script = "\n" * pad + SCRIPT.replace(
+        "compile_cache.enable(sys.argv[1])",
+        f"compile_cache.enable(sys.argv[1]); compile_cache._SOURCE = {source!r}")
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    env.pop("JAXVCS_COMPILE_CACHE", None)
+    r = subprocess.run([sys.executable, "-c", script, folder], capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_moved_code_keeps_the_saved_executable(tmp_path):
+    # the executable is keyed by the program without its source locations: traced again
+    # (the source changed), the same program finds its executable, XLA compiles nothing
+    first = _run_moved(str(tmp_path), 0, "before the edit")
+    second = _run_moved(str(tmp_path), 7, "after the edit")
+    assert first["totals"]["xla"] > 0 and len(_executables(str(tmp_path))) == 1
+    assert second["totals"]["trace"] > 0
+    assert second["totals"]["executable_loads"] == 1
+    assert second["totals"]["xla"] == 0 and second["totals"]["cache_misses"] == 0
+    assert second["out"] == first["out"]
+
+
 @pytest.fixture
 def results_folder(tmp_path):
     """remembered() keeps its values in this folder for the test (the suite's cache folder

@@ -268,7 +268,8 @@ def compile_traced(fn, args, key: str, label: str, code=()):
     * the traced program (``jax.export``: StableHLO), keyed also by ``key`` and the
       jaxvcs source: a later run loads it instead of tracing;
     * the executable XLA compiled from it (``jax.experimental.serialize_executable``),
-      keyed by that program's bytes: a later run loads it and runs it, with no
+      keyed by that program without its source locations (an edit that only moves
+      code keeps it): a later run loads it and runs it, with no
       lowering or XLA at all. Where it cannot be saved or loaded (a damaged file, a
       program XLA's own cache served) the run lowers the program and reads XLA's cache.
 
@@ -326,10 +327,12 @@ def compile_traced(fn, args, key: str, label: str, code=()):
             return lambda *a: box[0].unflatten(program(*jax.tree_util.tree_leaves(a)))
 
         entry = _read_entry(path)
-        blob = exported = None
+        blob = exported = program_key = None
         if entry is not None:
             try:
-                blob, out_def = pickle.loads(entry)
+                # (blob, output tree[, program key]): files of earlier versions have none
+                blob, out_def, *rest = pickle.loads(entry)
+                program_key = rest[0] if rest else None
                 box.append(out_def)
             except Exception as e:   # noqa: BLE001 - intact bytes this build cannot read
                 _damaged(path, type(e).__name__)
@@ -340,23 +343,31 @@ def compile_traced(fn, args, key: str, label: str, code=()):
                 if not own_code(box[0].unflatten([0] * box[0].num_leaves)):
                     # an output type of a user's (its source is not in the key): not saved
                     return jax.jit(fn).lower(*args).compile()
-                if custom_calls(exported.mlir_module()):   # never saved: lowered here
+                text = exported.mlir_module()
+                if custom_calls(text):   # never saved: lowered here
                     # (which sets the kernels up), XLA's own cache
                     return flat_call(jax.jit(exported.call).lower(*leaves).compile())
                 blob = bytes(exported.serialize())
-                entry = pickle.dumps((blob, box[0]))
+                program_key = _program_digest(text)
+                entry = pickle.dumps((blob, box[0], program_key))
             except Exception:   # not exportable here (e.g. no flatbuffers, a tree that
                 # cannot be pickled): the plain path
                 return jax.jit(fn).lower(*args).compile()
             _write_entry(path, entry)
         # (a saved program has no custom call: none is ever written, and its checksum
         # and the format in the key keep any other file out)
-        # The executable is keyed by the program itself (its StableHLO bytes), not by the
-        # source: a jaxvcs change that leaves the program as it was keeps its executable.
-        # (and by the arguments' layout: XLA compiles the same program for a batch on one
-        # device and for one sharded over two into two executables)
+        # The executable is keyed by the program itself (its StableHLO without the source
+        # locations, _program_digest), not by the source: a jaxvcs change that leaves the
+        # program as it was keeps its executable. (Keyed by the serialized bytes, which
+        # hold every op's file and line, an edit that only moved code made a new key;
+        # XLA's own cache, which ignores locations, then served the program, and an
+        # executable XLA did not compile in this process is never saved: every later run
+        # lowered the program and read XLA's cache, ~2 s more on the Panda.) And by the
+        # arguments' layout: XLA compiles the same program for a batch on one device and
+        # for one sharded over two into two executables.
         exec_path = os.path.join(folder, "programs", hashlib.sha256(
-            bytes(blob) + machine.encode() + layout.encode()).hexdigest()[:32] + ".xlaexec")
+            (program_key.encode() if program_key else bytes(blob)) + machine.encode()
+            + layout.encode()).hexdigest()[:32] + ".xlaexec")
         program = _load_executable(exec_path)
         if program is not None:
             return flat_call(program)
@@ -445,6 +456,19 @@ def remembered(what: str, inputs, compute, code=()):
         np.save(buf, np.asarray(value), allow_pickle=False)
         _write_entry(path, buf.getvalue())
     return value
+
+
+# A location in a StableHLO text: a ``#locN = loc(...)`` definition line, or an op's or an
+# argument's ``loc(#locN)`` / ``loc("name")``.
+_LOCATION = re.compile(r'^#loc\d*\s*=.*\n?|\s*loc\((?:#loc\d*|"[^"]*")\)', re.M)
+
+
+def _program_digest(text: str) -> str:
+    """SHA-256 (hex) of a StableHLO text without its locations (each op's source file,
+    line and name: debug information, not the computation), so that an edit that moves
+    code but leaves the program as it was keeps the key of its saved executable."""
+    import hashlib
+    return hashlib.sha256(_LOCATION.sub("", text).encode()).hexdigest()
 
 
 def _compiled_custom_calls(program) -> bool:
