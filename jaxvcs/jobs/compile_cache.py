@@ -11,6 +11,10 @@ compiled executable, so a second run skips tracing and lowering as well. The fol
 * ``$JAXVCS_COMPILE_CACHE`` if set, ``off`` (or ``0``, ``none``, empty) to switch it off;
 * otherwise ``$XDG_CACHE_HOME/jaxvcs/xla``, i.e. ``~/.cache/jaxvcs/xla`` by default.
 
+Small start-up values whose programs would otherwise be traced and lowered again in
+every process only to be found in XLA's cache (a start's inverse kinematics, a passed
+input check) are kept beside the programs by :func:`remembered`, keyed the same way.
+
 Deleting the folder is always safe (the next run compiles again). The library itself
 never switches the cache on: a script that wants it calls :func:`enable` too.
 
@@ -264,7 +268,8 @@ def compile_traced(fn, args, key: str, label: str, code=()):
     * the traced program (``jax.export``: StableHLO), keyed also by ``key`` and the
       jaxvcs source: a later run loads it instead of tracing;
     * the executable XLA compiled from it (``jax.experimental.serialize_executable``),
-      keyed by that program's bytes: a later run loads it and runs it, with no
+      keyed by that program without its source locations (an edit that only moves
+      code keeps it): a later run loads it and runs it, with no
       lowering or XLA at all. Where it cannot be saved or loaded (a damaged file, a
       program XLA's own cache served) the run lowers the program and reads XLA's cache.
 
@@ -295,11 +300,7 @@ def compile_traced(fn, args, key: str, label: str, code=()):
             return jax.jit(fn).lower(*args).compile()
         if _SOURCE is None:
             _SOURCE = _source_digest()
-        import jaxlib
-        devices = ",".join(f"{d.platform}{d.id}" for d in jax.devices())
-        machine = "|".join([_FORMAT.decode().strip(), jax.__version__, jaxlib.__version__,
-                            devices, _host_cpu(), os.environ.get("XLA_FLAGS", ""),
-                            str(jax.config.jax_enable_x64)])
+        machine = _machine()
         from jax import export
         # the saved program takes and returns flat leaves: JAX serializes only its own
         # pytree types, and the tree (static fields included) is part of ``key``
@@ -326,10 +327,12 @@ def compile_traced(fn, args, key: str, label: str, code=()):
             return lambda *a: box[0].unflatten(program(*jax.tree_util.tree_leaves(a)))
 
         entry = _read_entry(path)
-        blob = exported = None
+        blob = exported = program_key = None
         if entry is not None:
             try:
-                blob, out_def = pickle.loads(entry)
+                # (blob, output tree[, program key]): files of earlier versions have none
+                blob, out_def, *rest = pickle.loads(entry)
+                program_key = rest[0] if rest else None
                 box.append(out_def)
             except Exception as e:   # noqa: BLE001 - intact bytes this build cannot read
                 _damaged(path, type(e).__name__)
@@ -340,23 +343,31 @@ def compile_traced(fn, args, key: str, label: str, code=()):
                 if not own_code(box[0].unflatten([0] * box[0].num_leaves)):
                     # an output type of a user's (its source is not in the key): not saved
                     return jax.jit(fn).lower(*args).compile()
-                if custom_calls(exported.mlir_module()):   # never saved: lowered here
+                text = exported.mlir_module()
+                if custom_calls(text):   # never saved: lowered here
                     # (which sets the kernels up), XLA's own cache
                     return flat_call(jax.jit(exported.call).lower(*leaves).compile())
                 blob = bytes(exported.serialize())
-                entry = pickle.dumps((blob, box[0]))
+                program_key = _program_digest(text)
+                entry = pickle.dumps((blob, box[0], program_key))
             except Exception:   # not exportable here (e.g. no flatbuffers, a tree that
                 # cannot be pickled): the plain path
                 return jax.jit(fn).lower(*args).compile()
             _write_entry(path, entry)
         # (a saved program has no custom call: none is ever written, and its checksum
         # and the format in the key keep any other file out)
-        # The executable is keyed by the program itself (its StableHLO bytes), not by the
-        # source: a jaxvcs change that leaves the program as it was keeps its executable.
-        # (and by the arguments' layout: XLA compiles the same program for a batch on one
-        # device and for one sharded over two into two executables)
+        # The executable is keyed by the program itself (its StableHLO without the source
+        # locations, _program_digest), not by the source: a jaxvcs change that leaves the
+        # program as it was keeps its executable. (Keyed by the serialized bytes, which
+        # hold every op's file and line, an edit that only moved code made a new key;
+        # XLA's own cache, which ignores locations, then served the program, and an
+        # executable XLA did not compile in this process is never saved: every later run
+        # lowered the program and read XLA's cache, ~2 s more on the Panda.) And by the
+        # arguments' layout: XLA compiles the same program for a batch on one device and
+        # for one sharded over two into two executables.
         exec_path = os.path.join(folder, "programs", hashlib.sha256(
-            bytes(blob) + machine.encode() + layout.encode()).hexdigest()[:32] + ".xlaexec")
+            (program_key.encode() if program_key else bytes(blob)) + machine.encode()
+            + layout.encode()).hexdigest()[:32] + ".xlaexec")
         program = _load_executable(exec_path)
         if program is not None:
             return flat_call(program)
@@ -378,6 +389,86 @@ def compile_traced(fn, args, key: str, label: str, code=()):
                 and not _compiled_custom_calls(program)):
             _save_executable(program, exec_path)
         return flat_call(program)
+
+
+def _machine() -> str:
+    """What a saved program's or result's key holds of this process beyond the code: the
+    file format, the JAX and jaxlib versions, the devices, the host CPU, XLA_FLAGS (they
+    change how XLA compiles, so the bits of a result) and x64."""
+    import jax
+    import jaxlib
+    devices = ",".join(f"{d.platform}{d.id}" for d in jax.devices())
+    return "|".join([_FORMAT.decode().strip(), jax.__version__, jaxlib.__version__,
+                     devices, _host_cpu(), os.environ.get("XLA_FLAGS", ""),
+                     str(jax.config.jax_enable_x64)])
+
+
+def remembered(what: str, inputs, compute, code=()):
+    """compute() (a NumPy array or None), kept across runs: a second run with the same
+    inputs reads the saved value instead of tracing, compiling and running what computed
+    it (e.g. a start's inverse kinematics, a passed check: their programs are otherwise
+    traced and lowered again in every process only to find them in XLA's cache).
+
+    Saved in ``cache_dir()/results`` (with :func:`enable` on only; else compute() each
+    time), keyed like a saved program (:func:`compile_traced`): ``what``, the pytree
+    structure and every leaf's dtype, shape and bytes of ``inputs``, the jaxvcs source and
+    :func:`_machine` (JAX, the devices, XLA_FLAGS, x64: a value computed under other flags
+    may differ in its last bits). Nothing is kept for inputs or ``code`` with classes
+    outside jaxvcs (:func:`own_code`: a plug-in's source is not in the key) or with
+    leaves that are not numbers; an exception of compute() propagates and nothing is
+    kept, so only a value (or a passed check, None) is ever reused. A float array comes
+    back with its dtype and bits."""
+    import hashlib
+    import io
+
+    import jax
+    import numpy as np
+    global _SOURCE
+    folder = jax.config.jax_compilation_cache_dir
+    if not folder or jax.process_count() > 1 or not own_code(inputs, *code):
+        return compute()
+    leaves, tree = jax.tree_util.tree_flatten(inputs)
+    h = hashlib.sha256(f"{what}|{tree}".encode())
+    for leaf in leaves:
+        try:
+            a = np.asarray(leaf)
+        except Exception:   # noqa: BLE001 - e.g. a typed PRNG key: not kept
+            return compute()
+        if a.dtype.kind not in "biufcU":
+            return compute()
+        h.update(f"|{a.dtype.str}{a.shape}|".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    if _SOURCE is None:
+        _SOURCE = _source_digest()
+    h.update(f"|{_SOURCE}|{_machine()}".encode())
+    path = os.path.join(folder, "results", h.hexdigest()[:32] + ".npy")
+    entry = _read_entry(path)
+    if entry is not None:
+        try:
+            return None if entry == b"" else np.load(io.BytesIO(entry), allow_pickle=False)
+        except Exception as e:   # noqa: BLE001 - intact bytes this build cannot read
+            _damaged(path, type(e).__name__)
+    value = compute()
+    if value is None:
+        _write_entry(path, b"")
+    else:
+        buf = io.BytesIO()
+        np.save(buf, np.asarray(value), allow_pickle=False)
+        _write_entry(path, buf.getvalue())
+    return value
+
+
+# A location in a StableHLO text: a ``#locN = loc(...)`` definition line, or an op's or an
+# argument's ``loc(#locN)`` / ``loc("name")``.
+_LOCATION = re.compile(r'^#loc\d*\s*=.*\n?|\s*loc\((?:#loc\d*|"[^"]*")\)', re.M)
+
+
+def _program_digest(text: str) -> str:
+    """SHA-256 (hex) of a StableHLO text without its locations (each op's source file,
+    line and name: debug information, not the computation), so that an edit that moves
+    code but leaves the program as it was keeps the key of its saved executable."""
+    import hashlib
+    return hashlib.sha256(_LOCATION.sub("", text).encode()).hexdigest()
 
 
 def _compiled_custom_calls(program) -> bool:
