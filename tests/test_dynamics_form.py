@@ -150,3 +150,37 @@ def test_tune_sets_the_form_in_the_runs_configs(robot, choice, form, tmp_path):
     assert (note is not None) == (choice == "auto" and form == "stacked")
     if note:
         assert "link-stacked dynamics (6 links" in note
+
+
+@pytest.mark.parametrize("robot, argv, form", [
+    ("ur5e", ["--n", "16", "--horizon", "0.1"], "stacked"),       # 16 x 34 steps: small
+    ("ur5e", ["--n", "1024", "--horizon", "6"], "auto"),          # 2 million: unrolled
+    ("ur5e", ["--n", "16", "--horizon", "0.1", "--dynamics", "unrolled"], "unrolled"),
+    ("planar2", ["--n", "16", "--horizon", "0.1"], "auto"),        # 2 links: unrolled
+])
+def test_montecarlo_takes_the_stacked_form_for_a_small_batch_of_a_long_chain(robot, argv,
+                                                                            form):
+    """--dynamics auto: a batch of at most SMALL_BATCH_STEPS scenario-steps on a chain of
+    STACKED_FROM_LINKS links or more is compile dominated: its Configs say stacked (and
+    the results file records it: flat()); a larger one keeps auto, which the kernel
+    traces unrolled; an explicit form is kept."""
+    from jaxvcs.cli import build_parser
+    from jaxvcs.cli.study_options import study_spec
+    task = dict(ur5e="ur5e_circle.toml", planar2="planar2_circle.toml")[robot]
+    parser, _ = build_parser(asked="montecarlo")
+    args = parser.parse_args(["montecarlo", "--robot",
+                              os.path.join(EX, "robots", f"{robot}.urdf"),
+                              "--task", os.path.join(EX, "tasks", task), *argv])
+    study = study_spec(args).build()
+    for run in study.runs.values():
+        for cfg in run.configs.values():
+            assert cfg.dynamics == form
+            assert cfg.flat().get("dynamics", "auto") == form
+            traced = montecarlo.batch_config(cfg).dynamics
+            assert traced == ("unrolled" if form == "auto" else form)
+    n_steps = next(iter(next(iter(study.runs.values())).configs.values())).n_steps
+    n = int(argv[1])
+    assert (n * n_steps <= montecarlo.SMALL_BATCH_STEPS) == (argv[1] == "16")
+    helptext = parser._subparsers._group_actions[0].choices["montecarlo"].format_help()
+    assert f"{dynamics.STACKED_FROM_LINKS} links" in " ".join(helptext.split())
+    assert f"{montecarlo.SMALL_BATCH_STEPS} scenario-steps" in " ".join(helptext.split())

@@ -92,6 +92,13 @@ def _add_batch_options(p) -> None:
                         "montecarlo_steps); rk4 on one grid with --dt, and for every "
                         "controller under --control-rate (a control period is a whole "
                         "number of integration steps)")
+    p.add_argument("--dynamics", choices=("auto", "unrolled", "stacked"), default="auto",
+                   help="how RNEA and the mass matrix are traced: unrolled into scalars "
+                        "(fastest to run: a B = 256 batch step of the Panda 2x faster) or "
+                        "link-stacked (the same forces to rounding; compiles faster); "
+                        "auto: stacked on chains of 5 links or more when the batch has "
+                        "at most 500000 scenario-steps (--n x steps: its time is "
+                        "compiling), else unrolled (Config.dynamics)")
     add_sampling_options(p)
 
 

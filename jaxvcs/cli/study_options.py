@@ -24,7 +24,8 @@ def study_spec(args, **changes):
     if args.command == "montecarlo":
         own = dict(controllers=tuple([args.controller] + list(args.compare)),
                    batches=(("scenarios", args.n, args.seed),), integrator=args.integrator,
-                   grids=(("run", args.dt),), dtype=args.dtype, gains=args.gains)
+                   grids=(("run", args.dt),), dtype=args.dtype, gains=args.gains,
+                   dynamics=args.dynamics)
     elif args.command == "tune":
         own = dict(controllers=(args.controller,),
                    batches=(("train", args.train, args.train_seed),

@@ -184,6 +184,18 @@ def pair_metrics(template: Params, gains, scenario: Scenario, config: Config,
     return from_final(r.cf, r.final_error, r.stats, config.steps_of_dt)
 
 
+# A Monte-Carlo run of at most this many scenario-steps (scenarios x steps) is compile
+# dominated: a study resolves ``auto`` to the link-stacked form for it on chains of
+# STACKED_FROM_LINKS links or more (jaxvcs.studies.spec.study_dynamics). Break-even,
+# measured on the Panda's pose task (f32, multi-output fusion, 2-core machine): the
+# stacked batch kernel compiles 2.5-7 s faster (12.6-13.2 s against 15.1-20.2 s, cold
+# ``jaxvcs montecarlo --n 16 --horizon 1``) and runs ~5 us more per scenario-step
+# (9922 against 4850 ns at B = 256), so it pays up to ~0.5-1.4 million scenario-steps;
+# the lower end is taken. The default run (1024 scenarios over 6 s: 2 million) stays
+# unrolled.
+SMALL_BATCH_STEPS = 500_000
+
+
 def batch_config(config: Config) -> Config:
     """The Config a batched Monte-Carlo kernel is traced with: ``Config.dynamics`` ``auto``
     resolved to ``unrolled`` (a batch is run-time dominated: a B = 256 batch step of a
@@ -779,6 +791,6 @@ to_jsonable = jsonable  # kept as this module's name for it
 
 
 __all__ = ["BatchResult", "FailureCriteria", "METRICS", "Progress", "REASONS",
-           "ResumeMismatch", "ResumeWriteWarning", "atomic_write_text", "auto_grid", "batch_config", "cvar",
+           "ResumeMismatch", "ResumeWriteWarning", "SMALL_BATCH_STEPS", "atomic_write_text", "auto_grid", "batch_config", "cvar",
            "default_chunk_size", "failure_reasons", "fitted_step", "gains_grid", "precision_check", "run_batch", "run_grid", "step_check", "STEP_CHECK_LIMIT",
            "summarize", "to_jsonable"]

@@ -53,6 +53,9 @@ class StudySpec:
     drive_train: Config.drive_train: ``"scenarios"`` (the effects the batches need) or a
       tuple of effects.
     record: Config.record.
+    dynamics: Config.dynamics of every Config (:data:`jaxvcs.model.dynamics.DYNAMICS_FORMS`);
+      ``auto`` is resolved by :func:`study_dynamics`: the link-stacked form where every
+      batch is small enough to be compile dominated, else left to each program's rule.
     """
 
     controllers: tuple = ("legendre",)
@@ -75,6 +78,7 @@ class StudySpec:
     noise: Any = FROM_SCENARIOS
     drive_train: Any = FROM_SCENARIOS
     record: str = "summary"
+    dynamics: str = "auto"
 
     def replace(self, **changes) -> "StudySpec":
         return dataclasses.replace(self, **changes)
@@ -230,6 +234,22 @@ def grid_config(spec: StudySpec, controller: str, dt, drive: tuple, noise: bool,
                           spec.encoder_counts)
 
 
+def study_dynamics(dynamics: str, n_links: int, scenario_steps: int) -> str:
+    """Config.dynamics of a study's Configs: an explicit form as given; ``auto`` on a
+    chain of STACKED_FROM_LINKS links or more whose largest batch is at most
+    :data:`jaxvcs.studies.montecarlo.SMALL_BATCH_STEPS` scenario-steps is ``stacked``
+    (its time is compiling, which the stacked form halves), else ``auto``, which each
+    program resolves by its own rule (the Monte-Carlo batch: unrolled, fast to run).
+    Resolved here, into the Config a results file records, so that a re-run of a path
+    replays the batch's operations."""
+    from jaxvcs.model.dynamics import STACKED_FROM_LINKS
+    from jaxvcs.studies.montecarlo import SMALL_BATCH_STEPS
+    if (dynamics == "auto" and n_links >= STACKED_FROM_LINKS
+            and scenario_steps <= SMALL_BATCH_STEPS):
+        return "stacked"
+    return dynamics
+
+
 def build(spec: StudySpec, plant: Plant | None = None) -> Study:
     """:meth:`StudySpec.build`."""
     import jax
@@ -243,6 +263,7 @@ def build(spec: StudySpec, plant: Plant | None = None) -> Study:
     from jaxvcs.model.drive_train import check_effects, effects_of
     from jaxvcs.sim.params import tree_astype
     from jaxvcs.studies.gains_files import gains_overrides, schedule_options
+    from jaxvcs.model.robots.scara import scara
     from jaxvcs.studies.paper import paper_gains, paper_params, paper_scenario
     from jaxvcs.studies.run_names import run_names
     from jaxvcs.studies.scenarios import has_noise, load_scenario_config, sample_scenarios
@@ -257,6 +278,7 @@ def build(spec: StudySpec, plant: Plant | None = None) -> Study:
                                          joint_types=robot.joint_types,
                                          motors=plant.kwargs.get("motors"))  # sizes presets
     base = None if robot is None else paper_scenario(robot.n_links, robot.n_dof)
+    n_links = (scara() if robot is None else robot).n_links
     dist = load_scenario_config(spec.scenarios, **dims)
     seeds, batches = {}, {}
     for name, n, seed in spec.batches:
@@ -279,6 +301,10 @@ def build(spec: StudySpec, plant: Plant | None = None) -> Study:
             cap = spec.nominal_cap
         configs = {grid: grid_config(spec, s, dt, drive, noise, cap)
                    for grid, dt in spec.grids}
+        largest = max(n for _, n, _ in spec.batches)
+        configs = {grid: c.replace(dynamics=study_dynamics(
+            spec.dynamics, n_links, largest * c.n_steps))
+            for grid, c in configs.items()}
         first = next(iter(configs.values()))
         template = paper_params(first, dtype=dtype, gains=overrides, p0_seed=spec.p0_seed,
                                 scenario=base if base is not None else paper_scenario(),
@@ -293,4 +319,5 @@ def build(spec: StudySpec, plant: Plant | None = None) -> Study:
 
 
 __all__ = ["AUTO", "FROM_FILE", "FROM_SCENARIOS", "Plant", "Run", "Study", "StudySpec",
-           "build", "grid_config", "load_plant", "sampled_config", "with_encoder_counts"]
+           "build", "grid_config", "load_plant", "sampled_config", "study_dynamics",
+           "with_encoder_counts"]
