@@ -363,8 +363,11 @@ class Config:
         multi-output fusion: XLA compile of forward / jacfwd / grad 8.0 / 20.5 / 21.9 s
         unrolled, 5.4 / 10.5 / 15.3 s stacked; the SCARA's 2.4 / 4.8 / 6.1 s). A batched
         Monte-Carlo kernel is run-time dominated (a B = 256 batch step runs 2.05x slower
-        stacked), so the Monte-Carlo study (:mod:`jaxvcs.studies.montecarlo`) resolves
-        ``auto`` to ``unrolled`` before tracing; an explicit ``stacked`` is honoured.
+        stacked), so the Monte-Carlo kernel (:mod:`jaxvcs.studies.montecarlo`) resolves
+        ``auto`` to ``unrolled`` before tracing; an explicit ``stacked`` is honoured, and
+        a study whose batches are small enough to be compile dominated sets it
+        (:func:`jaxvcs.studies.spec.study_dynamics`: ``jaxvcs montecarlo --n 16`` on
+        the Panda).
         Keyword only (not in :data:`FLAT`); printed by repr and :meth:`flat` only where
         it is not ``auto``.
     """
