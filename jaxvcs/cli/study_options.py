@@ -25,7 +25,7 @@ def study_spec(args, **changes):
         own = dict(controllers=tuple([args.controller] + list(args.compare)),
                    batches=(("scenarios", args.n, args.seed),), integrator=args.integrator,
                    grids=(("run", args.dt),), dtype=args.dtype, gains=args.gains,
-                   dynamics=args.dynamics)
+                   dynamics=getattr(args, "dynamics", "auto"))
     elif args.command == "tune":
         own = dict(controllers=(args.controller,),
                    batches=(("train", args.train, args.train_seed),
