@@ -36,10 +36,10 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def _run(folder):
+def _run(folder, script=SCRIPT):
     env = dict(os.environ, PYTHONPATH=ROOT)
     env.pop("JAXVCS_COMPILE_CACHE", None)
-    r = subprocess.run([sys.executable, "-c", SCRIPT, folder], capture_output=True,
+    r = subprocess.run([sys.executable, "-c", script, folder], capture_output=True,
                        text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads(r.stdout.strip().splitlines()[-1])
@@ -98,12 +98,7 @@ def _run_moved(folder, pad: int, source: str):
     script = "\n" * pad + SCRIPT.replace(
         "compile_cache.enable(sys.argv[1])",
         f"compile_cache.enable(sys.argv[1]); compile_cache._SOURCE = {source!r}")
-    env = dict(os.environ, PYTHONPATH=ROOT)
-    env.pop("JAXVCS_COMPILE_CACHE", None)
-    r = subprocess.run([sys.executable, "-c", script, folder], capture_output=True,
-                       text=True, env=env, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    return _run(folder, script)
 
 
 @pytest.mark.slow
