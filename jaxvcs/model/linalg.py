@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from jaxvcs.core.errors import InputError
 from jaxvcs.model.scalar_form import as_scalar, from_list, to_list
 from jaxvcs.model.smallmat import (mmul, mtrans, mvec, sadjugate3, scho_factor,
-                                   scho_solve_factored, sdet3, smul, snorm_from_gram3, ssum)
+                                   scho_solve_columns, sdet3, smul, snorm_from_gram3, ssum)
 
 
 def _real(x, name: str, what: str):
@@ -225,9 +225,7 @@ def dpinv(a, damping=0.0) -> jax.Array:
         # the Gram is symmetric positive definite (damped, or a of full rank): Cholesky,
         # not pivoted elimination, whose chains of pivot selects XLA:CPU's multi-output
         # fusion recomputed (a 6 x 7 pose Jacobian's 20-step rollout: 80 s against ms)
-        lower = scho_factor(gram)
-        cols = [scho_solve_factored(lower, [r[j] for r in rhs]) for j in range(len(rhs[0]))]
-        x = [[cols[j][i] for j in range(len(cols))] for i in range(len(gram))]
+        x = scho_solve_columns(scho_factor(gram), rhs)
     if wide:      # a^T g^-1 = (g^-1 a)^T  (g symmetric)
         return from_list(mtrans(x), a.dtype)
     return from_list(x, a.dtype)

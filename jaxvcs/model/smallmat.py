@@ -237,6 +237,13 @@ def scho_solve_factored(lower, b):
     return x
 
 
+def scho_solve_columns(lower, b):
+    """Solve L L^T x = b for an n x k list b (rows), column by column on the one factor
+    of :func:`scho_factor`; x is n x k (rows)."""
+    cols = [scho_solve_factored(lower, [row[j] for row in b]) for j in range(len(b[0]))]
+    return [[col[i] for col in cols] for i in range(len(lower))]
+
+
 def scho_solve_spd(a, b):
     """Solve a x = b, a symmetric positive definite (lower triangle used), by Cholesky."""
     return scho_solve_factored(scho_factor(a), b)

@@ -11,7 +11,8 @@ from jaxvcs.control.schedules import Smoothstep
 from jaxvcs.core.errors import InputError
 from jaxvcs.core.named import named_leaves
 from jaxvcs.model.smallmat import (mmul, mtrans, mtvec, mvec, sadjugate3, scho_factor,
-                                   scho_solve_factored, scho_solve_spd, sdet3,
+                                   scho_solve_columns, scho_solve_factored, scho_solve_spd,
+                                   sdet3,
                                    sinv3, snorm, vadd, vscale, vsub)
 
 # n != 3 joints (docs/redundancy.md): Jhat^+ = Jhat^T (Jhat Jhat^T + rho^2 I)^-1, the damped
@@ -106,11 +107,9 @@ def jhat_inverse_sf(jhat: list) -> list:
     m != 3 coordinates (m x n Jhat) the inverse (n = m) or the damped Jhat^+ (n x m)."""
     m = len(jhat)
     if m != 3:   # one Gram and one factorization for the m columns
-        lower = scho_factor(_gram_other(jhat))
-        cols = [mtvec(jhat, scho_solve_factored(lower, [1.0 if i == k else 0.0
-                                                          for i in range(m)]))
-                for k in range(m)]
-        return mtrans(cols)
+        eye = [[1.0 if i == k else 0.0 for k in range(m)] for i in range(m)]
+        gram_inv = scho_solve_columns(scho_factor(_gram_other(jhat)), eye)
+        return mtrans([mtvec(jhat, [row[k] for row in gram_inv]) for k in range(m)])
     if is_square(jhat):
         return sinv3(jhat)
     return mmul(mtrans(jhat), sinv3(_damped_gram(jhat)))
