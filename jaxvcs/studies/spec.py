@@ -279,6 +279,7 @@ def build(spec: StudySpec, plant: Plant | None = None) -> Study:
                                          motors=plant.kwargs.get("motors"))  # sizes presets
     base = None if robot is None else paper_scenario(robot.n_links, robot.n_dof)
     n_links = (scara() if robot is None else robot).n_links
+    largest = max(n for _, n, _ in spec.batches)   # scenarios of the largest batch
     dist = load_scenario_config(spec.scenarios, **dims)
     seeds, batches = {}, {}
     for name, n, seed in spec.batches:
@@ -301,10 +302,9 @@ def build(spec: StudySpec, plant: Plant | None = None) -> Study:
             cap = spec.nominal_cap
         configs = {grid: grid_config(spec, s, dt, drive, noise, cap)
                    for grid, dt in spec.grids}
-        largest = max(n for _, n, _ in spec.batches)
-        configs = {grid: c.replace(dynamics=study_dynamics(
-            spec.dynamics, n_links, largest * c.n_steps))
-            for grid, c in configs.items()}
+        configs = {grid: c.replace(dynamics=study_dynamics(spec.dynamics, n_links,
+                                                           largest * c.n_steps))
+                   for grid, c in configs.items()}
         first = next(iter(configs.values()))
         template = paper_params(first, dtype=dtype, gains=overrides, p0_seed=spec.p0_seed,
                                 scenario=base if base is not None else paper_scenario(),
