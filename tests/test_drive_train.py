@@ -98,14 +98,42 @@ def flat(ps):
     return np.concatenate([np.asarray(a) for a in parts], axis=1)
 
 
-def extrapolated(effects, p, volts, dt=1e-4):
+MAX_SEGMENTS = max(len(V_SLIP), len(V_STRONG))
+
+
+def states(effects, p, volts, dt):
+    """flat(open_loop(effects, dt)(p, volts)), the voltages padded with zero rows to
+    MAX_SEGMENTS: V_SLIP and V_STRONG then run one compiled program per (effects, dt, parameter
+    shapes) instead of two. The rows kept are exactly the unpadded run's (the padded
+    segments come after them)."""
+    n = volts.shape[0]
+    padded = jnp.concatenate([volts, jnp.zeros((MAX_SEGMENTS - n, volts.shape[1]))])
+    return flat(open_loop(effects, dt)(p, padded))[:n]
+
+
+@functools.lru_cache(maxsize=None)
+def case_states(case, dt):
+    """states() of CASES[case] at dt, computed once (the open-loop and stick-slip tests
+    read the same run)."""
+    effects, values, volts = CASES[case]
+    return states(effects, with_drive(base_params(), values), jnp.asarray(volts), dt)
+
+
+def extrapolated(case, dt=1e-4):
     """RK4 at dt and dt / 2, Richardson-extrapolated (error ~ dt^5)."""
-    coarse = flat(open_loop(effects, dt)(p, volts))
-    fine = flat(open_loop(effects, dt / 2)(p, volts))
+    coarse = case_states(case, dt)
+    fine = case_states(case, dt / 2)
     return fine + (fine - coarse) / 15.0
 
 
 # ----------------------------------------------------------- the independent model
+@functools.lru_cache(maxsize=None)
+def bare_reference(volts_name, q0):
+    """reference() with no effect, for the voltages V_SLIP or V_STRONG (named: hashable)
+    from q0 (a tuple): computed once per pair (several cases share their voltages)."""
+    return reference((), {}, globals()[volts_name], np.asarray(q0))
+
+
 def reference(effects, values, volts, q0):
     """solve_ivp (Radau, rtol 1e-10) of the drive train written out here, restarted at
     every voltage change; states at the segment ends."""
@@ -179,13 +207,14 @@ def test_open_loop_matches_independent_scipy_model(case):
     effects, values, volts = CASES[case]
     p = with_drive(base_params(), values)
     how, dt = STEPS[case]
-    got = (extrapolated(effects, p, jnp.asarray(volts), dt) if how == "extrapolated"
-           else flat(open_loop(effects, dt)(p, jnp.asarray(volts))))
+    got = extrapolated(case, dt) if how == "extrapolated" else case_states(case, dt)
     ref = reference(effects, values, volts, np.asarray(p.q0))
     worst, errs = relative_error(got, ref)
     assert worst < 1e-8, (case, errs)
     # the effect acts: the same run without it differs by far more than the tolerance
-    bare = reference((), {}, volts, np.asarray(p.q0))[:, :9]
+    volts_name = "V_SLIP" if volts is V_SLIP else "V_STRONG"
+    assert volts is globals()[volts_name]
+    bare = bare_reference(volts_name, tuple(np.asarray(p.q0).tolist()))[:, :9]
     assert np.max(np.abs(bare - ref[:, :9])) / np.max(np.abs(ref[:, :9])) > 1e-3
     if case == "current_limit":
         lim = np.asarray(values["current_limit"])
@@ -202,9 +231,8 @@ def test_stick_slip_case_sticks_and_slips(case):
     """In the stick-slip cases joint 2 slips (motor speed > 4 x the Stribeck velocity)
     and sticks: over its last segment (0 V) it moves less than 5 % of its largest move
     in one segment (LuGre's bristle lets it oscillate in place, presliding)."""
-    effects, values, volts = CASES[case]
-    p = with_drive(base_params(), values)
-    rows = flat(open_loop(effects, STEPS[case][1])(p, jnp.asarray(volts)))
+    values = CASES[case][1]
+    rows = case_states(case, STEPS[case][1])
     w2 = np.abs(rows[:, 4]) / sb.GEAR
     assert w2.max() > 4 * values["fric_stribeck"]
     moves = np.abs(np.diff(rows[:, 1]))
