@@ -250,35 +250,48 @@ def _reference_rollout(name, params, config):
     space = ts.space_of(params.task)
     rows = ts.PLANE_AXES.get(space)
 
-    evaluate = jax.jit(lambda t: (params.task.evaluate(t)[0], params.gains.kp.evaluate(t)))
+    h = 1e-6
 
-    def xtildes(qs, t):
-        """X~ at each configuration of qs against Xd(t): the same arithmetic as one call
-        per configuration, with Xd(t) evaluated once and the pose's rotation errors in one
-        stacked SciPy call (elementwise identical; the reference's time was almost all
-        per-call overhead of SciPy's Rotation)."""
-        xd = np.array(evaluate(t)[0], float)
-        places = []
-        for q in qs:
-            pin.framesForwardKinematics(model, data, q)
-            pl = data.oMf[tip]
-            places.append((np.array(pl.translation), np.array(pl.rotation)))
+    @jax.jit
+    def evaluate(t):
+        """Xd(t), Kp(t), Xd(t + h), Xd(t - h): one call per right-hand side (the
+        reference's time was mostly per-call overhead)."""
+        return (params.task.evaluate(t)[0], params.gains.kp.evaluate(t),
+                params.task.evaluate(t + h)[0], params.task.evaluate(t - h)[0])
+
+    def placement(q):
+        pin.framesForwardKinematics(model, data, q)
+        pl = data.oMf[tip]
+        return np.array(pl.translation), np.array(pl.rotation)
+
+    def xtildes(places, xds):
+        """X~ of each tip placement against its Xd: the same arithmetic as one call per
+        pair, with the pose's rotation errors in one stacked SciPy call (elementwise
+        identical; the reference's time was almost all per-call overhead of SciPy's
+        Rotation and of Pinocchio)."""
         if rows is not None:
-            return np.stack([xd - p[list(rows)] for p, _ in places])
-        rd = Rotation.from_rotvec(np.array(xd[3:])).as_matrix()
-        rotvecs = Rotation.from_matrix(np.stack([rd @ r.T for _, r in places])).as_rotvec()
-        return np.concatenate([np.stack([xd[:3] - p for p, _ in places]), rotvecs], axis=1)
+            return np.stack([xd - p[list(rows)] for (p, _), xd in zip(places, xds)])
+        rds = {id(xd): Rotation.from_rotvec(np.array(xd[3:])).as_matrix() for xd in xds}
+        rotvecs = Rotation.from_matrix(np.stack([rds[id(xd)] @ r.T for (_, r), xd
+                                                 in zip(places, xds)])).as_rotvec()
+        return np.concatenate([np.stack([xd[:3] - p for (p, _), xd in zip(places, xds)]),
+                               rotvecs], axis=1)
 
-    n, h = model.nv, 1e-6
+    n = model.nv
 
     def rhs(t, z):
         q, qd, ia = z[:n], z[n:2 * n], z[2 * n:3 * n]
-        # rows: q, then q + h e_k and q - h e_k for each k
-        es = xtildes([q] + [q + s * h * np.eye(n)[k] for k in range(n) for s in (1, -1)], t)
+        # Xd and Kp from one call; the tip placements at q,
+        # then q + h e_k and q - h e_k for each k (q's once: X~ at t +- h reuses it)
+        xd, kp_t, xd_plus, xd_minus = (np.array(a, float) for a in evaluate(t))
+        places = [placement(q)] + [placement(q + s * h * np.eye(n)[k])
+                                   for k in range(n) for s in (1, -1)]
+        es = xtildes(places + [places[0], places[0]],
+                     [xd] * len(places) + [xd_plus, xd_minus])
         e = es[0]
         jac = np.stack([-(es[1 + 2 * k] - es[2 + 2 * k]) / (2 * h) for k in range(n)], axis=1)
-        xd_rate = (xtildes([q], t + h)[0] - xtildes([q], t - h)[0]) / (2 * h)
-        w = np.linalg.solve(jscale * jac, xd_rate + float(evaluate(t)[1]) * e)
+        xd_rate = (es[-2] - es[-1]) / (2 * h)
+        w = np.linalg.solve(jscale * jac, xd_rate + float(kp_t) * e)
         v = np.clip(krhat * w, -m["v_max"], m["v_max"])
         ia_dot = (v - m["R"] * ia - kr * qd) / m["L"]
         mass = pin.crba(model, data, q)
@@ -378,11 +391,15 @@ def test_cost_gradient_in_the_planar_and_pose_spaces():
 
         k1 = params.gains.kp.k0
         # reverse mode (the tuner's) for the planar task; forward mode for the pose task,
-        # whose reverse-mode compile alone takes a minute on CI's two cores
-        grad = float(jax.jit(jax.grad(cf))(k1) if name == "planar2" else
-                     jax.jit(lambda k: jax.jvp(cf, (k,), (jnp.ones_like(k),))[1])(k1))
-        f = jax.jit(cf)
+        # whose reverse-mode compile alone takes a minute on CI's two cores. Both return
+        # Cf beside its derivative: the differences below read that value, so each task
+        # compiles one program, not a second for Cf alone
+        value_and_derivative = jax.jit(
+            jax.value_and_grad(cf) if name == "planar2" else
+            lambda k: jax.jvp(cf, (k,), (jnp.ones_like(k),)))
+        grad = float(value_and_derivative(k1)[1])
+        f = lambda k: float(value_and_derivative(k)[0])
         h = 1e-3
-        fd = (float(f(k1 + h)) - float(f(k1 - h))) / (2 * h)
+        fd = (f(k1 + h) - f(k1 - h)) / (2 * h)
         assert abs(grad) > 0
         np.testing.assert_allclose(grad, fd, rtol=1e-5)
