@@ -53,45 +53,59 @@ def test_bound_at_its_defaults_short_horizon(defaults):
     assert "Cf* =" in proc.stdout and "legendre      paper gains" in proc.stdout
 
 
-def test_bound_refuses_an_unknown_controller_before_solving(tmp_path):
+def _bound_here(tmp_path, monkeypatch, capsys, *options):
+    """``jaxvcs bound`` through jaxvcs.cli.main in this process, from tmp_path: (exit
+    code, stdout, stderr). For the refusals, which end before anything is compiled (a
+    subprocess each only added Python's and JAX's start-up); the solving run above is a
+    subprocess, as a user runs it."""
+    from jaxvcs.cli import main
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    code = main(["bound", *options])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_bound_refuses_an_unknown_controller_before_solving(tmp_path, monkeypatch, capsys):
     out = str(tmp_path / "b.json")
-    proc = _bound(tmp_path, "--horizon", "0.1", "--compare", "no_such_law", "--out", out)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
+    code, _, err = _bound_here(tmp_path, monkeypatch, capsys, "--horizon", "0.1",
+                               "--compare", "no_such_law", "--out", out)
+    assert code == 2
+    lines = err.strip().splitlines()
     assert len(lines) == 1 and "no_such_law" in lines[0] and "jaxvcs bound: error" in lines[0]
     assert not os.path.exists(out)
 
 
 # [issue 30] What the bound does not model is refused in one line, before anything is
 # solved or written (before: the friction-free Cf* was printed, to 8 digits the same).
-def _refused(tmp_path, scenarios, *words):
+def _refused(tmp_path, monkeypatch, capsys, scenarios, *words):
     out = str(tmp_path / "b.json")
-    proc = _bound(tmp_path, "--horizon", "0.1", "--scenarios", scenarios, "--no-compare",
-                  "--out", out)
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    lines = proc.stderr.strip().splitlines()
+    code, _, err = _bound_here(tmp_path, monkeypatch, capsys, "--horizon", "0.1",
+                               "--scenarios", scenarios, "--no-compare", "--out", out)
+    assert code == 2, err[-2000:]
+    lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("jaxvcs bound: error: --scenarios"), lines
     for w in words:
         assert w in lines[0], lines[0]
     assert not os.path.exists(out)
 
 
-def test_bound_refuses_the_friction_preset(tmp_path):
-    _refused(tmp_path, "friction", "does not model the drive train", "stribeck",
-             "current_limit", "fric_coulomb")
+def test_bound_refuses_the_friction_preset(tmp_path, monkeypatch, capsys):
+    _refused(tmp_path, monkeypatch, capsys, "friction", "does not model the drive train",
+             "stribeck", "current_limit", "fric_coulomb")
 
 
-def test_bound_refuses_a_drive_train_field_from_a_file(tmp_path):
+def test_bound_refuses_a_drive_train_field_from_a_file(tmp_path, monkeypatch, capsys):
     # one effect alone (heating: thermal) is refused as the whole preset is
     (tmp_path / "heat.toml").write_text("thermal_rth = 2.0\n")
-    _refused(tmp_path, str(tmp_path / "heat.toml"), "does not model the drive train",
-             "thermal (thermal_rth)")
+    _refused(tmp_path, monkeypatch, capsys, str(tmp_path / "heat.toml"),
+             "does not model the drive train", "thermal (thermal_rth)")
 
 
-def test_bound_refuses_measurement_noise(tmp_path):
+def test_bound_refuses_measurement_noise(tmp_path, monkeypatch, capsys):
     (tmp_path / "noise.toml").write_text("noise_x = 1e-4\nnoise_ia = 0.01\n")
-    _refused(tmp_path, str(tmp_path / "noise.toml"), "measurement noise",
-             "noise_x, noise_ia")
+    _refused(tmp_path, monkeypatch, capsys, str(tmp_path / "noise.toml"),
+             "measurement noise", "noise_x, noise_ia")
 
 
 def test_solve_bound_refuses_a_drive_train():
