@@ -40,13 +40,17 @@ jax.config.update("jax_enable_x64", True)
 compile_cache.enable()      # this process's own programs too (None when switched off)
 
 
-# Files of over ~45 worker-seconds in a full run on main at 62537f2 (pytest --durations=0,
-# 2 workers), slowest first; all others follow in collection order. Only the balance
-# depends on this list: a stale or missing name costs time, never a test.
-HEAVY_FIRST = ("test_plugin_runs.py", "test_drive_train.py", "test_task_spaces.py",
-               "test_no_overwrite.py", "test_sensitivity.py", "test_sampled_task_spaces.py",
-               "test_performance_options.py", "test_run_names.py", "test_bound_cli.py",
-               "test_tune_limits.py", "test_plant_step_layout.py", "test_montecarlo_figure.py")
+# Files of over ~26 worker-seconds in a full run on main at 8f40c4b (junit XML, 2 workers),
+# the three this list's commit shortened (test_drive_train, test_task_spaces,
+# test_bound_cli) at their measured new share; slowest first; all others follow in
+# collection order. Only the balance depends on this list: a stale or missing name costs
+# time, never a test.
+HEAVY_FIRST = ("test_plugin_runs.py", "test_drive_train.py", "test_performance_options.py",
+               "test_task_spaces.py", "test_compile_cache_safety.py", "test_sensitivity.py",
+               "test_exponential_integrator.py", "test_sampled_task_spaces.py",
+               "test_montecarlo_figure.py", "test_run_names.py", "test_bound_cli.py",
+               "test_plugin_task_spaces.py", "test_tune_limits.py", "test_optimal_control.py",
+               "test_own_loop.py", "test_optimal_control_spaces.py", "test_no_overwrite.py")
 
 
 def pytest_collection_modifyitems(config, items):
