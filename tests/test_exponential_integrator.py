@@ -115,14 +115,7 @@ def test_derivatives_forward_and_reverse_match_finite_differences():
         return jaxvcs.cost(q, cfg)
 
     v0 = jnp.asarray([200.0, 1000.0, 0.3])
-    seg = jaxvcs.sim.closed_loop.checkpoint_segment(cfg.n_steps)
-    # the reverse-mode program returns Cf beside its gradient: the central differences
-    # read that value (one program fewer to compile than a separate jit of cf)
-    value_and_rev = jax.jit(jax.value_and_grad(lambda v: jaxvcs.sim.closed_loop.cost(
-        p._replace(gains=jaxvcs.replace_named(p.gains, dict(k1=v[0], gamma=v[1])),
-                   scenario=p.scenario._replace(l_scale=v[2])), cfg, seg,
-        forward_max=0)))
-    f = lambda v: value_and_rev(v)[0]
+    f = jax.jit(cf)
     fd = []
     for i in range(3):
         h = 1e-4 * float(v0[i])
@@ -130,7 +123,11 @@ def test_derivatives_forward_and_reverse_match_finite_differences():
         fd.append((float(f(v0 + e)) - float(f(v0 - e))) / (2 * h))
     fd = np.array(fd)
     fwd = np.asarray(jax.jit(jax.jacfwd(cf))(v0))
-    rev = np.asarray(value_and_rev(v0)[1])
+    seg = jaxvcs.sim.closed_loop.checkpoint_segment(cfg.n_steps)
+    rev = np.asarray(jax.jit(jax.grad(lambda v: jaxvcs.sim.closed_loop.cost(
+        p._replace(gains=jaxvcs.replace_named(p.gains, dict(k1=v[0], gamma=v[1])),
+                   scenario=p.scenario._replace(l_scale=v[2])), cfg, seg,
+        forward_max=0)))(v0))
     assert np.all(np.abs(fd) > 0)
     np.testing.assert_allclose(fwd, fd, rtol=1e-4)
     np.testing.assert_allclose(rev, fwd, rtol=1e-10)
