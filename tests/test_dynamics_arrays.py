@@ -86,6 +86,27 @@ def test_dispatch_by_form(form):
                                   from_list(want_d, q.dtype))
 
 
+@pytest.mark.parametrize("form", ["unrolled", "stacked"])
+def test_mass_matrix_and_bias_together_equal_each_alone(form):
+    """The forward-dynamics pair (one set of link stacks in the stacked form) is bit for
+    bit the mass matrix and the bias forces (RNEA at qdd = 0) computed alone, and the
+    barrier is applied to each."""
+    from jaxvcs.model.dynamics import mass_matrix_and_bias_sf
+    for spec in ("scara", "examples/robots/panda.urdf", "puma560"):
+        robot = _robot(spec)
+        q, qd = jnp.linspace(0.1, 0.7, robot.n_dof), jnp.linspace(-0.4, 0.9, robot.n_dof)
+        rots, origins = frames_sf(robot, to_list(q))
+        ine, g, jt = inertials_sf(robot), to_list(robot.gravity), robot.joint_types
+        seen = []
+        d, bias = mass_matrix_and_bias_sf(jt, ine, rots, origins, to_list(qd), g, form,
+                                          barrier=lambda t: seen.append(t) or t)
+        assert len(seen) == 2 and seen[0] is d and seen[1] is bias
+        want_d = mass_matrix_sf(jt, ine, rots, origins, form)
+        want_b = rnea_sf(jt, ine, rots, origins, to_list(qd), [0.0] * robot.n_dof, g, form)
+        assert np.array_equal(from_list(d, q.dtype), from_list(want_d, q.dtype))
+        assert np.array_equal(from_list(bias, q.dtype), from_list(want_b, q.dtype))
+
+
 def test_an_unknown_form_is_refused():
     from jaxvcs.model.dynamics import stacked_form
     with pytest.raises(ValueError, match="dynamics = 'scalar': must be one of"):

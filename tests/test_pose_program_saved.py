@@ -1,6 +1,8 @@
 """Issue 28 item 3: a pose task's closed loop has no LAPACK custom call on its hot path
-(the manipulability's 6x6 determinant is unrolled, jaxvcs.model.linalg.det_lists), so
-jaxvcs.jobs.compile_cache may save and reload it; det_lists against NumPy's LU."""
+(the manipulability's 6x6 determinant is unrolled: jaxvcs.model.linalg.det_psd_lists on
+the Gram, det_lists for any matrix), so jaxvcs.jobs.compile_cache may save and reload
+it; both determinants against NumPy's LU, the Gram (jaxvcs.model.smallmat.sgram)
+against the matrix product."""
 
 import os
 
@@ -11,7 +13,8 @@ import pytest
 
 import jaxvcs
 from jaxvcs.jobs.compile_cache import custom_calls
-from jaxvcs.model.linalg import det_lists
+from jaxvcs.model.linalg import det_lists, det_psd_lists
+from jaxvcs.model.smallmat import mmul, mtrans, sgram
 from jaxvcs.sim.prepare import det_measure
 from jaxvcs.studies.loaders import load_robot, load_task
 
@@ -42,6 +45,59 @@ def test_det_lists_gradient_is_the_cofactor_matrix():
     f = lambda m: det_lists([[m[i, j] for j in range(6)] for i in range(6)])
     g = np.asarray(jax.grad(f)(jnp.asarray(a)))
     np.testing.assert_allclose(g, np.linalg.det(a) * np.linalg.inv(a).T, rtol=1e-10)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6, 7])
+def test_det_psd_lists_matches_numpy_on_grams(n):
+    rng = np.random.default_rng(10 + n)
+    for cols in (n, n + 1, 2 * n):
+        j = rng.normal(size=(n, cols))
+        g = j @ j.T
+        got = float(det_psd_lists([[jnp.asarray(v) for v in row] for row in g]))
+        np.testing.assert_allclose(got, np.linalg.det(g), rtol=1e-11)
+
+
+def test_det_psd_lists_of_a_singular_gram_is_zero_with_finite_gradient():
+    """A rank-deficient Gram (a 6 x 7 Jacobian with a zero row, and one with two equal
+    rows): det 0 (to rounding, never NaN), and a finite gradient; off the singular set
+    the derivative along a symmetric direction E is det(G) tr(G^-1 E) (Jacobi's
+    formula; the function reads one triangle, so only symmetric directions are its
+    derivative's)."""
+    rng = np.random.default_rng(3)
+    f = lambda m: det_psd_lists([[m[i, j] for j in range(6)] for i in range(6)])
+    for kind in ("zero row", "equal rows"):
+        j = rng.normal(size=(6, 7))
+        if kind == "zero row":
+            j[2] = 0.0
+        else:
+            j[4] = j[1]
+        g = jnp.asarray(j @ j.T)
+        value = float(f(g))
+        assert np.isfinite(value) and abs(value) <= 1e-10 * float(np.linalg.det(
+            j[[0, 1, 3, 5]] @ j[[0, 1, 3, 5]].T)) + 1e-300, (kind, value)
+        assert np.all(np.isfinite(np.asarray(jax.grad(f)(g)))), kind
+    j = rng.normal(size=(6, 7))
+    g = j @ j.T
+    e = rng.normal(size=(6, 6))
+    e = e + e.T
+    _, got = jax.jvp(f, (jnp.asarray(g),), (jnp.asarray(e),))
+    np.testing.assert_allclose(float(got), np.linalg.det(g) * np.trace(np.linalg.solve(g, e)),
+                               rtol=1e-9)
+
+
+@pytest.mark.parametrize("m, n", [(2, 5), (3, 3), (3, 7), (6, 7), (6, 6)])
+def test_sgram_is_the_product_with_the_transpose(m, n):
+    """Bit for bit the unrolled product (the same products in the same order), with one
+    traced entry per pair (i, j): symmetric by construction; NumPy's product to
+    rounding."""
+    a = np.random.default_rng(m * n).normal(size=(m, n))
+    rows = [[jnp.asarray(v) for v in row] for row in a]
+    g = sgram(rows)
+    assert all(g[i][j] is g[j][i] for i in range(m) for j in range(m))
+    got = np.array([[float(v) for v in row] for row in g])
+    want = np.array([[float(v) for v in row] for row in mmul(rows, mtrans(rows))])
+    assert np.array_equal(got, want)
+    np.testing.assert_allclose(got, a @ a.T, rtol=1e-13, atol=1e-13 * np.abs(a).max() ** 2)
 
 
 def test_det_measure_of_a_pose_jacobian_is_the_manipulability():

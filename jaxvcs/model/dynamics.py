@@ -25,7 +25,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxvcs.model.dynamics_arrays import mass_matrix_arrays, rnea_arrays
+from jaxvcs.model.dynamics_arrays import (array_shape, link_stacks, mass_matrix_arrays,
+                                         mass_matrix_stacks, rnea_arrays, rnea_stacks)
 from jaxvcs.model.kinematics import Frames, frames_to_lists, link_frames
 from jaxvcs.model.robot import LOCKED, PRISMATIC, REVOLUTE, Robot, expand_to_links
 from jaxvcs.model.smallmat import (from_list, matvec, mcol, mtvec, mvec, sadd, smul, sneg,
@@ -141,6 +142,27 @@ def mass_matrix_sf(joint_types: tuple, inertials: list, rots: list, origins: lis
     if stacked_form(dynamics, len(joint_types)):
         return mass_matrix_arrays(joint_types, inertials, rots, origins)
     return mass_matrix_unrolled_sf(joint_types, inertials, rots, origins)
+
+
+def mass_matrix_and_bias_sf(joint_types: tuple, inertials: list, rots: list, origins: list,
+                            qd: list, gravity: list, dynamics: str = "unrolled",
+                            barrier=None) -> tuple:
+    """(D(q), the bias forces RNEA(q, qd, 0)) as lists: what a forward-dynamics step
+    needs (:func:`mass_matrix_sf` and :func:`rnea_sf` with qdd = 0, the same values). In
+    the stacked form both read one set of link stacks
+    (:func:`jaxvcs.model.dynamics_arrays.link_stacks`); unrolled, the two functions'
+    scalars. barrier: None, or a function applied to D before the bias forces are traced
+    and then to them (the plant's :func:`jaxvcs.model.smallmat.materialize`: each is
+    computed once, before its users)."""
+    barrier = barrier or (lambda tree: tree)
+    if stacked_form(dynamics, len(joint_types)):
+        shape = array_shape(rots, origins, qd, gravity, inertials)
+        links = link_stacks(inertials, rots, origins, shape)
+        d = barrier(mass_matrix_stacks(joint_types, links))
+        return d, barrier(rnea_stacks(joint_types, links, qd, [0.0] * len(qd), gravity))
+    d = barrier(mass_matrix_unrolled_sf(joint_types, inertials, rots, origins))
+    return d, barrier(rnea_unrolled_sf(joint_types, inertials, rots, origins, qd,
+                                       [0.0] * len(qd), gravity))
 
 
 def mass_matrix_unrolled_sf(joint_types: tuple, inertials: list, rots: list, origins: list

@@ -24,6 +24,9 @@ closed loop's scalar-form code around them is unchanged.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -31,7 +34,7 @@ from jaxvcs.model.robot import LOCKED, PRISMATIC, REVOLUTE, expand_to_links
 from jaxvcs.model.smallmat import mmul, mtrans, mtvec, mvec, vadd, vcross, vdot, vscale, vsub
 
 
-def _shape(*trees) -> tuple:
+def array_shape(*trees) -> tuple:
     """The common shape S of every scalar in the nested lists (Python numbers: ())."""
     shapes = []
 
@@ -65,20 +68,40 @@ def _rcumsum(x):
     return jnp.flip(jnp.cumsum(jnp.flip(x, 0), axis=0), 0)
 
 
-def _links(joint_types: tuple, inertials: list, rots: list, origins: list, shape: tuple):
-    """The link stacks both algorithms read: joint axes z_{i-1}, origins o_{i-1} and o_i,
-    link rotations R_i, masses, centres of mass (link axes) and inertias (link axes)."""
-    nl = len(joint_types)
+class LinkStacks(NamedTuple):
+    """The link stacks both algorithms read, each ``(n_links, *S)``: joint axes z_{i-1},
+    origins o_{i-1} and o_i (m), link rotations R_i, masses (kg), centres of mass (link
+    axes, m) and inertias (link axes, kg m^2); shape is S."""
+
+    z: list
+    o0: list
+    o1: list
+    r1: list
+    mass: jax.Array
+    com: list
+    inertia: list
+    shape: tuple
+
+
+def link_stacks(inertials: list, rots: list, origins: list, shape: tuple) -> LinkStacks:
+    """:class:`LinkStacks` of the frames 0..nl (lists) and the links' inertials. Each
+    frame quantity is stacked once over the frames 0..nl and sliced (o_{i-1} and o_i,
+    z_{i-1} and R_i are one stack's two ends), and the stacks are built once for the mass
+    matrix and the bias forces together
+    (:func:`jaxvcs.model.dynamics.mass_matrix_and_bias_sf`)."""
+    nl = len(inertials)
     st = lambda xs: _stack(xs, shape)
-    z = [st([rots[i][c][2] for i in range(nl)]) for c in range(3)]
-    o0 = [st([origins[i][c] for i in range(nl)]) for c in range(3)]
-    o1 = [st([origins[i + 1][c] for i in range(nl)]) for c in range(3)]
-    r1 = [[st([rots[i + 1][a][b] for i in range(nl)]) for b in range(3)] for a in range(3)]
+    o_all = [st([origins[i][c] for i in range(nl + 1)]) for c in range(3)]
+    r_all = [[st([rots[i][a][b] for i in range(nl + 1)]) for b in range(3)]
+             for a in range(3)]
+    z = [r_all[c][2][:-1] for c in range(3)]
+    o0, o1 = [v[:-1] for v in o_all], [v[1:] for v in o_all]
+    r1 = [[v[1:] for v in row] for row in r_all]
     mass = st([inertials[i][0] for i in range(nl)])
     com = [st([inertials[i][1][c] for i in range(nl)]) for c in range(3)]
     inertia = [[st([inertials[i][2][a][b] for i in range(nl)]) for b in range(3)]
                for a in range(3)]
-    return z, o0, o1, r1, mass, com, inertia
+    return LinkStacks(z, o0, o1, r1, mass, com, inertia, shape)
 
 
 def _masks(joint_types: tuple, shape: tuple):
@@ -101,9 +124,18 @@ def rnea_arrays(joint_types: tuple, inertials: list, rots: list, origins: list, 
     (same arguments: frames as lists, qd / qdd n_dof lists in rad/s, rad/s^2 or m/s,
     m/s^2, gravity m/s^2) computed with link-stacked prefix sums. qdd entries that are
     all literal zeros (the bias forces) drop their terms at trace time."""
-    shape = _shape(rots, origins, qd, qdd, gravity, inertials)
+    shape = array_shape(rots, origins, qd, qdd, gravity, inertials)
+    return rnea_stacks(joint_types, link_stacks(inertials, rots, origins, shape), qd, qdd,
+                       gravity)
+
+
+def rnea_stacks(joint_types: tuple, links: LinkStacks, qd: list, qdd: list, gravity: list
+                ) -> list:
+    """:func:`rnea_arrays` on link stacks already built (:func:`link_stacks`; their shape
+    S must broadcast qd, qdd and gravity)."""
+    shape = links.shape
     st = lambda xs: _stack(xs, shape)
-    z, o0, o1, r1, mass, com, inertia = _links(joint_types, inertials, rots, origins, shape)
+    z, o0, o1, r1, mass, com, inertia = links[:7]
     rev, pri = _masks(joint_types, shape)
     qd_l = st(expand_to_links(joint_types, qd))
     no_qdd = all(isinstance(v, (int, float)) and v == 0 for v in qdd)
@@ -143,8 +175,14 @@ def mass_matrix_arrays(joint_types: tuple, inertials: list, rots: list, origins:
                        ) -> list:
     """D(q) as an n_dof x n_dof list, the same as
     :func:`jaxvcs.model.dynamics.mass_matrix_sf`, by composite bodies (kg m^2 / kg)."""
-    shape = _shape(rots, origins, inertials)
-    z, o0, o1, r1, mass, com, inertia = _links(joint_types, inertials, rots, origins, shape)
+    shape = array_shape(rots, origins, inertials)
+    return mass_matrix_stacks(joint_types, link_stacks(inertials, rots, origins, shape))
+
+
+def mass_matrix_stacks(joint_types: tuple, links: LinkStacks) -> list:
+    """:func:`mass_matrix_arrays` on link stacks already built (:func:`link_stacks`)."""
+    shape = links.shape
+    z, o0, o1, r1, mass, com, inertia = links[:7]
     rev, pri = _masks(joint_types, shape)
     p = vadd(o1, mvec(r1, com))                                  # centre of mass, base
     iw = mmul(mmul(r1, inertia), mtrans(r1))                     # about it, base axes
@@ -172,4 +210,5 @@ def mass_matrix_arrays(joint_types: tuple, inertials: list, rots: list, origins:
     return rows
 
 
-__all__ = ["mass_matrix_arrays", "rnea_arrays"]
+__all__ = ["LinkStacks", "array_shape", "link_stacks", "mass_matrix_arrays",
+           "mass_matrix_stacks", "rnea_arrays", "rnea_stacks"]

@@ -133,6 +133,30 @@ def det_lists(a: list):
     return det
 
 
+def det_psd_lists(a: list):
+    """det a of a symmetric positive semi-definite a (n x n list of rows, e.g. a Gram
+    J J^T) in scalar form, with no custom call: closed form for n <= 3, else Gaussian
+    elimination without pivoting on the upper triangle. For such a matrix no pivot is
+    needed (the elimination is backward stable, and a pivot that is zero has its row and
+    column zero too: det 0, never a 0/0 NaN; the guard is a where on the divisor). About
+    a third of :func:`det_lists`' operations for n = 6 (no row swaps, one triangle)."""
+    n = len(a)
+    if n <= 3:
+        return _det_closed(a)
+    u = [list(r) for r in a]
+    det = 1.0
+    for k in range(n):
+        d = u[k][k]
+        det = det * d
+        positive = d > 0
+        pivot = jnp.where(positive, d, 1.0)
+        f = [jnp.where(positive, u[k][i] / pivot, 0.0) for i in range(k + 1, n)]
+        for a_i, i in enumerate(range(k + 1, n)):
+            for j in range(i, n):
+                u[i][j] = u[i][j] - f[a_i] * u[k][j]
+    return det
+
+
 def _back_substitute(u: list, y: list) -> list:
     n = len(u)
     x = [None] * n
@@ -307,5 +331,5 @@ def spectral_norm(a, squarings: int = 10) -> jax.Array:
     return jnp.asarray(spectral_norm_lists(to_list(a), squarings), a.dtype)
 
 
-__all__ = ["det", "det_lists", "dpinv", "inv", "solve", "solve_lists", "spectral_norm",
+__all__ = ["det", "det_lists", "det_psd_lists", "dpinv", "inv", "solve", "solve_lists", "spectral_norm",
            "spectral_norm_lists"]

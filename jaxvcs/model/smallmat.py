@@ -168,6 +168,19 @@ def mmul(a, b):
             for row in a]
 
 
+def sgram(a):
+    """a @ a^T (m x m lists) of an m x n list a, each entry below the diagonal computed
+    once and shared with its mirror: the products of ``mmul(a, mtrans(a))`` in its order,
+    so the same values, in about half the traced operations (a Gram's users, a Cholesky
+    factor or an elimination, read one triangle)."""
+    m = len(a)
+    g = [[None] * m for _ in range(m)]
+    for i in range(m):
+        for j in range(i + 1):
+            g[i][j] = g[j][i] = ssum([smul(a[i][k], a[j][k]) for k in range(len(a[i]))])
+    return g
+
+
 def mtrans(a):
     return [list(col) for col in zip(*a)]
 

@@ -275,8 +275,12 @@ class Pose(TaskSpace):
         r_d = so3.exp_sf(xd[3:])
         e = so3.log_sf(mmul(r_d, mtrans(rot_tip)))
         jr_inv = so3.right_jacobian_inverse_sf(e)
-        j_true = j_true_lin + mmul(jr_inv, angular_jacobian_sf(joint_types, rots_true))
-        j_nom = j_nom_lin + mmul(jr_inv, angular_jacobian_sf(joint_types, rots_nom))
+        ang = mmul(jr_inv, angular_jacobian_sf(joint_types, rots_true))
+        # the nominal rotations are the true ones where the robots share their joint
+        # trig (link lengths do not rotate): one product, not the same one twice
+        ang_nom = (ang if rots_nom is rots_true else
+                   mmul(jr_inv, angular_jacobian_sf(joint_types, rots_nom)))
+        j_true, j_nom = j_true_lin + ang, j_nom_lin + ang_nom
         rate = xd_dot[:3] + mvec(so3.left_jacobian_inverse_sf(e), xd_dot[3:])
         return TaskTerms(x=pos + [-v for v in e], xd=xd[:3] + [0.0, 0.0, 0.0],
                          xd_dot=rate, j_true=j_true, j_nom=j_nom, x_dot=mvec(j_true, qd),

@@ -29,7 +29,7 @@ import numpy as np
 
 from jaxvcs.model import drive_train
 from jaxvcs.control.controllers.common import Measurement, Model
-from jaxvcs.model.dynamics import mass_matrix_sf, rnea_sf
+from jaxvcs.model.dynamics import mass_matrix_and_bias_sf
 from jaxvcs.sim.integrators import SCHEMES, etdrk4
 from jaxvcs.model.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf
 from jaxvcs.model.task_space import TaskTerms, resolve, task_space
@@ -114,9 +114,8 @@ def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None,
     jt = prep.joint_types
     m = prep.motors
     inertials = prep.inertials
-    d = materialize(mass_matrix_sf(jt, inertials, kin.rots, kin.origins, dynamics))
-    bias = materialize(rnea_sf(jt, inertials, kin.rots, kin.origins, qd, [0.0] * len(qd),
-                               prep.gravity, dynamics))
+    d, bias = mass_matrix_and_bias_sf(jt, inertials, kin.rots, kin.origins, qd,
+                                      prep.gravity, dynamics, barrier=materialize)
     return acceleration_solve_sf(m, d, ia, qd, bias, tau_load)
 
 

@@ -16,10 +16,10 @@ import jax.numpy as jnp
 
 from jaxvcs.model.dynamics import inertials_sf
 from jaxvcs.model.kinematics import dh_table, scale_links, true_table
-from jaxvcs.model.linalg import det_lists
+from jaxvcs.model.linalg import det_psd_lists
 from jaxvcs.model.motor import Motors, motor_lists
 from jaxvcs.model.robot import Robot, with_payload
-from jaxvcs.model.smallmat import mmul, mtrans, sdet3, to_list
+from jaxvcs.model.smallmat import sdet3, sgram, to_list
 from jaxvcs.model.task_space import dimension, space_of
 from jaxvcs.sim.params import Params, Config
 
@@ -99,7 +99,7 @@ def _gram(j: list) -> list:
     contraction of the stacked J (36 dot products of n unrolled were ~460 traced
     operations of the Panda's step, issue 28)."""
     if len(j) <= 3:
-        return mmul(j, mtrans(j))
+        return sgram(j)
     shape = jnp.broadcast_shapes(*[jnp.shape(v) for row in j for v in row])
     a = jnp.stack([jnp.stack([jnp.broadcast_to(jnp.asarray(v), shape) for v in row])
                    for row in j])                       # (m, n, *S)
@@ -111,13 +111,14 @@ def det_measure(j: list):
     """|det J| for n = 3 (m^2 for the SCARA); sqrt(det(J J^T)) otherwise (the
     manipulability, equal to |det J| when J is square): the distance to a singularity.
     A task of m != 3 coordinates (planar, pose): sqrt(det(J J^T)) of its m x n J, the
-    determinant unrolled in scalar form (:func:`jaxvcs.model.linalg.det_lists`): no LAPACK
-    call, so the program can be saved and reloaded (jaxvcs.jobs.compile_cache)."""
+    Gram's determinant unrolled in scalar form (:func:`jaxvcs.model.linalg.det_psd_lists`,
+    no pivoting: the Gram is positive semi-definite): no LAPACK call, so the program can
+    be saved and reloaded (jaxvcs.jobs.compile_cache)."""
     if len(j) != 3:
-        return jnp.sqrt(jnp.maximum(det_lists(_gram(j)), 0.0))
+        return jnp.sqrt(jnp.maximum(det_psd_lists(_gram(j)), 0.0))
     if len(j[0]) == len(j):
         return sdet3(j)
-    return jnp.sqrt(jnp.maximum(sdet3(mmul(j, mtrans(j))), 0.0))
+    return jnp.sqrt(jnp.maximum(sdet3(sgram(j)), 0.0))
 
 
 __all__ = ["Prepared", "det_measure", "noise_samples", "prepare", "true_plant"]

@@ -12,8 +12,7 @@ from jaxvcs.core.errors import InputError
 from jaxvcs.core.named import named_leaves
 from jaxvcs.model.smallmat import (mmul, mtrans, mtvec, mvec, sadjugate3, scho_factor,
                                    scho_solve_columns, scho_solve_factored, scho_solve_spd,
-                                   sdet3,
-                                   sinv3, snorm, vadd, vscale, vsub)
+                                   sdet3, sgram, sinv3, snorm, vadd, vscale, vsub)
 
 # n != 3 joints (docs/redundancy.md): Jhat^+ = Jhat^T (Jhat Jhat^T + rho^2 I)^-1, the damped
 # least-squares inverse; rho (m) keeps it bounded near singular poses at a relative error
@@ -82,7 +81,7 @@ def is_square(jhat: list) -> bool:
 
 def _damped_gram(jhat: list) -> list:
     """Jhat Jhat^T + rho^2 I (3 x 3), m^2."""
-    a = mmul(jhat, mtrans(jhat))
+    a = sgram(jhat)
     rho2 = PINV_DAMPING ** 2
     return [[v + rho2 if i == j else v for j, v in enumerate(row)] for i, row in enumerate(a)]
 
@@ -90,7 +89,7 @@ def _damped_gram(jhat: list) -> list:
 def _gram_other(jhat: list) -> list:
     """A task of m != 3 coordinates (docs/task_spaces.md): Jhat Jhat^T (m x m), plus
     rho^2 I when Jhat is not square (n > m). Square: Jhat^T (Jhat Jhat^T)^-1 = Jhat^-1."""
-    a = mmul(jhat, mtrans(jhat))
+    a = sgram(jhat)
     if is_square(jhat):
         return a
     rho2 = PINV_DAMPING ** 2
