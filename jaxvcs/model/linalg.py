@@ -139,7 +139,8 @@ def det_psd_lists(a: list):
     elimination without pivoting on the upper triangle. For such a matrix no pivot is
     needed (the elimination is backward stable, and a pivot that is zero has its row and
     column zero too: det 0, never a 0/0 NaN; the guard is a where on the divisor). About
-    a third of :func:`det_lists`' operations for n = 6 (no row swaps, one triangle)."""
+    half of :func:`det_lists`' operations for n = 6 (no row swaps, one triangle: 166
+    against 299 StableHLO ops of a 6 x 6 input)."""
     n = len(a)
     if n <= 3:
         return _det_closed(a)
@@ -331,5 +332,5 @@ def spectral_norm(a, squarings: int = 10) -> jax.Array:
     return jnp.asarray(spectral_norm_lists(to_list(a), squarings), a.dtype)
 
 
-__all__ = ["det", "det_lists", "det_psd_lists", "dpinv", "inv", "solve", "solve_lists", "spectral_norm",
-           "spectral_norm_lists"]
+__all__ = ["det", "det_lists", "det_psd_lists", "dpinv", "inv", "solve", "solve_lists",
+           "spectral_norm", "spectral_norm_lists"]
