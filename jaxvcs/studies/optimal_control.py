@@ -75,7 +75,7 @@ from jaxvcs.core.errors import InputError
 from jaxvcs.core.loop_seed import seeded
 from jaxvcs.model.drive_train import effects_in_values, effects_of
 from jaxvcs.sim.closed_loop import initial_state, true_plant
-from jaxvcs.model.dynamics import inertials_sf, mass_matrix_sf, rnea_sf
+from jaxvcs.model.dynamics import inertials_sf, mass_matrix_and_bias_sf, rnea_sf
 from jaxvcs.sim.integrators import SCHEMES
 from jaxvcs.model.kinematics import (dh_table, jacobian_sf, joint_trig, origins_sf,
                                      rotations_sf)
@@ -169,9 +169,8 @@ def _rhs(plant: _Plant, task, x: PlantState, t, v: list, phi: list, eps):
     cost rate is ||X~|| of the task's space (smoothed by eps)."""
     rots, origins = _frames(plant, x.q)
     jt, m = plant.joint_types, plant.motors
-    d = mass_matrix_sf(jt, plant.inertials, rots, origins, plant.dynamics)
-    bias = rnea_sf(jt, plant.inertials, rots, origins, x.qd, [0.0] * len(x.qd),
-                   plant.gravity, plant.dynamics)
+    d, bias = mass_matrix_and_bias_sf(jt, plant.inertials, rots, origins, x.qd,
+                                      plant.gravity, plant.dynamics)
     qdd = acceleration_solve_sf(m, d, x.ia, x.qd, bias)
     xd, _ = desired_sf(task, t)
     return PlantState(q=list(x.qd), qd=qdd, ia=current_rate_sf(m, x.ia, x.qd, v, phi),
