@@ -183,6 +183,31 @@ def test_each_chunk_is_appended_not_the_file_rewritten(tmp_path):
     assert np.all(np.abs(growth - growth[0]) < 0.2 * growth[0])   # O(chunk) per chunk
 
 
+@pytest.mark.parametrize("when, kept", [("compiling", 0), ("chunk_done", 1)])
+def test_a_signal_whose_exception_was_dropped_stops_the_batch(tmp_path, monkeypatch, when,
+                                                              kept):
+    """A SIGTERM whose exception Python dropped (raised inside a ``__del__``, as inside
+    JAX's garbage-collector callback in test_sigterm_and_sigint_say_what_is_kept) still
+    stops run_batch: after the first chunk's compile (nothing kept), or after the first
+    chunk is saved (that chunk kept), not after all three."""
+    import jaxvcs.studies.scenarios as scn
+    from jaxvcs.jobs import signals
+    from test_montecarlo import CFG, CHUNK, TEMPLATE
+    from test_signals import _lose
+    path = str(tmp_path / "r.resume.json")
+    sc = scn.sample_scenarios("robustness", 12, seed=3)   # the program of the test above
+    seen = []
+
+    def progress(p):
+        seen.append(p.phase)
+        if p.phase == when and seen.count(when) == 1:
+            assert len(_lose(signal.SIGTERM, monkeypatch)) == 1
+
+    with signals.terminate_as_interrupt(), pytest.raises(signals.Terminated):
+        mc.run_batch(TEMPLATE, sc, CFG, CHUNK, resume_path=path, progress=progress)
+    assert resume_store.count_records(path) == kept
+
+
 # ----------------------------------------------------------------------------- 3
 
 def test_a_second_run_with_the_same_output_is_refused(capsys, tmp_path):

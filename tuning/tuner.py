@@ -49,6 +49,7 @@ import optax
 
 from jaxvcs.core.errors import InputError
 from jaxvcs.jobs.io import atomic_write_json, jsonable
+from jaxvcs.jobs.signals import deliver_pending
 from tuning.params import GainSpace
 
 CHECKPOINT_FORMAT = "jaxvcs-tune-checkpoint/1"
@@ -480,6 +481,7 @@ def tune(value_and_grad: Callable[[Any, int], tuple], z0, space: GainSpace,
             break
         if state.iteration % settings.checkpoint_every == 0:
             checkpoint()
+        deliver_pending()   # a Ctrl-C or SIGTERM whose exception was lost stops here
     if state.status == "running":
         state = state._replace(status="max_steps")
     checkpoint()

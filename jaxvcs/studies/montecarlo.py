@@ -82,6 +82,7 @@ from jaxvcs.sim.freeze import FAILED_DIVERGED, FAILED_NON_FINITE
 from jaxvcs.jobs.io import atomic_write_text, jsonable
 from jaxvcs.core.named import leaf_names, named_leaves, replace_named
 from jaxvcs.sim.params import Config, Params, Scenario, tree_astype
+from jaxvcs.jobs.signals import deliver_pending
 from jaxvcs.jobs.resume_store import FORMAT as RESUME_LOG_FORMAT, ResumeLog, ResumeMismatch
 from jaxvcs.studies.scenarios import batch_size, has_noise
 # the per-scenario record: its columns (METRICS) are the results, resume files' and
@@ -434,6 +435,8 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
             args = chunk_args(i)
             program, c = _chunk_program(config, mesh, args, trace_points)
             compile_s += c
+            if pending is None:   # a Ctrl-C lost during this compile (nothing computed waits)
+                deliver_pending()
             launched = (i, program(*args), time.perf_counter())
             if pending is not None:
                 yield pending
@@ -467,6 +470,7 @@ def _run_pairs(template: Params, gains, scenarios: Scenario, config: Config,
                               n_scenarios=n, resumed_chunks=resumed, compile_s=compile_s,
                               elapsed_s=run_s, rate=rate,
                               eta_s=(n - n_done) / rate if rate > 0 else float("inf")))
+        deliver_pending()   # a lost Ctrl-C or SIGTERM stops here, this chunk kept
 
     complete = len(done) == n_chunks
     order = sorted(done)
