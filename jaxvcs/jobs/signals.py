@@ -6,13 +6,13 @@ Inside :func:`terminate_as_interrupt` a SIGTERM raises :class:`Terminated`, a
 keeps finished work (and every ``finally`` that removes a temp file) runs for it too.
 
 A signal's exception can be lost: Python runs a handler at the next bytecode of the main
-thread, and where that bytecode belongs to a garbage-collector callback or a ``__del__``
-(JAX has one of each), the exception is printed as "Exception ignored in ..." and
+thread, and where that bytecode belongs to a garbage-collector callback (JAX registers
+one) or a ``__del__``, the exception is printed as "Exception ignored in ..." and
 dropped, and the run goes on as if the key had not been pressed (seen in
 tests/test_long_jobs.py: Ctrl-C during a compile, and the run finished with exit 0). So
 the block's handlers also note the signal, and long jobs call :func:`deliver_pending` at
-their safe points (after a chunk's compile and before its results are kept, after each
-tuning step), which raises it again if it was lost.
+their safe points (after the first chunk's compile, after each chunk is saved, after
+each tuning step), which raises it again if it was lost.
 """
 
 from __future__ import annotations
