@@ -32,8 +32,19 @@ def _lose(signum, monkeypatch):
     return dropped
 
 
+@pytest.fixture
+def python_sigint():
+    """Python's own Ctrl-C handler for the test (whatever the test runner set), and the
+    handlers before the test to compare with after it."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield signal.default_int_handler, signal.getsignal(signal.SIGTERM)
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_dropped_interrupt_is_raised_again(signum, monkeypatch, code):
+def test_a_dropped_interrupt_is_raised_again(signum, monkeypatch, code, python_sigint):
     with signals.terminate_as_interrupt():
         signals.deliver_pending()   # nothing received: nothing raised
         dropped = _lose(signum, monkeypatch)
@@ -45,11 +56,10 @@ def test_a_dropped_interrupt_is_raised_again(signum, monkeypatch, code):
         assert signals.signal_name(e.value) == signal.Signals(signum).name
     # the block's end forgets it, and gives the handlers back
     signals.deliver_pending()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == python_sigint
 
 
-def test_nested_blocks_keep_the_outer_handler_and_note(monkeypatch):
+def test_nested_blocks_keep_the_outer_handler_and_note(monkeypatch, python_sigint):
     with signals.terminate_as_interrupt():
         outer = signal.getsignal(signal.SIGINT)
         with signals.terminate_as_interrupt():
