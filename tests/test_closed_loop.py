@@ -117,6 +117,7 @@ def test_gradient_matches_finite_differences_legendre():
     _fd_check("legendre", ("lam", "beta", "k0", "k1", "T", "gamma"))
 
 
+@pytest.mark.slow
 def test_gradient_matches_finite_differences_conventional():
     _fd_check("conventional", ("lam", "beta", "k0", "k1", "T", "r_bound"))
 

@@ -32,6 +32,7 @@ def _cf(controller):
     return float(jaxvcs.cost(jaxvcs.paper_params(cfg, dtype=jnp.float64), cfg))
 
 
+@pytest.mark.slow
 def test_the_law_reads_its_own_options_through_config():
     on, off, double = _law(), _law(damping=False), _law(order=2)
     cfs = [_cf(c) for c in (on, off, double)]

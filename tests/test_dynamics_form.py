@@ -37,6 +37,7 @@ def test_no_process_wide_switch_is_left():
     assert not dynamics.stacked_form("unrolled", 7) and dynamics.stacked_form("stacked", 2)
 
 
+@pytest.mark.slow
 def test_both_forms_in_one_process_differ_as_programs_and_agree_in_value():
     """A Panda plant step traced with each form: two programs (the stacked one smaller),
     one jitted function traced once per form, the same state to rounding; auto is the
@@ -79,6 +80,7 @@ def test_both_forms_in_one_process_differ_as_programs_and_agree_in_value():
     assert scara_text["auto"] == scara_text["unrolled"] != scara_text["stacked"]
 
 
+@pytest.mark.slow
 def test_the_monte_carlo_kernel_at_auto_is_its_unrolled_program():
     """The batch is run-time dominated: Monte Carlo resolves auto to unrolled, also on a
     7-joint arm, whose single rollouts take the stacked form; an explicit stacked is kept."""

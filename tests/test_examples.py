@@ -45,6 +45,7 @@ def test_figure_eight_example():
     assert res.summary["n_failed"] == 0 and np.all(np.diff(np.asarray(cfs)) > 0)
 
 
+@pytest.mark.slow
 def test_task_pd_example_from_python_and_the_command(tmp_path, capsys):
     res = task_pd.main(["--n", "3", "--horizon", "0.2"])
     assert res.summary["n_failed"] == 0

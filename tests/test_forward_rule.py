@@ -28,6 +28,7 @@ B = {"s": jnp.asarray(0.7), "n": jnp.asarray(2)}
 
 
 @pytest.mark.parametrize("limit", [32, 2])   # 2: a's 3 scalars take the plain path
+@pytest.mark.slow
 def test_every_mode_equals_the_plain_functions(limit):
     f = forward_jacobian_rule(toy, limit)
 

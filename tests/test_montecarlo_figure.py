@@ -311,6 +311,7 @@ def test_study_figure_has_every_panel(name, request):
     assert body["wall_s"] >= sum(phases.values()) - 1e-6
 
 
+@pytest.mark.slow
 def test_pose_cf_parts_bound_cf(pose):
     """Euler's Cf is the left Riemann sum of ||X~||, the same sum the parts are taken
     with: max(Cf_t, Cf_r) <= Cf <= Cf_t + Cf_r (the triangle inequality per step)."""
@@ -340,6 +341,7 @@ def _report(run):
     return run["out"][:-5] + ".report.html"
 
 
+@pytest.mark.slow
 def test_report_opens_in_a_browser_with_the_json_numbers(planar, tmp_path):
     """Headless Chromium loads report.html from disk: every figure decodes, and every
     number of the summary table is the results file's (to its 6 printed digits)."""
@@ -377,6 +379,7 @@ def test_report_opens_in_a_browser_with_the_json_numbers(planar, tmp_path):
     assert page["loaded"] == page["total"] - 1
 
 
+@pytest.mark.slow
 def test_report_sensitivity_table_when_the_key_is_there(planar):
     """A ``sensitivity`` block (what --sensitivity stores) becomes a table ranked by
     |effect|; without it there is none."""

@@ -86,6 +86,7 @@ def test_drawn_parameters_are_the_distributions_draws(study):
     np.testing.assert_array_equal(res.theta[:, 3], np.asarray(sample_scenarios(DIST, N).payload))
 
 
+@pytest.mark.slow
 def test_metrics_equal_the_plain_study(study):
     template, scenarios, res = study
     plain = mc.run_batch(template, scenarios, CONFIG, N)
@@ -94,6 +95,7 @@ def test_metrics_equal_the_plain_study(study):
     assert not res.failed.any()
 
 
+@pytest.mark.slow
 def test_derivative_matches_central_finite_differences(study, finite_differences):
     _, _, res = study
     _, fd = finite_differences

@@ -237,6 +237,7 @@ def test_friction_gradient_on_a_urdf_arm_is_finite_and_matches_differences(tmp_p
 
 # ------------------------------------------------------------------ measurement noise
 
+@pytest.mark.slow
 def test_tune_sees_the_measurement_noise_its_scenarios_state(tmp_path):
     """Scenarios with measurement noise are tuned (and checked on the held-out batch) with
     that noise, as montecarlo runs them: before, tune built its Configs without noise and

@@ -78,6 +78,7 @@ def _strip(history):
     return [{k: v for k, v in row.items() if k != "seconds"} for row in history]
 
 
+@pytest.mark.slow
 def test_resume_after_interruption_equals_uninterrupted_run(tmp_path):
     template, sc, vg = setup()
     f = lambda z, it: vg(z, sc)
