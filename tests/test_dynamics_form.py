@@ -124,34 +124,57 @@ def test_the_form_is_in_the_monte_carlo_key_and_both_forms_agree():
     np.testing.assert_allclose(cf["stacked"], cf["unrolled"], rtol=1e-12)
 
 
-@pytest.mark.parametrize("robot, choice, form", [
-    ("ur5e", "auto", "stacked"),
-    ("ur5e", "unrolled", "unrolled"),
-    ("planar2", "auto", "unrolled"),
-    ("planar2", "stacked", "stacked"),
+@pytest.mark.parametrize("robot, choice, size, resolved, form", [
+    ("ur5e", "auto", "short", "auto", "stacked"),           # 2 x 100 x 40: compile dominated
+    ("ur5e", "auto", "long", "unrolled", "unrolled"),       # 64 x 6000 x 40: run dominated
+    ("ur5e", "stacked", "long", "stacked", "stacked"),      # an explicit form is kept
+    ("ur5e", "unrolled", "short", "unrolled", "unrolled"),
+    ("planar2", "auto", "long", "auto", "unrolled"),        # 2 links: always unrolled
+    ("planar2", "stacked", "short", "stacked", "stacked"),
 ])
-def test_tune_sets_the_form_in_the_runs_configs(robot, choice, form, tmp_path):
+def test_tune_sets_the_form_in_the_runs_configs(robot, choice, size, resolved, form, tmp_path):
+    """--dynamics auto on a long chain: the link-stacked form for a run of at most
+    SMALL_TUNE_STEPS gradient scenario-steps, unrolled above (written into the Configs,
+    so the results file and the resume key say so); an explicit form is kept."""
     from jaxvcs.cli import build_parser
-    from jaxvcs.cli.tune import check_args
+    from jaxvcs.cli.tune import SMALL_TUNE_STEPS, check_args
     from jaxvcs.cli.tune_run import _held_out_config, dynamics_note, traced_form
     task = dict(ur5e="ur5e_circle.toml", planar2="planar2_circle.toml")[robot]
+    train, horizon = dict(short=("2", "0.1"), long=("64", "6"))[size]
     parser, _ = build_parser(asked="tune")
     args = parser.parse_args(["tune", "--robot", os.path.join(EX, "robots", f"{robot}.urdf"),
                               "--task", os.path.join(EX, "tasks", task), "--dynamics", choice,
-                              "--bound", "none", "--train", "2", "--holdout", "2",
-                              "--horizon", "0.1", "--out", str(tmp_path / "t.json")])
+                              "--bound", "none", "--train", train, "--holdout", "2",
+                              "--horizon", horizon, "--out", str(tmp_path / "t.json")])
     setup = check_args(args)
+    work = int(train) * setup["configs"]["train"].n_steps * args.steps
+    assert (work > SMALL_TUNE_STEPS) == (size == "long")
     for cfg in setup["configs"].values():
-        assert cfg.dynamics == choice
-        # a default choice leaves the repr (the run's fingerprint) as it was
-        assert ("dynamics=" in repr(cfg)) == (choice != "auto")
+        assert cfg.dynamics == resolved
+        # a default choice that stays auto leaves the repr (the run's fingerprint) as it was
+        assert ("dynamics=" in repr(cfg)) == (resolved != "auto")
     assert traced_form(setup) == form
     # the held-out batches take the run's form, not Monte Carlo's auto
     assert _held_out_config(setup, setup["configs"]["val"]).dynamics == form
     note = dynamics_note(args, setup)
-    assert (note is not None) == (choice == "auto" and form == "stacked")
+    assert (note is not None) == (choice == "auto" and robot == "ur5e")
     if note:
-        assert "link-stacked dynamics (6 links" in note
+        assert note.startswith("tune: link-stacked dynamics (6 links" if form == "stacked"
+                               else "tune: unrolled dynamics (6 links")
+        assert f"{work} gradient scenario-steps" in note
+
+
+def test_tune_auto_form_threshold():
+    """resolved_dynamics at its edges: SMALL_TUNE_STEPS itself is still stacked (auto),
+    one more is unrolled; a 4-link chain stays auto (unrolled) at any size."""
+    from jaxvcs.cli.tune_dynamics import SMALL_TUNE_STEPS, gradient_steps, resolved_dynamics
+    from jaxvcs.model.dynamics import STACKED_FROM_LINKS
+    n = STACKED_FROM_LINKS
+    assert resolved_dynamics("auto", n, SMALL_TUNE_STEPS) == "auto"
+    assert resolved_dynamics("auto", n, SMALL_TUNE_STEPS + 1) == "unrolled"
+    assert resolved_dynamics("auto", n - 1, 10 ** 9) == "auto"
+    assert resolved_dynamics("stacked", n, 10 ** 9) == "stacked"
+    assert gradient_steps(256, 6000, 40) == 61_440_000
 
 
 @pytest.mark.parametrize("robot, argv, form", [

@@ -31,6 +31,7 @@ from jaxvcs.cli.common import number_type as _type
 from jaxvcs.cli.common import (HelpFormatter, add_output_options, add_progress_options,
                                deprecated, output_paths)
 from jaxvcs.model.dynamics import STACKED_FROM_LINKS
+from jaxvcs.cli.tune_dynamics import SMALL_TUNE_STEPS, gradient_steps, resolved_dynamics
 from tuning.tuner import TunerSettings
 # the run's lines, its gains file and its nominal bound, shared with cli.tune_run (their
 # public names stay here too)
@@ -142,9 +143,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="how RNEA and the mass matrix are traced: unrolled into scalars "
                         "(fastest to run) or link-stacked (the same forces to rounding; "
                         "on the Panda the gradient program compiles about 2x faster and a "
-                        "B = 256 batch step runs 2x slower); auto: stacked on chains of "
-                        f"{STACKED_FROM_LINKS} links or more, where a tuning run's time is "
-                        "mostly compiling (Config.dynamics)")
+                        "batch of 64 scenarios runs 2.3x slower); auto: stacked on chains "
+                        f"of {STACKED_FROM_LINKS} links or more for a run of at most "
+                        f"{SMALL_TUNE_STEPS} gradient scenario-steps (--train x steps of "
+                        "--horizon x --steps), whose time is mostly compiling, unrolled "
+                        "above and on shorter chains (Config.dynamics)")
     p.add_argument("--baseline", choices=BASELINES, default="auto",
                    help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
                         "the cma package is missing, random search with a warning, named "
@@ -442,9 +445,12 @@ def _check_args(args):
     args.nominal_cap = resolved_nominal_cap(args.nominal_cap, args.schedule, v_limit)
     built = study["study"]
     # --dynamics: the Configs' form of the dynamics (Config.dynamics), traced into every
-    # program of the run
+    # program of the run; auto by the run's size on a long chain
+    dynamics = resolved_dynamics(args.dynamics, len(study["template"].robot.joint_types),
+                                 gradient_steps(args.train, study["configs"]["train"].n_steps,
+                                                args.steps))
     built = built.with_configs(built.names[0], {
-        k: c.replace(nominal_cap=args.nominal_cap, dynamics=args.dynamics)
+        k: c.replace(nominal_cap=args.nominal_cap, dynamics=dynamics)
         for k, c in study["configs"].items()})
     built.validate()   # tables, gains, path, step: before any compilation
     configs = built.runs[built.names[0]].configs

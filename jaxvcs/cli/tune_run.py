@@ -94,18 +94,28 @@ def traced_form(setup) -> str:
 
 
 def dynamics_note(args, setup) -> str | None:
-    """The line that says auto chose the link-stacked form (None otherwise)."""
-    if args.dynamics != "auto" or traced_form(setup) != "stacked":
-        return None
+    """The line that says which form auto chose on a chain long enough for both (None
+    otherwise: an explicit --dynamics, or a short chain, always unrolled)."""
+    from jaxvcs.cli.tune_dynamics import SMALL_TUNE_STEPS, gradient_steps
+    from jaxvcs.model.dynamics import STACKED_FROM_LINKS
     n_links = len(setup["template"].robot.joint_types)
-    return (f"tune: link-stacked dynamics ({n_links} links; --dynamics unrolled for the "
-            "unrolled form)")
+    if args.dynamics != "auto" or n_links < STACKED_FROM_LINKS:
+        return None
+    work = gradient_steps(args.train, setup["configs"]["train"].n_steps, args.steps)
+    if traced_form(setup) == "stacked":
+        return (f"tune: link-stacked dynamics ({n_links} links, {work} gradient "
+                f"scenario-steps: compile dominated; --dynamics unrolled for the unrolled "
+                "form)")
+    return (f"tune: unrolled dynamics ({n_links} links, {work} gradient scenario-steps, "
+            f"over {SMALL_TUNE_STEPS}: run-time dominated; --dynamics stacked compiles "
+            "faster)")
 
 
 def _held_out_config(setup, config):
     """config with its dynamics resolved to this run's form (:func:`traced_form`): the
-    held-out batches take the tuning run's form, as every program of it does (a run is
-    mostly compiling), where ``run_batch`` alone would resolve auto to unrolled
+    held-out batches take the tuning run's form, as every program of it does (the form
+    was chosen for the run's size, jaxvcs.cli.tune_dynamics.resolved_dynamics), where
+    ``run_batch`` alone would resolve auto to unrolled
     (jaxvcs.studies.montecarlo.batch_config). No resume file: no fingerprint hashes it."""
     return config.replace(dynamics=traced_form(setup))
 
