@@ -124,31 +124,38 @@ def test_the_form_is_in_the_monte_carlo_key_and_both_forms_agree():
     np.testing.assert_allclose(cf["stacked"], cf["unrolled"], rtol=1e-12)
 
 
-@pytest.mark.parametrize("robot, choice, size, resolved, form", [
-    ("ur5e", "auto", "short", "auto", "stacked"),           # 2 x 100 x 40: compile dominated
-    ("ur5e", "auto", "long", "unrolled", "unrolled"),       # 64 x 6000 x 40: run dominated
-    ("ur5e", "stacked", "long", "stacked", "stacked"),      # an explicit form is kept
-    ("ur5e", "unrolled", "short", "unrolled", "unrolled"),
-    ("planar2", "auto", "long", "auto", "unrolled"),        # 2 links: always unrolled
-    ("planar2", "stacked", "short", "stacked", "stacked"),
+@pytest.mark.parametrize("robot, choice, size, grad, resolved, form", [
+    ("ur5e", "auto", "short", "forward", "auto", "stacked"),     # 2 x 100 x 40: compiling
+    ("ur5e", "auto", "mid", "forward", "unrolled", "unrolled"),  # 64 x 1000 x 40: running
+    ("ur5e", "auto", "mid", "reverse", "auto", "stacked"),       # reverse mode: compiling
+    ("ur5e", "auto", "long", "reverse", "unrolled", "unrolled"),  # 64 x 6000 x 40
+    ("ur5e", "stacked", "long", "forward", "stacked", "stacked"),  # an explicit form: kept
+    ("ur5e", "unrolled", "short", "forward", "unrolled", "unrolled"),
+    ("planar2", "auto", "long", "forward", "auto", "unrolled"),   # 2 links: always unrolled
+    ("planar2", "stacked", "short", "forward", "stacked", "stacked"),
 ])
-def test_tune_sets_the_form_in_the_runs_configs(robot, choice, size, resolved, form, tmp_path):
+def test_tune_sets_the_form_in_the_runs_configs(robot, choice, size, grad, resolved, form,
+                                                tmp_path):
     """--dynamics auto on a long chain: the link-stacked form for a run of at most
-    SMALL_TUNE_STEPS gradient scenario-steps, unrolled above (written into the Configs,
-    so the results file and the resume key say so); an explicit form is kept."""
+    small_run_limit(--grad-mode) gradient scenario-steps, unrolled above (written into
+    the Configs, so the results file and the resume key say so); an explicit form is
+    kept."""
     from jaxvcs.cli import build_parser
-    from jaxvcs.cli.tune import SMALL_TUNE_STEPS, check_args
+    from jaxvcs.cli.tune import check_args
+    from jaxvcs.cli.tune_dynamics import small_run_limit
     from jaxvcs.cli.tune_run import _held_out_config, dynamics_note, traced_form
     task = dict(ur5e="ur5e_circle.toml", planar2="planar2_circle.toml")[robot]
-    train, horizon = dict(short=("2", "0.1"), long=("64", "6"))[size]
+    train, horizon = dict(short=("2", "0.1"), mid=("64", "1"), long=("64", "6"))[size]
     parser, _ = build_parser(asked="tune")
     args = parser.parse_args(["tune", "--robot", os.path.join(EX, "robots", f"{robot}.urdf"),
                               "--task", os.path.join(EX, "tasks", task), "--dynamics", choice,
                               "--bound", "none", "--train", train, "--holdout", "2",
-                              "--horizon", horizon, "--out", str(tmp_path / "t.json")])
+                              "--horizon", horizon, "--grad-mode", grad,
+                              "--out", str(tmp_path / "t.json")])
     setup = check_args(args)
     work = int(train) * setup["configs"]["train"].n_steps * args.steps
-    assert (work > SMALL_TUNE_STEPS) == (size == "long")
+    over = dict(short=False, mid=grad == "forward", long=True)[size]
+    assert (work > small_run_limit(grad)) == over
     for cfg in setup["configs"].values():
         assert cfg.dynamics == resolved
         # a default choice that stays auto leaves the repr (the run's fingerprint) as it was
@@ -164,16 +171,21 @@ def test_tune_sets_the_form_in_the_runs_configs(robot, choice, size, resolved, f
         assert f"{work} gradient scenario-steps" in note
 
 
-def test_tune_auto_form_threshold():
-    """resolved_dynamics at its edges: SMALL_TUNE_STEPS itself is still stacked (auto),
-    one more is unrolled; a 4-link chain stays auto (unrolled) at any size."""
-    from jaxvcs.cli.tune_dynamics import SMALL_TUNE_STEPS, gradient_steps, resolved_dynamics
+@pytest.mark.parametrize("grad_mode", ["forward", "reverse"])
+def test_tune_auto_form_threshold(grad_mode):
+    """resolved_dynamics at its edges: the limit itself is still stacked (auto), one more
+    is unrolled; reverse mode's limit is the larger; a 4-link chain stays auto (unrolled)
+    at any size."""
+    from jaxvcs.cli.tune_dynamics import (SMALL_TUNE_STEPS, SMALL_TUNE_STEPS_REVERSE,
+                                          gradient_steps, resolved_dynamics)
     from jaxvcs.model.dynamics import STACKED_FROM_LINKS
     n = STACKED_FROM_LINKS
-    assert resolved_dynamics("auto", n, SMALL_TUNE_STEPS) == "auto"
-    assert resolved_dynamics("auto", n, SMALL_TUNE_STEPS + 1) == "unrolled"
-    assert resolved_dynamics("auto", n - 1, 10 ** 9) == "auto"
-    assert resolved_dynamics("stacked", n, 10 ** 9) == "stacked"
+    limit = SMALL_TUNE_STEPS_REVERSE if grad_mode == "reverse" else SMALL_TUNE_STEPS
+    assert SMALL_TUNE_STEPS < SMALL_TUNE_STEPS_REVERSE
+    assert resolved_dynamics("auto", n, limit, grad_mode) == "auto"
+    assert resolved_dynamics("auto", n, limit + 1, grad_mode) == "unrolled"
+    assert resolved_dynamics("auto", n - 1, 10 ** 9, grad_mode) == "auto"
+    assert resolved_dynamics("stacked", n, 10 ** 9, grad_mode) == "stacked"
     assert gradient_steps(256, 6000, 40) == 61_440_000
 
 

@@ -31,7 +31,8 @@ from jaxvcs.cli.common import number_type as _type
 from jaxvcs.cli.common import (HelpFormatter, add_output_options, add_progress_options,
                                deprecated, output_paths)
 from jaxvcs.model.dynamics import STACKED_FROM_LINKS
-from jaxvcs.cli.tune_dynamics import SMALL_TUNE_STEPS, gradient_steps, resolved_dynamics
+from jaxvcs.cli.tune_dynamics import (SMALL_TUNE_STEPS, SMALL_TUNE_STEPS_REVERSE,
+                                      gradient_steps, resolved_dynamics)
 from tuning.tuner import TunerSettings
 # the run's lines, its gains file and its nominal bound, shared with cli.tune_run (their
 # public names stay here too)
@@ -146,8 +147,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "batch of 64 scenarios runs 2.3x slower); auto: stacked on chains "
                         f"of {STACKED_FROM_LINKS} links or more for a run of at most "
                         f"{SMALL_TUNE_STEPS} gradient scenario-steps (--train x steps of "
-                        "--horizon x --steps), whose time is mostly compiling, unrolled "
-                        "above and on shorter chains (Config.dynamics)")
+                        f"--horizon x --steps; {SMALL_TUNE_STEPS_REVERSE} with --grad-mode "
+                        "reverse), whose time is mostly compiling, unrolled above and on "
+                        "shorter chains (Config.dynamics)")
     p.add_argument("--baseline", choices=BASELINES, default="auto",
                    help="gradient-free tuner (auto: cmaes, a dependency of jaxvcs; where "
                         "the cma package is missing, random search with a warning, named "
@@ -448,7 +450,7 @@ def _check_args(args):
     # program of the run; auto by the run's size on a long chain
     dynamics = resolved_dynamics(args.dynamics, len(study["template"].robot.joint_types),
                                  gradient_steps(args.train, study["configs"]["train"].n_steps,
-                                                args.steps))
+                                                args.steps), args.grad_mode)
     built = built.with_configs(built.names[0], {
         k: c.replace(nominal_cap=args.nominal_cap, dynamics=dynamics)
         for k, c in study["configs"].items()})

@@ -15,9 +15,16 @@ from jaxvcs.model.dynamics import STACKED_FROM_LINKS
 # held-out kernels 2-4 s faster, 12-18 s in all; an iteration of 1000 steps takes 3.1 /
 # 2.85 s at B = 8 (stacked / unrolled) but 16.5 / 7.3 s at B = 64: ~0.14 ms more per
 # scenario-step in a batch, which repays 18 s of compile after ~130000 scenario-steps
-# (at B = 8, ~0.03 ms more, after ~600000). The default run (256 x 6000 x 40 = 61 million) is unrolled; the benchmark's
-# short run (8 x 1000 x 5) stacked.
+# (at B = 8, ~0.03 ms more, after ~600000). The default run (256 x 6000 x 40 = 61
+# million) is unrolled; the benchmark's short run (8 x 1000 x 5) stacked.
 SMALL_TUNE_STEPS = 200_000
+# The same for --grad-mode reverse, whose checkpointed program compiles far longer, and
+# twice as long unrolled. Measured on the reverse-mode program nearest to it, the
+# Monte-Carlo sensitivity's dCf / dtheta (`jaxvcs montecarlo --robot panda.urdf --task
+# panda_pose_circle.toml --n 64 --horizon 1 --sensitivity --dynamics stacked|unrolled`,
+# 21 parameters, cache off): compile 120.0 / 233.5 s, run 1.6 / 1.0 s per 64000
+# scenario-steps, so stacking pays up to ~12 million scenario-steps; the lower end taken.
+SMALL_TUNE_STEPS_REVERSE = 10_000_000
 
 
 def gradient_steps(train: int, n_steps: int, iterations: int) -> int:
@@ -26,16 +33,26 @@ def gradient_steps(train: int, n_steps: int, iterations: int) -> int:
     return int(train) * int(n_steps) * int(iterations)
 
 
-def resolved_dynamics(dynamics: str, n_links: int, work: int) -> str:
+def small_run_limit(grad_mode: str) -> int:
+    """The most gradient scenario-steps a run takes the link-stacked form for under
+    ``auto``: SMALL_TUNE_STEPS (forward mode) or SMALL_TUNE_STEPS_REVERSE."""
+    return SMALL_TUNE_STEPS_REVERSE if grad_mode == "reverse" else SMALL_TUNE_STEPS
+
+
+def resolved_dynamics(dynamics: str, n_links: int, work: int,
+                      grad_mode: str = "forward") -> str:
     """Config.dynamics of a tuning run's Configs: an explicit form as given; ``auto``
     stays auto (the link-stacked form on a chain of STACKED_FROM_LINKS links or more,
-    jaxvcs.model.dynamics.stacked_form) for a run of at most SMALL_TUNE_STEPS gradient
-    scenario-steps (work, :func:`gradient_steps`), where the run is mostly compiling, and
-    is ``unrolled`` on such a chain above it, where the run is mostly running. Resolved
-    into the Configs, so the results file and the resume key name the form."""
-    if dynamics == "auto" and n_links >= STACKED_FROM_LINKS and work > SMALL_TUNE_STEPS:
+    jaxvcs.model.dynamics.stacked_form) for a run of at most :func:`small_run_limit`
+    gradient scenario-steps (work, :func:`gradient_steps`), where the run is mostly
+    compiling, and is ``unrolled`` on such a chain above it, where the run is mostly
+    running. Resolved into the Configs, so the results file and the resume key name the
+    form."""
+    if (dynamics == "auto" and n_links >= STACKED_FROM_LINKS
+            and work > small_run_limit(grad_mode)):
         return "unrolled"
     return dynamics
 
 
-__all__ = ["SMALL_TUNE_STEPS", "gradient_steps", "resolved_dynamics"]
+__all__ = ["SMALL_TUNE_STEPS", "SMALL_TUNE_STEPS_REVERSE", "gradient_steps",
+           "resolved_dynamics", "small_run_limit"]

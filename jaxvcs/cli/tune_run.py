@@ -96,7 +96,7 @@ def traced_form(setup) -> str:
 def dynamics_note(args, setup) -> str | None:
     """The line that says which form auto chose on a chain long enough for both (None
     otherwise: an explicit --dynamics, or a short chain, always unrolled)."""
-    from jaxvcs.cli.tune_dynamics import SMALL_TUNE_STEPS, gradient_steps
+    from jaxvcs.cli.tune_dynamics import gradient_steps, small_run_limit
     from jaxvcs.model.dynamics import STACKED_FROM_LINKS
     n_links = len(setup["template"].robot.joint_types)
     if args.dynamics != "auto" or n_links < STACKED_FROM_LINKS:
@@ -107,8 +107,8 @@ def dynamics_note(args, setup) -> str | None:
                 f"scenario-steps: compile dominated; --dynamics unrolled for the unrolled "
                 "form)")
     return (f"tune: unrolled dynamics ({n_links} links, {work} gradient scenario-steps, "
-            f"over {SMALL_TUNE_STEPS}: run-time dominated; --dynamics stacked compiles "
-            "faster)")
+            f"over {small_run_limit(args.grad_mode)}: run-time dominated; --dynamics "
+            "stacked compiles faster)")
 
 
 def _held_out_config(setup, config):
