@@ -104,6 +104,46 @@ def test_the_monte_carlo_kernel_at_auto_is_its_unrolled_program():
     assert kernel_text(cfg) == kernel_text(stacked)   # a single rollout's auto: stacked
 
 
+def test_sensitivity_form_by_mode_and_size():
+    """auto: unrolled in forward mode (as the plain batch), and in reverse mode only
+    above REVERSE_STACKED_STEPS; an explicit form is kept."""
+    from jaxvcs.studies.sensitivity import REVERSE_STACKED_STEPS, sensitivity_config
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.01)
+    assert sensitivity_config(cfg, "forward", 1).dynamics == "unrolled"
+    assert sensitivity_config(cfg, "reverse", REVERSE_STACKED_STEPS).dynamics == "auto"
+    assert sensitivity_config(cfg, "reverse", REVERSE_STACKED_STEPS + 1).dynamics == "unrolled"
+    for form in ("stacked", "unrolled"):
+        for mode in ("forward", "reverse"):
+            assert sensitivity_config(cfg.replace(dynamics=form), mode, 1).dynamics == form
+
+
+@pytest.mark.parametrize("form, mode, traced", [("auto", "forward", "unrolled"),
+                                                ("auto", "reverse", "auto"),
+                                                ("stacked", "forward", "stacked")])
+def test_the_sensitivity_kernel_is_traced_in_its_form(form, mode, traced, monkeypatch):
+    """run_sensitivity builds its kernel with sensitivity_config's Config, on a 7-joint
+    arm too. Stopped where the kernel is built: nothing is compiled."""
+    from jaxvcs.studies import sensitivity
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.01, record="summary",
+                        dynamics=form)
+    p = _params("panda.urdf", "panda_circle.toml", cfg, jnp.float32)
+    sc = jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * 2), p.scenario)
+    sc = sc._replace(payload=np.asarray(sc.payload) * np.asarray([1.0, 1.2]) + [0.0, 0.1])
+    seen = []
+
+    class Built(Exception):
+        pass
+
+    def kernel(config, *rest):
+        seen.append(config.dynamics)
+        raise Built
+
+    monkeypatch.setattr(sensitivity, "_kernel", kernel)
+    with pytest.raises(Built):
+        sensitivity.run_sensitivity(p, sc, cfg, chunk_size=2, mode=mode)
+    assert seen == [traced]
+
+
 def test_the_form_is_in_the_monte_carlo_key_and_both_forms_agree():
     cfg = jaxvcs.Config(controller="legendre", horizon=0.05, record="summary")
     tpl = _params("planar2.urdf", "planar2_circle.toml", cfg)

@@ -23,7 +23,8 @@ SMALL_TUNE_STEPS = 200_000
 # Monte-Carlo sensitivity's dCf / dtheta (`jaxvcs montecarlo --robot panda.urdf --task
 # panda_pose_circle.toml --n 64 --horizon 1 --sensitivity --dynamics stacked|unrolled`,
 # 21 parameters, cache off): compile 120.0 / 233.5 s, run 1.6 / 1.0 s per 64000
-# scenario-steps, so stacking pays up to ~12 million scenario-steps; the lower end taken.
+# scenario-steps, so stacking pays up to ~12 million scenario-steps; the lower end taken
+# (as jaxvcs.studies.sensitivity.REVERSE_STACKED_STEPS for that program itself).
 SMALL_TUNE_STEPS_REVERSE = 10_000_000
 
 

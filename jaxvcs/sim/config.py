@@ -360,8 +360,9 @@ class Config:
         and run a few times, compile dominates: single rollouts, ``jaxvcs.cost`` and its
         ``jax.jacfwd`` / ``jax.grad``, a short ``jaxvcs tune`` (at most
         ``jaxvcs.cli.tune_dynamics.SMALL_TUNE_STEPS`` gradient scenario-steps; a longer one
-        writes ``unrolled`` into its Configs), the sensitivity and the bound take auto's
-        rule (measured on the Panda's pose task, 1.2 s, etdrk4 3 ms, f64, under
+        writes ``unrolled`` into its Configs), the sensitivity in reverse mode (up to
+        ``jaxvcs.studies.sensitivity.REVERSE_STACKED_STEPS``; in forward mode it takes
+        the batch's rule) and the bound take auto's rule (measured on the Panda's pose task, 1.2 s, etdrk4 3 ms, f64, under
         multi-output fusion: XLA compile of forward / jacfwd / grad 8.0 / 20.5 / 21.9 s
         unrolled, 5.4 / 10.5 / 15.3 s stacked; the SCARA's 2.4 / 4.8 / 6.1 s). A batched
         Monte-Carlo kernel is run-time dominated (a B = 256 batch step runs 2.05x slower

@@ -71,6 +71,30 @@ MEASURE = ("effect = mean |dCf/dtheta| over the non-failed scenarios x std(theta
            "first-order std of Cf")
 
 
+# The form of the dynamics the kernel is traced in (Config.dynamics auto; a study sets
+# stacked for a batch of at most montecarlo.SMALL_BATCH_STEPS, jaxvcs.studies.spec).
+# Measured on the Panda's pose task (`jaxvcs montecarlo --robot panda.urdf --task
+# panda_pose_circle.toml --n 64 --horizon 1 --sensitivity --sensitivity-mode M --dynamics
+# stacked|unrolled`, 21 parameters, cache off, 2-core machine), stacked / unrolled:
+# forward mode compiles in 43.8 / 60.5 s and runs 3.8 / 1.3 s per 64000 scenario-steps
+# (break-even ~430000, so the plain batch's rule: auto is unrolled); reverse mode
+# compiles in 120.0 / 233.5 s and runs 1.6 / 1.0 s (break-even ~12 million: auto stays
+# stacked on a long chain up to this many scenario-steps, the lower end taken).
+REVERSE_STACKED_STEPS = 10_000_000
+
+
+def sensitivity_config(config: Config, mode: str, scenario_steps: int) -> Config:
+    """The Config the sensitivity kernel is traced with, for a batch of scenario_steps
+    (scenarios x steps): an explicit ``Config.dynamics`` as given; ``auto`` unrolled in
+    forward mode (as the plain batch's kernel, montecarlo.batch_config), and in reverse
+    mode above REVERSE_STACKED_STEPS; else auto (the link-stacked form on a chain of 5
+    links or more: the reverse-mode program compiles twice as long unrolled)."""
+    if config.dynamics == "auto" and (mode == "forward"
+                                      or scenario_steps > REVERSE_STACKED_STEPS):
+        return config.replace(dynamics="unrolled")
+    return config
+
+
 class Parameter(NamedTuple):
     """One drawn scalar: a Scenario field and the element index in it (None: a scalar
     field). name: ``field`` or ``field[i]``."""
@@ -261,8 +285,9 @@ def run_sensitivity(params_template: Params, scenarios: Scenario, config: Config
                 mc._put(take(g), mesh, PartitionSpec(mc.AXIS)),
                 mc._put(take(sc), mesh, PartitionSpec(mc.AXIS)))
         if i == 0:
-            program, compile_s = _program(config, mesh, parameters, group, args, mode,
-                                          segment)
+            program, compile_s = _program(
+                sensitivity_config(config, mode, n * config.n_steps), mesh, parameters,
+                group, args, mode, segment)
         t0 = time.perf_counter()
         m, d = mc._fetch(program(*args))
         run_s += time.perf_counter() - t0
@@ -342,6 +367,6 @@ def info(res: SensitivityResult, rows: list[dict], cf_std: float | None = None) 
                 timing=dict(res.timing))
 
 
-__all__ = ["MEASURE", "NOT_DIFFERENTIABLE", "Parameter", "SensitivityResult", "cf_and_dcf",
-           "drawn_parameters", "info", "linear_cf_std", "ranking", "result_ranking",
-           "run_sensitivity", "theta_of"]
+__all__ = ["MEASURE", "NOT_DIFFERENTIABLE", "Parameter", "REVERSE_STACKED_STEPS",
+           "SensitivityResult", "cf_and_dcf", "drawn_parameters", "info", "linear_cf_std",
+           "ranking", "result_ranking", "run_sensitivity", "sensitivity_config", "theta_of"]
