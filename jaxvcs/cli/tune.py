@@ -448,9 +448,9 @@ def _check_args(args):
     built = study["study"]
     # --dynamics: the Configs' form of the dynamics (Config.dynamics), traced into every
     # program of the run; auto by the run's size on a long chain
+    work = gradient_steps(args.train, study["configs"]["train"].n_steps, args.steps)
     dynamics = resolved_dynamics(args.dynamics, len(study["template"].robot.joint_types),
-                                 gradient_steps(args.train, study["configs"]["train"].n_steps,
-                                                args.steps), args.grad_mode)
+                                 work, args.grad_mode)
     built = built.with_configs(built.names[0], {
         k: c.replace(nominal_cap=args.nominal_cap, dynamics=dynamics)
         for k, c in study["configs"].items()})
@@ -476,7 +476,7 @@ def _check_args(args):
                 schedule=schedule, bound=bound, reference=reference,
                 train=study["train"], holdout=study["holdout"],
                 template=study["template"], dtype=study["dtype"], notes=study["notes"],
-                study=built)
+                study=built, gradient_steps=work)
 
 
 def _study(args, plant, schedule) -> dict:

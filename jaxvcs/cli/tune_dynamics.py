@@ -5,6 +5,7 @@ run's Configs) and :mod:`jaxvcs.cli.tune_run` (which says which form auto chose)
 from __future__ import annotations
 
 from jaxvcs.model.dynamics import STACKED_FROM_LINKS
+from jaxvcs.studies.sensitivity import REVERSE_STACKED_STEPS
 
 # --dynamics auto on a chain of STACKED_FROM_LINKS links or more: the link-stacked form
 # (compiles faster) for a run of at most this many gradient scenario-steps (training
@@ -19,13 +20,10 @@ from jaxvcs.model.dynamics import STACKED_FROM_LINKS
 # million) is unrolled; the benchmark's short run (8 x 1000 x 5) stacked.
 SMALL_TUNE_STEPS = 200_000
 # The same for --grad-mode reverse, whose checkpointed program compiles far longer, and
-# twice as long unrolled. Measured on the reverse-mode program nearest to it, the
-# Monte-Carlo sensitivity's dCf / dtheta (`jaxvcs montecarlo --robot panda.urdf --task
-# panda_pose_circle.toml --n 64 --horizon 1 --sensitivity --dynamics stacked|unrolled`,
-# 21 parameters, cache off): compile 120.0 / 233.5 s, run 1.6 / 1.0 s per 64000
-# scenario-steps, so stacking pays up to ~12 million scenario-steps; the lower end taken
-# (as jaxvcs.studies.sensitivity.REVERSE_STACKED_STEPS for that program itself).
-SMALL_TUNE_STEPS_REVERSE = 10_000_000
+# twice as long unrolled: the limit measured on the reverse-mode program nearest to it,
+# the Monte-Carlo sensitivity's dCf / dtheta (10 million; the figures are beside
+# jaxvcs.studies.sensitivity.REVERSE_STACKED_STEPS).
+SMALL_TUNE_STEPS_REVERSE = REVERSE_STACKED_STEPS
 
 
 def gradient_steps(train: int, n_steps: int, iterations: int) -> int:

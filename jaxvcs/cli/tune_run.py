@@ -96,12 +96,12 @@ def traced_form(setup) -> str:
 def dynamics_note(args, setup) -> str | None:
     """The line that says which form auto chose on a chain long enough for both (None
     otherwise: an explicit --dynamics, or a short chain, always unrolled)."""
-    from jaxvcs.cli.tune_dynamics import gradient_steps, small_run_limit
+    from jaxvcs.cli.tune_dynamics import small_run_limit
     from jaxvcs.model.dynamics import STACKED_FROM_LINKS
     n_links = len(setup["template"].robot.joint_types)
     if args.dynamics != "auto" or n_links < STACKED_FROM_LINKS:
         return None
-    work = gradient_steps(args.train, setup["configs"]["train"].n_steps, args.steps)
+    work = setup["gradient_steps"]   # what check_args chose the form by
     if traced_form(setup) == "stacked":
         return (f"tune: link-stacked dynamics ({n_links} links, {work} gradient "
                 f"scenario-steps: compile dominated; --dynamics unrolled for the unrolled "
