@@ -741,6 +741,7 @@ class _Bench:
             cases = [tuple(c.split(":")) for c in self.args.compile_cases.split(",") if c]
         label = self.args.compile_label
         self.log(f"compile scaling ({label}): {len(cases)} programs, one process each")
+        load_start = os.getloadavg()[0]   # the machine is shared: each run says how loaded
         env = dict(os.environ, JAXVCS_COMPILE_CACHE="off", PYTHONPATH=os.getcwd())
         env.pop("XLA_FLAGS", None)   # the CLI's own flags, as a user runs it
         rows = {}
@@ -791,8 +792,12 @@ class _Bench:
             with open(self.args.out) as f:
                 old = json.load(f).get("compile_scaling", {})
         runs = dict(old.get("runs", {}))
+        # each labelled run keeps its own provenance: the section's (run_sections) names
+        # only the latest run, and a before / after pair comes from two trees
         runs[label] = dict(rows=rows, montecarlo=mc, platform=jax.devices()[0].platform,
-                           utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+                           utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                           load_average_1min=dict(start=load_start, end=os.getloadavg()[0]),
+                           command=" ".join(["python -m experiments.benchmark", *sys.argv[1:]]))
         self.results["compile_scaling"] = dict(
             runs=runs, config=dict(controller="legendre", integrator="etdrk4", dt=3e-3,
                                    horizon=1.2, dtype="float64", compile_cache="off"))
