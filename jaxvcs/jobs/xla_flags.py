@@ -74,6 +74,15 @@ def use_multi_output_fusion(warn: bool = True) -> bool:
     return _append([MULTI_OUTPUT_FUSION_FLAG], "use_multi_output_fusion", warn)
 
 
+def multi_output_fusion_on() -> bool:
+    """Whether this process's XLA_FLAGS hold multi-output fusion (read when a program is
+    traced: the backend reads the same variable when it starts). Programs that XLA's
+    default fusion would inflate materialize shared values at a few places
+    (:func:`jaxvcs.control.fusion.materialize_for_default_fusion`); with multi-output
+    fusion XLA shares them itself and those barriers only cost run time."""
+    return MULTI_OUTPUT_FUSION_FLAG.split("=", 1)[1] in os.environ.get("XLA_FLAGS", "")
+
+
 def use_host_devices(n: int | None = None, warn: bool = True) -> bool:
     """Make N CPU devices (default: the cores this process may use), so that a sharded
     batch runs one slice per core (XLA:CPU runs one program on about one core).

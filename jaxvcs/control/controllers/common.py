@@ -7,6 +7,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxvcs.control.fusion import materialize_for_default_fusion
 from jaxvcs.control.schedules import Smoothstep
 from jaxvcs.core.errors import InputError
 from jaxvcs.core.named import named_leaves
@@ -107,7 +108,8 @@ def jhat_inverse_sf(jhat: list) -> list:
     m = len(jhat)
     if m != 3:   # one Gram and one factorization for the m columns
         eye = [[1.0 if i == k else 0.0 for k in range(m)] for i in range(m)]
-        gram_inv = scho_solve_columns(scho_factor(_gram_other(jhat)), eye)
+        gram_inv = scho_solve_columns(
+            materialize_for_default_fusion(scho_factor(_gram_other(jhat))), eye)
         return mtrans([mtvec(jhat, [row[k] for row in gram_inv]) for k in range(m)])
     if is_square(jhat):
         return sinv3(jhat)
@@ -150,7 +152,7 @@ def nominal_voltage_sf(model: Model, x: list, kp, qd: list | None = None) -> lis
     """
     x_err = vsub(model.xd, x)
     if len(model.jhat) != 3:   # both applications share one Gram and its factorization
-        lower = scho_factor(_gram_other(model.jhat))
+        lower = materialize_for_default_fusion(scho_factor(_gram_other(model.jhat)))
         inverse = lambda v: mtvec(model.jhat, scho_solve_factored(lower, v))
     else:
         inverse = lambda v: jhat_inverse_apply_sf(model.jhat, v)

@@ -1,0 +1,76 @@
+"""The fusion barriers that only XLA's default fusion needs (jaxvcs.control.fusion): a
+pose or planar task's terms and the law's Gram factor are materialized unless the
+process compiles with multi-output fusion. Structure only: with and without them a
+pose loop gives the same Cf to rounding, and a position task's program (the SCARA's,
+the paper's) is the same program either way."""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxvcs
+from jaxvcs.control.fusion import materialize_for_default_fusion
+from jaxvcs.jobs.xla_flags import MULTI_OUTPUT_FUSION_FLAG, multi_output_fusion_on
+from jaxvcs.studies.loaders import load_robot, load_task
+
+EX = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
+
+
+def _flags(monkeypatch, mof: bool):
+    """XLA_FLAGS as a process started with (or without) multi-output fusion reads them
+    (the running backend keeps the suite's own flags: only the traced structure moves)."""
+    flags = os.environ.get("XLA_FLAGS", "").replace(MULTI_OUTPUT_FUSION_FLAG, "")
+    monkeypatch.setenv("XLA_FLAGS", f"{flags} {MULTI_OUTPUT_FUSION_FLAG}" if mof else flags)
+
+
+def test_the_barrier_is_the_identity_and_absent_with_multi_output_fusion(monkeypatch):
+    tree = dict(a=[jnp.float64(1.5), 2.0], b=(jnp.arange(3.0),))
+    _flags(monkeypatch, True)
+    assert multi_output_fusion_on()
+    assert materialize_for_default_fusion(tree) is tree
+    _flags(monkeypatch, False)
+    assert not multi_output_fusion_on()
+    f = jax.jit(lambda t: materialize_for_default_fusion(t))
+    out = f(tree)
+    assert "jaxvcs_materialize" in str(jax.make_jaxpr(materialize_for_default_fusion)(tree))
+    for x, y in zip(jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(tree)):
+        np.testing.assert_array_equal(x, y)
+    # the identity for forward and reverse mode
+    g = lambda s: materialize_for_default_fusion([s * s, jnp.sin(s)])
+    np.testing.assert_allclose(jax.jacfwd(lambda s: sum(g(s)))(0.3), 0.6 + np.cos(0.3))
+    np.testing.assert_allclose(jax.grad(lambda s: sum(g(s)))(0.3), 0.6 + np.cos(0.3))
+
+
+def _cost_and_text(p, cfg):
+    f = jax.jit(lambda kp: jaxvcs.cost(p._replace(gains=p.gains._replace(kp=kp)), cfg))
+    return f.lower(p.gains.kp).as_text(), float(f(p.gains.kp))
+
+
+@pytest.mark.slow
+def test_a_pose_loop_gives_the_same_cf_with_and_without_the_barriers(monkeypatch):
+    robot, motors, q_guess = load_robot(os.path.join(EX, "robots", "ur5e.urdf"))
+    cfg = jaxvcs.Config(controller="legendre", integrator="etdrk4", dt=3e-3, horizon=0.09)
+    p = jaxvcs.paper_params(cfg, robot=robot, motors=motors, dtype=jnp.float64,
+                            task=load_task(os.path.join(EX, "tasks", "ur5e_pose_circle.toml")),
+                            q_guess=q_guess)
+    _flags(monkeypatch, False)
+    text_barriers, cf_barriers = _cost_and_text(p, cfg)
+    _flags(monkeypatch, True)
+    text_plain, cf_plain = _cost_and_text(p, cfg)
+    assert text_barriers != text_plain            # the test can fail: two programs
+    assert cf_plain > 0
+    np.testing.assert_allclose(cf_barriers, cf_plain, rtol=1e-13)
+
+
+def test_a_position_task_is_the_same_program_either_way(monkeypatch):
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.01)
+    p = jaxvcs.paper_params(cfg)
+    lowered = lambda: jax.jit(lambda kp: jaxvcs.cost(
+        p._replace(gains=p.gains._replace(kp=kp)), cfg)).lower(p.gains.kp).as_text()
+    _flags(monkeypatch, False)
+    without = lowered()
+    _flags(monkeypatch, True)
+    assert lowered() == without
