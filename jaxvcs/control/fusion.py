@@ -8,7 +8,7 @@ where multi-output fusion is off (``jaxvcs.jobs.xla_flags.multi_output_fusion_on
 
 * XLA's default flags (a user's own script, ``jax.jit(jax.jacfwd(jaxvcs.cost))``) and the
   compile-fast flags (tests, the reproduction): the Panda's pose loop compiled its
-  ``jax.jacfwd`` in 24.0-28.5 s against 37.6-39.9 s with the default flags (14.9 against
+  ``jax.jacfwd`` in 24.0-28.5 s against 37.6-39.9 s with the default flags (15.0 against
   21.4 s with the compile-fast ones) and ran faster (experiments/PERFORMANCE.md, issue 28,
   eighth step);
 * multi-output fusion (the commands): the same compile either way, and a B = 128
