@@ -19,11 +19,21 @@ from jaxvcs.studies.loaders import load_robot, load_task
 EX = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
 
 
+@pytest.fixture(autouse=True)
+def _fresh_traces():
+    """These tests trace under both settings; JAX's in-memory caches would hand the later
+    files of this worker whichever was traced last, so they are emptied afterwards (the
+    suite's compile cache on disk is keyed by the program itself and stays)."""
+    yield
+    jax.clear_caches()
+
+
 def _flags(monkeypatch, mof: bool):
     """XLA_FLAGS as a process started with (or without) multi-output fusion reads them
     (the running backend keeps the suite's own flags: only the traced structure moves)."""
     flags = os.environ.get("XLA_FLAGS", "").replace(MULTI_OUTPUT_FUSION_FLAG, "")
     monkeypatch.setenv("XLA_FLAGS", f"{flags} {MULTI_OUTPUT_FUSION_FLAG}" if mof else flags)
+    jax.clear_caches()   # no trace made under the other setting is reused
 
 
 def test_the_barrier_is_the_identity_and_absent_with_multi_output_fusion(monkeypatch):
