@@ -45,7 +45,7 @@ def terms_sf(prep, space: TaskSpace, kin, q: list, qd: list, xd: list, xd_dot: l
                                                             q)))
     terms = space.terms_sf(prep.joint_types, kin.rots, rots_nom, kin.pos, kin.j_true,
                            kin.j_nom, kin.x_dot, qd, xd, xd_dot)
-    if space.orientation or len(terms.x) != 3:   # a pose or planar task (jaxvcs.control.fusion)
+    if space.orientation or space.dim != 3:   # a pose or planar task (jaxvcs.control.fusion)
         terms = materialize_for_default_fusion(terms)
     return terms
 

@@ -89,9 +89,8 @@ def sensitivity_config(config: Config, mode: str, scenario_steps: int) -> Config
     forward mode (as the plain batch's kernel, montecarlo.batch_config), and in reverse
     mode above REVERSE_STACKED_STEPS; else auto (the link-stacked form on a chain of 5
     links or more: the reverse-mode program compiles twice as long unrolled)."""
-    if config.dynamics == "auto" and (mode == "forward"
-                                      or scenario_steps > REVERSE_STACKED_STEPS):
-        return config.replace(dynamics="unrolled")
+    if mode == "forward" or scenario_steps > REVERSE_STACKED_STEPS:
+        return mc.batch_config(config)
     return config
 
 
