@@ -1,10 +1,12 @@
-"""The fusion barriers that only XLA's default fusion needs (jaxvcs.control.fusion): a
-pose or planar task's terms and the law's Gram factor are materialized unless the
-process compiles with multi-output fusion. Structure only: with and without them a
-pose loop gives the same Cf to rounding, and a position task's program (the SCARA's,
-the paper's) is the same program either way."""
+"""The fusion barriers that only XLA's default fusion needs (jaxvcs.control.fusion): the
+frames along the chain, the stacked mass matrix, the law's basis, mu and Gram factor and a
+pose or planar task's terms are materialized unless the process compiles with
+multi-output fusion. Structure only: with and without them a loop gives the same Cf to
+rounding. And the barrier itself (jaxvcs.model.smallmat.materialize) holds for a single
+value, which XLA's simplifier once folded away."""
 
 import os
+import re
 
 import jax
 import jax.numpy as jnp
@@ -75,12 +77,39 @@ def test_a_pose_loop_gives_the_same_cf_with_and_without_the_barriers(monkeypatch
     np.testing.assert_allclose(cf_barriers, cf_plain, rtol=1e-13)
 
 
-def test_a_position_task_is_the_same_program_either_way(monkeypatch):
-    cfg = jaxvcs.Config(controller="legendre", horizon=0.01)
+def test_a_position_task_gives_the_same_cf_with_and_without_the_barriers(monkeypatch):
+    cfg = jaxvcs.Config(controller="legendre", horizon=0.03)
     p = jaxvcs.paper_params(cfg)
-    lowered = lambda: jax.jit(lambda kp: jaxvcs.cost(
-        p._replace(gains=p.gains._replace(kp=kp)), cfg)).lower(p.gains.kp).as_text()
     _flags(monkeypatch, False)
-    without = lowered()
+    text_barriers, cf_barriers = _cost_and_text(p, cfg)
     _flags(monkeypatch, True)
-    assert lowered() == without
+    text_plain, cf_plain = _cost_and_text(p, cfg)
+    assert text_barriers != text_plain            # the chain's frames, xi, mu
+    assert cf_plain > 0
+    np.testing.assert_allclose(cf_barriers, cf_plain, rtol=1e-13)
+
+
+def _compiled_count(f, args, op):
+    text = jax.jit(f).lower(*args).compile().as_text()
+    return len(re.findall(rf" {op}\(", text))
+
+
+def test_one_materialized_value_is_computed_once():
+    """XLA's simplifier turned a one-operand reduce over two entries into v + 0 and then
+    v, so a lone materialized value (the freeze's acceptance flag) was copied into every
+    kernel that read it; eight readers of a chain of eight sines: 8 sines, not 64."""
+    from jaxvcs.model.smallmat import materialize
+
+    def readers(chain, xs):
+        return [jnp.where(chain > 0, x * 2.0 + i, x - 1.0) for i, x in enumerate(xs)]
+
+    xs = [jnp.float64(i) for i in range(8)]
+    chain = lambda xs: sum(jnp.sin(x) * 1.5 for x in xs)
+    plain = _compiled_count(lambda xs: readers(chain(xs), xs), (xs,), "sine")
+    assert plain == 64                      # the test can fail: XLA copies the chain
+    once = _compiled_count(lambda xs: readers(materialize(chain(xs)), xs), (xs,), "sine")
+    assert once == 8
+    flag = lambda xs, t: readers(materialize(chain(xs) > 0, clock=t).astype(jnp.float64), xs)
+    assert _compiled_count(flag, (xs, jnp.float64(0.1)), "sine") == 8   # a bool, with a clock
+    out = jax.jit(lambda xs: materialize(chain(xs)))(xs)
+    assert float(out) == float(chain(xs))

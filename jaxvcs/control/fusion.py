@@ -2,26 +2,41 @@
 
 XLA:CPU's default fusion copies an elementwise producer into every kernel that reads it
 (:func:`jaxvcs.model.smallmat.materialize` says why that multiplies the work of a deep
-scalar program). The loop's kinematics are materialized for every program; the task
-terms of a pose or planar task and the law's Gram factor are materialized here only
-where multi-output fusion is off (``jaxvcs.jobs.xla_flags.multi_output_fusion_on``):
+scalar program). The loop's kinematics and the dynamics' phases are materialized for
+every program; where multi-output fusion is off
+(``jaxvcs.jobs.xla_flags.multi_output_fusion_on``) these shared values are materialized
+too, each where it is made:
+
+* each frame along a chain of :data:`CHAIN_BARRIER_MIN_LINKS` links or more, R_i and o_i
+  (``jaxvcs.model.kinematics.rotations_sf``, ``origins_sf``, from
+  ``jaxvcs.sim.plant.kinematics_sf``), and the stacked mass matrix
+  before its entries are sliced out (``jaxvcs.model.dynamics_arrays.mass_matrix_stacks``);
+* the law's basis xi (``basis_robust.control_sf``), mu (``common.mu_vector_sf``) and its
+  Gram Cholesky factor (``nominal_voltage_sf``, ``jhat_inverse_sf``);
+* the task terms of a pose or planar task (``jaxvcs.sim.law_inputs.terms_sf``).
+
+Measured (experiments/PERFORMANCE.md, issue 28, eighth and ninth steps):
 
 * XLA's default flags (a user's own script, ``jax.jit(jax.jacfwd(jaxvcs.cost))``) and the
-  compile-fast flags (tests, the reproduction): the Panda's pose loop compiled its
-  ``jax.jacfwd`` in 24.0-28.5 s against 37.6-39.9 s with the default flags (15.0 against
-  21.4 s with the compile-fast ones) and ran faster (experiments/PERFORMANCE.md, issue 28,
-  eighth step);
-* multi-output fusion (the commands): the same compile either way, and a B = 128
-  Monte-Carlo batch ran 9-30 % slower with the barriers, so they are left out.
-
-A position task (m = 3) never passes through here: the SCARA's and every position
-program are unchanged.
+  compile-fast flags (tests, the reproduction): the Panda's pose loop's ``jax.jacfwd``
+  compiled to 98173 instructions at bd3dc46 (the task terms and the factor only) and
+  55912 with all of them (and the single-value fix of ``materialize``), the SCARA's to
+  25512 and 18687; compile time fell with the count;
+* multi-output fusion (the commands): XLA shares the values itself, and a B = 128
+  Monte-Carlo batch ran 9-30 % slower with the barriers, so they are left out: the
+  commands' batched programs are the same StableHLO as without this module.
 """
 
 from __future__ import annotations
 
 from jaxvcs.jobs.xla_flags import multi_output_fusion_on
 from jaxvcs.model.smallmat import materialize
+
+
+# The frames along a chain are materialized from this many links (the Panda's 8, the
+# UR5e's and the Puma's 6): on the SCARA's 4 the barriers made a larger program
+# (5738 against 5400 instructions) that ran its forward rollout 1.5x slower
+CHAIN_BARRIER_MIN_LINKS = 5
 
 
 def materialize_for_default_fusion(tree):
@@ -31,4 +46,4 @@ def materialize_for_default_fusion(tree):
     return tree if multi_output_fusion_on() else materialize(tree)
 
 
-__all__ = ["materialize_for_default_fusion"]
+__all__ = ["CHAIN_BARRIER_MIN_LINKS", "materialize_for_default_fusion"]

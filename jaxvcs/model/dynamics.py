@@ -146,19 +146,20 @@ def mass_matrix_sf(joint_types: tuple, inertials: list, rots: list, origins: lis
 
 def mass_matrix_and_bias_sf(joint_types: tuple, inertials: list, rots: list, origins: list,
                             qd: list, gravity: list, dynamics: str = "unrolled",
-                            barrier=None) -> tuple:
+                            barrier=None, shared_barrier=None) -> tuple:
     """(D(q), the bias forces RNEA(q, qd, 0)) as lists: what a forward-dynamics step
     needs (:func:`mass_matrix_sf` and :func:`rnea_sf` with qdd = 0, the same values). In
     the stacked form both read one set of link stacks
     (:func:`jaxvcs.model.dynamics_arrays.link_stacks`); unrolled, the two functions'
     scalars. barrier: None, or a function applied to D before the bias forces are traced
     and then to them (the plant's :func:`jaxvcs.model.smallmat.materialize`: each is
-    computed once, before its users)."""
+    computed once, before its users). shared_barrier: None, or the barrier the stacked
+    mass matrix applies inside (:func:`jaxvcs.model.dynamics_arrays.mass_matrix_stacks`)."""
     barrier = barrier or (lambda tree: tree)
     if stacked_form(dynamics, len(joint_types)):
         shape = array_shape(rots, origins, qd, gravity, inertials)
         links = link_stacks(inertials, rots, origins, shape)
-        d = barrier(mass_matrix_stacks(joint_types, links))
+        d = barrier(mass_matrix_stacks(joint_types, links, shared_barrier))
         return d, barrier(rnea_stacks(joint_types, links, qd, [0.0] * len(qd), gravity))
     d = barrier(mass_matrix_unrolled_sf(joint_types, inertials, rots, origins))
     return d, barrier(rnea_unrolled_sf(joint_types, inertials, rots, origins, qd,

@@ -179,8 +179,12 @@ def mass_matrix_arrays(joint_types: tuple, inertials: list, rots: list, origins:
     return mass_matrix_stacks(joint_types, link_stacks(inertials, rots, origins, shape))
 
 
-def mass_matrix_stacks(joint_types: tuple, links: LinkStacks) -> list:
-    """:func:`mass_matrix_arrays` on link stacks already built (:func:`link_stacks`)."""
+def mass_matrix_stacks(joint_types: tuple, links: LinkStacks, barrier=None) -> list:
+    """:func:`mass_matrix_arrays` on link stacks already built (:func:`link_stacks`).
+    barrier: None, or a function applied to the (n, n) stack of all the entries before
+    they are sliced out (the plant's
+    :func:`jaxvcs.control.fusion.materialize_for_default_fusion`: XLA's default fusion
+    would copy the suffix sums into the kernel of every entry)."""
     shape = links.shape
     z, o0, o1, r1, mass, com, inertia = links[:7]
     rev, pri = _masks(joint_types, shape)
@@ -201,6 +205,8 @@ def mass_matrix_stacks(joint_types: tuple, links: LinkStacks) -> list:
     lin = vadd(vscale(mc, v_s), vcross(om_s, hc))                # momentum of links i..
     ang = vadd(mvec(ic, om_s), vcross(hc, v_s))                  # angular, about O
     full = sum(a[:, None] * b[None, :] for a, b in zip(om_s + v_s, ang + lin))
+    if barrier is not None:
+        full = barrier(full)
     active = [i for i, jt in enumerate(joint_types) if jt != LOCKED]
     n = len(active)
     rows = [[None] * n for _ in range(n)]

@@ -100,12 +100,17 @@ def joint_trig(joint_types: tuple, table: list, q: list) -> list:
     return out
 
 
-def rotations_sf(table: list, trig: list) -> list:
+def rotations_sf(table: list, trig: list, barrier=None) -> list:
     """Rotations R_0 (identity, or the base's) .. R_nl of the frames (lists). They do not
-    depend on the link lengths."""
+    depend on the link lengths. barrier: None, or a function applied to each R_i before
+    the next is traced (the closed loop's
+    :func:`jaxvcs.control.fusion.materialize_for_default_fusion`: XLA's default fusion
+    would copy the whole chain R_1 .. R_i into every kernel that reads R_i)."""
     rot = table[0].get("base_rot", [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     rots = [rot]
-    for row, (ct, st, _) in zip(table, trig):
+    for i, (row, (ct, st, _)) in enumerate(zip(table, trig)):
+        if barrier is not None and i > 0:
+            rot = rots[-1] = barrier(rot)
         if "frot" in row:   # Rz(theta) F_rot
             f = row["frot"]
             local = [[ssub(smul(ct, f[0][j]), smul(st, f[1][j])) for j in range(3)],
@@ -121,11 +126,14 @@ def rotations_sf(table: list, trig: list) -> list:
     return rots
 
 
-def origins_sf(table: list, trig: list, rots: list) -> list:
-    """Origins o_0 (zero, or the base's) .. o_nl of the frames (lists), m."""
+def origins_sf(table: list, trig: list, rots: list, barrier=None) -> list:
+    """Origins o_0 (zero, or the base's) .. o_nl of the frames (lists), m. barrier: as
+    :func:`rotations_sf`'s, applied to each o_i before the next is traced."""
     origin = table[0].get("base_xyz", [0.0, 0.0, 0.0])
     origins = [origin]
     for i, (row, (ct, st, d)) in enumerate(zip(table, trig)):
+        if barrier is not None and i > 0:
+            origin = origins[-1] = barrier(origin)
         if "fxyz" in row:   # Rz(theta) (F_xyz) + (0, 0, d)
             px, py, pz = row["fxyz"]
             step = [ssub(smul(ct, px), smul(st, py)), sadd(smul(st, px), smul(ct, py)),

@@ -294,7 +294,10 @@ def _reduce_materialize(vals):
     for i, v in enumerate(vals):
         groups.setdefault((v.shape, v.dtype), []).append(i)
     for (shape, dtype), members in groups.items():
-        ops = [jnp.stack([vals[i], jnp.zeros(shape, dtype)]) for i in members]
+        # XLA's simplifier rewrites a one-operand reduce over two entries as v + 0, then
+        # as v, and the barrier is gone; over three entries it is kept
+        pad = [jnp.zeros(shape, dtype)] * (1 if len(members) > 1 else 2)
+        ops = [jnp.stack([vals[i], *pad]) for i in members]
         res = jax.lax.reduce(ops, [jnp.zeros((), dtype)] * len(ops),
                              lambda xs, ys: [a + b for a, b in zip(xs, ys)], (0,))
         for i, v in zip(members, res):

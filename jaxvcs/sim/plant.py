@@ -29,6 +29,7 @@ import numpy as np
 
 from jaxvcs.model import drive_train
 from jaxvcs.control.controllers.common import Measurement, Model
+from jaxvcs.control.fusion import CHAIN_BARRIER_MIN_LINKS, materialize_for_default_fusion
 from jaxvcs.model.dynamics import mass_matrix_and_bias_sf
 from jaxvcs.sim.integrators import SCHEMES, etdrk4
 from jaxvcs.model.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf
@@ -75,15 +76,18 @@ def kinematics_sf(prep, q: list, qd: list) -> Kinematics:
     jt = prep.joint_types
     trig = materialize(joint_trig(jt, prep.table_nom, q))
     trig_true = trig if prep.shared_trig else joint_trig(jt, prep.table_true, q)
-    rots = rotations_sf(prep.table_true, trig_true)
-    origins = origins_sf(prep.table_true, trig_true, rots)
+    # each frame once along a long chain (XLA's default fusion only), then all of them
+    chain = (materialize_for_default_fusion
+             if len(prep.table_true) >= CHAIN_BARRIER_MIN_LINKS else None)
+    rots = rotations_sf(prep.table_true, trig_true, chain)
+    origins = origins_sf(prep.table_true, trig_true, rots, chain)
     rots, origins = materialize((rots, origins))
     pos = origins[-1]
     j_true = jacobian_sf(jt, rots, origins)
     x_dot = mvec(j_true, qd)
     # The controller's Jacobian: nominal link lengths (rotations do not depend on them).
-    rots_nom = rots if prep.shared_trig else rotations_sf(prep.table_nom, trig)
-    j_nom = jacobian_sf(jt, rots_nom, origins_sf(prep.table_nom, trig, rots_nom))
+    rots_nom = rots if prep.shared_trig else rotations_sf(prep.table_nom, trig, chain)
+    j_nom = jacobian_sf(jt, rots_nom, origins_sf(prep.table_nom, trig, rots_nom, chain))
     j_true, x_dot, j_nom = materialize((j_true, x_dot, j_nom))
     return Kinematics(rots=rots, origins=origins, pos=pos, j_true=j_true, x_dot=x_dot,
                       j_nom=j_nom)
@@ -115,7 +119,8 @@ def acceleration_sf(prep, kin: Kinematics, qd: list, ia: list, tau_load=None,
     m = prep.motors
     inertials = prep.inertials
     d, bias = mass_matrix_and_bias_sf(jt, inertials, kin.rots, kin.origins, qd,
-                                      prep.gravity, dynamics, barrier=materialize)
+                                      prep.gravity, dynamics, barrier=materialize,
+                                      shared_barrier=materialize_for_default_fusion)
     return acceleration_solve_sf(m, d, ia, qd, bias, tau_load)
 
 

@@ -20,6 +20,7 @@ from jaxvcs.control.controllers.base import Controller, register
 from jaxvcs.control.controllers.common import (Measurement, Model, check_positive_gains,
                                                mu_vector_sf, nominal_voltage_sf, paper_kp,
                                                robust_term_sf)
+from jaxvcs.control.fusion import materialize_for_default_fusion
 from jaxvcs.core.host_arrays import host_array
 from jaxvcs.model.scalar_form import from_list, to_list, to_sf
 from jaxvcs.model.smallmat import snorm, vadd, vdot, vscale
@@ -49,7 +50,9 @@ def init_state(config, params):
 def control_sf(config, params, coeffs: list, meas: Measurement, model: Model):
     """Scalar form: coeffs, meas and model hold lists; returns (v_cmd, dP/dt, aux) lists."""
     g = params.gains
-    xi = basis_sf(config.basis, jnp.sin(g.omega * meas.t), config.n_terms)
+    # xi is read by eta_hat and every dP/dt: computed once (XLA's default fusion only)
+    xi = materialize_for_default_fusion(
+        basis_sf(config.basis, jnp.sin(g.omega * meas.t), config.n_terms))
     eta_hat = vdot(coeffs, xi)
     mu = mu_vector_sf(model, meas.x)
     u_r = robust_term_sf(mu, eta_hat, g.lam, g.beta, meas.t)

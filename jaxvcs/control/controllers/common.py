@@ -164,8 +164,10 @@ def nominal_voltage_sf(model: Model, x: list, kp, qd: list | None = None) -> lis
 
 
 def mu_vector_sf(model: Model, x: list) -> list:
-    """mu^T = (X~^T Jhat Krhat^{-1})^T, (n,), of (24) / (36)."""
-    return [v / k for v, k in zip(mtvec(model.jhat, vsub(model.xd, x)), model.krhat)]
+    """mu^T = (X~^T Jhat Krhat^{-1})^T, (n,), of (24) / (36). Computed once, before the
+    robust term's norm and entries read it (XLA's default fusion only)."""
+    return materialize_for_default_fusion(
+        [v / k for v, k in zip(mtvec(model.jhat, vsub(model.xd, x)), model.krhat)])
 
 
 def robust_term_sf(mu: list, eta, lam, beta, t) -> list:
