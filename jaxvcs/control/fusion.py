@@ -21,7 +21,7 @@ Measured (experiments/PERFORMANCE.md, issue 28, eighth and ninth steps):
   compile-fast flags (tests, the reproduction): the Panda's pose loop's ``jax.jacfwd``
   compiled to 98173 instructions at bd3dc46 (the task terms and the factor only) and
   55912 with all of them (and the single-value fix of ``materialize``), the SCARA's to
-  25512 and 18687; compile time fell with the count;
+  25512 and 18378; compile time fell with the count;
 * multi-output fusion (the commands): XLA shares the values itself, and a B = 128
   Monte-Carlo batch ran 9-30 % slower with the barriers, so they are left out: the
   commands' batched programs are the same StableHLO as without this module.
@@ -33,9 +33,9 @@ from jaxvcs.jobs.xla_flags import multi_output_fusion_on
 from jaxvcs.model.smallmat import materialize
 
 
-# The frames along a chain are materialized from this many links (the Panda's 8, the
-# UR5e's and the Puma's 6): on the SCARA's 4 the barriers made a larger program
-# (5738 against 5400 instructions) that ran its forward rollout 1.5x slower
+# The frames along a chain are materialized from this many links (the shipped 6- and
+# 7-joint arms): on the SCARA's 4 the barriers made a larger program (5738 against 5400
+# compiled instructions) whose forward rollout ran in 16-20 ms against 13 ms
 CHAIN_BARRIER_MIN_LINKS = 5
 
 
