@@ -77,6 +77,11 @@ def test_a_rerun_gives_the_same_cf_to_the_last_bit(first_run, capsys):
     b = body["controllers"]["legendre"]
     assert len(a["metrics"]["cf"]) == 6
     assert a["metrics"]["cf"] == b["metrics"]["cf"]      # bit for bit (JSON floats: repr)
+    # the rerun drew the figure the first run left out, from the program the first run
+    # ran: its traces and paths as recorded (none), not the figure's defaults
+    assert os.path.exists(again[:-5] + ".png")
+    for dest in ("traces", "paths"):
+        assert body["options"][dest] == first_run["body"]["options"][dest] == 0, dest
     assert a["failed"] == b["failed"]
     assert body["rerun_of"] == os.path.abspath(first_run["out"])
     assert body["inputs"]["files"] == first_run["body"]["inputs"]["files"]

@@ -5,6 +5,10 @@ The file's ``inputs`` block (:mod:`jaxvcs.studies.provenance`) holds the command
 and the SHA-256 of every file it named; the rerun parses that command line again (file
 options as the recorded absolute paths, the recorded output options dropped) with this
 invocation's output options, after refusing in one line a changed or missing file.
+An option whose default follows the figure (montecarlo's ``--traces`` and ``--paths``:
+none without one) takes the value the recorded run computed with (its ``options``), so
+that a rerun that draws a figure the run did not (or leaves out one it drew) still runs
+the recorded program, and gives its Cf to the last bit.
 """
 
 from __future__ import annotations
@@ -38,6 +42,11 @@ def check_same_motors(args, motors) -> None:
 
 # what may be given beside --from: where the results go, never what is computed
 ALLOWED_DESTS = ("from_results", "out", "publish", "figure", "no_figure", "quiet", "command")
+# options left unset (None) on the command line whose value then follows the figure: a
+# rerun takes the recorded run's resolved value (its results' "options"). Otherwise a
+# rerun with a figure of a --no-figure run computed the batch with traces, another
+# program, whose Cf XLA rounds differently (1 ulp, measured)
+FIGURE_DEFAULTS = ("traces", "paths")
 
 
 def _given_options(args, parser) -> list:
@@ -76,6 +85,12 @@ def rerun_args(args):
     recorded = provenance.rerun_argv(block)
     outputs = _output_tokens(args)
     again = parser.parse_args([args.command] + recorded + outputs)
+    options = body.get("options") if isinstance(body.get("options"), dict) else {}
+    for dest in FIGURE_DEFAULTS:
+        value = options.get(dest)
+        if getattr(again, dest, False) is None and type(value) is int:
+            setattr(again, dest, value)
+            recorded += [f"--{dest}", str(value)]
     again._argv = [args.command] + recorded + outputs
     again._provenance = block
     again._rerun_of = path
