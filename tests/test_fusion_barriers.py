@@ -1,8 +1,8 @@
-"""The fusion barriers that only XLA's default fusion needs (jaxvcs.control.fusion): the
-frames along the chain, the stacked mass matrix, the law's basis, mu and Gram factor and a
-pose or planar task's terms are materialized unless the process compiles with
-multi-output fusion. Structure only: with and without them a loop gives the same Cf to
-rounding. And the barrier itself (jaxvcs.model.smallmat.materialize) holds for a single
+"""The fusion barriers that only XLA's default fusion needs (jaxvcs.model.fusion): the
+frames along the chain, the stacked mass matrix, the law's basis, mu and Gram factor, a
+pose or planar task's terms and its orientation error are materialized unless the process
+compiles with multi-output fusion. Structure only: with and without them a loop gives the
+same Cf to rounding. And the barrier itself (jaxvcs.model.smallmat.materialize) holds for a single
 value, which XLA's simplifier once folded away."""
 
 import os
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import jaxvcs
-from jaxvcs.control.fusion import materialize_for_default_fusion
 from jaxvcs.jobs.xla_flags import MULTI_OUTPUT_FUSION_FLAG, multi_output_fusion_on
+from jaxvcs.model.fusion import materialize_for_default_fusion
 from jaxvcs.studies.loaders import load_robot, load_task
 
 EX = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
@@ -113,3 +113,39 @@ def test_one_materialized_value_is_computed_once():
     assert _compiled_count(flag, (xs, jnp.float64(0.1)), "sine") == 8   # a bool, with a clock
     out = jax.jit(lambda xs: materialize(chain(xs)))(xs)
     assert float(out) == float(chain(xs))
+
+
+def test_the_pose_error_is_computed_once_and_its_terms_are_the_same(monkeypatch):
+    """The pose task's error e (and the coefficient of the Jacobian inverses) are
+    materialized: XLA's default fusion copied the tip's frame chain, through e, into
+    every kernel of the terms (the Panda: 396 sines in the compiled terms without the
+    barriers, 159 with them). The values agree to rounding (the kernels' boundaries move
+    XLA's rounding: 1 ulp apart, measured)."""
+    from jaxvcs.model import orientation as so3
+    from jaxvcs.model.kinematics import frames_sf, jacobian_sf
+    from jaxvcs.model.smallmat import to_list
+    from jaxvcs.model.task_space import Pose
+
+    robot, _, q_guess = load_robot(os.path.join(EX, "robots", "panda.urdf"))
+
+    def terms(q, qd, xd, xd_dot):
+        rots, origins = frames_sf(robot, to_list(q))
+        lin = jacobian_sf(robot.joint_types, rots, origins)
+        t = Pose().terms_sf(robot.joint_types, rots, rots, origins[-1], lin, lin, None,
+                            to_list(qd), to_list(xd), to_list(xd_dot))
+        return t.x, t.j_true, t.xd_dot
+
+    args = (jnp.asarray(q_guess), jnp.linspace(0.1, 0.7, 7),
+            jnp.asarray([0.3, 0.1, 0.5, 0.2, -0.1, 0.3]), jnp.linspace(-0.2, 0.3, 6))
+    e = [jnp.float64(0.3), jnp.float64(-0.2), jnp.float64(0.1)]
+    out = {}
+    for mof in (False, True):
+        _flags(monkeypatch, mof)
+        barrier = "jaxvcs_materialize" in str(jax.make_jaxpr(
+            so3.right_jacobian_inverse_sf)(e))
+        assert barrier is not mof
+        out[mof] = (_compiled_count(terms, args, "sine"), jax.jit(terms)(*args))
+    assert 2 * out[False][0] < out[True][0]       # the test can fail: the copies
+    for a, b in zip(jax.tree_util.tree_leaves(out[False][1]),
+                    jax.tree_util.tree_leaves(out[True][1])):
+        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)

@@ -26,7 +26,10 @@ from __future__ import annotations
 import os
 import warnings
 
-MULTI_OUTPUT_FUSION_FLAG = "--xla_backend_extra_options=xla_cpu_use_multi_output_fusion"
+# the flag and its reading are the core's (the model reads them while it traces);
+# multi_output_fusion_on is named here too, beside the setters
+from jaxvcs.core.xla_fusion import MULTI_OUTPUT_FUSION_FLAG, multi_output_fusion_on  # noqa: F401
+
 FAST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false",
                       "--xla_backend_optimization_level=0")
 
@@ -72,15 +75,6 @@ def use_multi_output_fusion(warn: bool = True) -> bool:
     if _conflicts(FAST_COMPILE_FLAGS, "use_multi_output_fusion", warn):
         return False
     return _append([MULTI_OUTPUT_FUSION_FLAG], "use_multi_output_fusion", warn)
-
-
-def multi_output_fusion_on() -> bool:
-    """Whether this process's XLA_FLAGS hold multi-output fusion (read when a program is
-    traced: the backend reads the same variable when it starts). Programs that XLA's
-    default fusion would inflate materialize shared values at a few places
-    (:func:`jaxvcs.control.fusion.materialize_for_default_fusion`); with multi-output
-    fusion XLA shares them itself and those barriers only cost run time."""
-    return MULTI_OUTPUT_FUSION_FLAG.split("=", 1)[1] in os.environ.get("XLA_FLAGS", "")
 
 
 def use_host_devices(n: int | None = None, warn: bool = True) -> bool:

@@ -3,6 +3,7 @@
 Robot tables (:mod:`~jaxvcs.model.robot`, the shipped arms in :mod:`~jaxvcs.model.robots`),
 forward kinematics and Jacobians (:mod:`~jaxvcs.model.kinematics`), rigid-body dynamics by
 RNEA (:mod:`~jaxvcs.model.dynamics`), the permanent-magnet DC motors
-(:mod:`~jaxvcs.model.motor`) and the small-matrix algebra of the hot path
-(:mod:`~jaxvcs.model.smallmat`). May import: :mod:`jaxvcs.core`.
+(:mod:`~jaxvcs.model.motor`), the small-matrix algebra of the hot path
+(:mod:`~jaxvcs.model.smallmat`) and its fusion barriers (:mod:`~jaxvcs.model.fusion`).
+May import: :mod:`jaxvcs.core`.
 """

@@ -183,7 +183,7 @@ def mass_matrix_stacks(joint_types: tuple, links: LinkStacks, barrier=None) -> l
     """:func:`mass_matrix_arrays` on link stacks already built (:func:`link_stacks`).
     barrier: None, or a function applied to the (n, n) stack of all the entries before
     they are sliced out (the plant's
-    :func:`jaxvcs.control.fusion.materialize_for_default_fusion`: XLA's default fusion
+    :func:`jaxvcs.model.fusion.materialize_for_default_fusion`: XLA's default fusion
     would copy the suffix sums into the kernel of every entry)."""
     shape = links.shape
     z, o0, o1, r1, mass, com, inertia = links[:7]

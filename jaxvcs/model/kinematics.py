@@ -104,7 +104,7 @@ def rotations_sf(table: list, trig: list, barrier=None) -> list:
     """Rotations R_0 (identity, or the base's) .. R_nl of the frames (lists). They do not
     depend on the link lengths. barrier: None, or a function applied to each R_i before
     the next is traced (the closed loop's
-    :func:`jaxvcs.control.fusion.materialize_for_default_fusion`: XLA's default fusion
+    :func:`jaxvcs.model.fusion.materialize_for_default_fusion`: XLA's default fusion
     would copy the whole chain R_1 .. R_i into every kernel that reads R_i)."""
     rot = table[0].get("base_rot", [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     rots = [rot]

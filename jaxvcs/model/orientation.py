@@ -14,6 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxvcs.model.fusion import materialize_for_default_fusion
 from jaxvcs.model.smallmat import from_list, mmul, smul, ssum, to_list, vdot
 
 # below this squared angle (rad^2) the series replace the closed forms, whose 0/0 would
@@ -69,11 +70,14 @@ def log_sf(rot: list) -> list:
 
 
 def _inv_jacobian_coeff(t2):
-    """1/theta^2 - (1 + cos theta) / (2 theta sin theta), its series 1/12 + theta^2/720."""
+    """1/theta^2 - (1 + cos theta) / (2 theta sin theta), its series 1/12 + theta^2/720.
+    Computed once, before the nine entries that read it (XLA's default fusion only,
+    jaxvcs.model.fusion: its tangent was copied into each)."""
     def closed(s):
         th = jnp.sqrt(s)
         return 1.0 / s - (1.0 + jnp.cos(th)) / (2.0 * th * jnp.sin(th))
-    return _safe(t2, closed, lambda s: 1.0 / 12.0 + s / 720.0)
+    return materialize_for_default_fusion(
+        _safe(t2, closed, lambda s: 1.0 / 12.0 + s / 720.0))
 
 
 def left_jacobian_inverse_sf(e: list) -> list:

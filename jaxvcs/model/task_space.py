@@ -43,6 +43,7 @@ import numpy as np
 
 from jaxvcs.core.errors import InputError
 from jaxvcs.model import orientation as so3
+from jaxvcs.model.fusion import materialize_for_default_fusion
 from jaxvcs.model.kinematics import (forward_kinematics, frames_sf, inverse_kinematics,
                                      jacobian, jacobian_sf)
 from jaxvcs.model.robot import LOCKED, REVOLUTE, Robot
@@ -273,7 +274,9 @@ class Pose(TaskSpace):
                  x_dot_lin, qd, xd, xd_dot) -> TaskTerms:
         rot_tip = rots_true[-1]
         r_d = so3.exp_sf(xd[3:])
-        e = so3.log_sf(mmul(r_d, mtrans(rot_tip)))
+        # e is read by X, both Jacobian inverses and through them every entry of J and
+        # Xd_dot: computed once (XLA's default fusion only; jaxvcs.model.fusion)
+        e = materialize_for_default_fusion(so3.log_sf(mmul(r_d, mtrans(rot_tip))))
         jr_inv = so3.right_jacobian_inverse_sf(e)
         ang = mmul(jr_inv, angular_jacobian_sf(joint_types, rots_true))
         # the nominal rotations are the true ones where the robots share their joint

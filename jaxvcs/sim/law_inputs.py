@@ -20,7 +20,7 @@ reading q.
 from __future__ import annotations
 
 from jaxvcs.control.controllers.common import Measurement, Model
-from jaxvcs.control.fusion import materialize_for_default_fusion
+from jaxvcs.model.fusion import materialize_for_default_fusion
 from jaxvcs.model.kinematics import joint_trig, rotations_sf
 from jaxvcs.model.smallmat import smul, vadd
 from jaxvcs.model.task_space import TaskSpace, TaskTerms
@@ -45,7 +45,7 @@ def terms_sf(prep, space: TaskSpace, kin, q: list, qd: list, xd: list, xd_dot: l
                                                             q)))
     terms = space.terms_sf(prep.joint_types, kin.rots, rots_nom, kin.pos, kin.j_true,
                            kin.j_nom, kin.x_dot, qd, xd, xd_dot)
-    if space.orientation or space.dim != 3:   # a pose or planar task (jaxvcs.control.fusion)
+    if space.orientation or space.dim != 3:   # a pose or planar task (jaxvcs.model.fusion)
         terms = materialize_for_default_fusion(terms)
     return terms
 

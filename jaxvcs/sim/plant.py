@@ -29,8 +29,8 @@ import numpy as np
 
 from jaxvcs.model import drive_train
 from jaxvcs.control.controllers.common import Measurement, Model
-from jaxvcs.control.fusion import CHAIN_BARRIER_MIN_LINKS, materialize_for_default_fusion
 from jaxvcs.model.dynamics import mass_matrix_and_bias_sf
+from jaxvcs.model.fusion import CHAIN_BARRIER_MIN_LINKS, materialize_for_default_fusion
 from jaxvcs.sim.integrators import SCHEMES, etdrk4
 from jaxvcs.model.kinematics import jacobian_sf, joint_trig, origins_sf, rotations_sf
 from jaxvcs.model.task_space import TaskTerms, resolve, task_space

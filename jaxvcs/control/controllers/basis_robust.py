@@ -20,8 +20,8 @@ from jaxvcs.control.controllers.base import Controller, register
 from jaxvcs.control.controllers.common import (Measurement, Model, check_positive_gains,
                                                mu_vector_sf, nominal_voltage_sf, paper_kp,
                                                robust_term_sf)
-from jaxvcs.control.fusion import materialize_for_default_fusion
 from jaxvcs.core.host_arrays import host_array
+from jaxvcs.model.fusion import materialize_for_default_fusion
 from jaxvcs.model.scalar_form import from_list, to_list, to_sf
 from jaxvcs.model.smallmat import snorm, vadd, vdot, vscale
 

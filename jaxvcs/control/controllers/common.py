@@ -7,10 +7,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxvcs.control.fusion import materialize_for_default_fusion
 from jaxvcs.control.schedules import Smoothstep
 from jaxvcs.core.errors import InputError
 from jaxvcs.core.named import named_leaves
+from jaxvcs.model.fusion import materialize_for_default_fusion
 from jaxvcs.model.smallmat import (mmul, mtrans, mtvec, mvec, sadjugate3, scho_factor,
                                    scho_solve_columns, scho_solve_factored, scho_solve_spd,
                                    sdet3, sgram, sinv3, snorm, vadd, vscale, vsub)

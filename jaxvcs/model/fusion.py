@@ -4,7 +4,8 @@ XLA:CPU's default fusion copies an elementwise producer into every kernel that r
 (:func:`jaxvcs.model.smallmat.materialize` says why that multiplies the work of a deep
 scalar program). The loop's kinematics and the dynamics' phases are materialized for
 every program; where multi-output fusion is off
-(``jaxvcs.jobs.xla_flags.multi_output_fusion_on``) these shared values are materialized
+(:func:`jaxvcs.core.xla_fusion.multi_output_fusion_on`, the flag the commands set with
+``jaxvcs.jobs.xla_flags.use_multi_output_fusion``) these shared values are materialized
 too, each where it is made:
 
 * each frame along a chain of :data:`CHAIN_BARRIER_MIN_LINKS` links or more, R_i and o_i
@@ -13,7 +14,14 @@ too, each where it is made:
   before its entries are sliced out (``jaxvcs.model.dynamics_arrays.mass_matrix_stacks``);
 * the law's basis xi (``basis_robust.control_sf``), mu (``common.mu_vector_sf``) and its
   Gram Cholesky factor (``nominal_voltage_sf``, ``jhat_inverse_sf``);
-* the task terms of a pose or planar task (``jaxvcs.sim.law_inputs.terms_sf``).
+* the task terms of a pose or planar task (``jaxvcs.sim.law_inputs.terms_sf``), and
+  inside a pose task's terms the orientation error e (``jaxvcs.model.task_space.Pose``)
+  and the coefficient of its Jacobian inverses
+  (``jaxvcs.model.orientation.left_jacobian_inverse_sf``, ``right_...``).
+
+The module is the model's, so that the physics' own functions can call it; the setting it
+reads is the core's (it was ``jaxvcs.control.fusion``, reading ``jaxvcs.jobs``, until
+issue 28's tenth step).
 
 Measured (experiments/PERFORMANCE.md, issue 28, eighth and ninth steps):
 
@@ -21,7 +29,10 @@ Measured (experiments/PERFORMANCE.md, issue 28, eighth and ninth steps):
   compile-fast flags (tests, the reproduction): the Panda's pose loop's ``jax.jacfwd``
   compiled to 98173 instructions at bd3dc46 (the task terms and the factor only) and
   55912 with all of them (and the single-value fix of ``materialize``), the SCARA's to
-  25512 and 18378; compile time fell with the count;
+  25512 and 18378; compile time fell with the count; the pose error's barriers took
+  the Panda's from 56138 to 50780 instructions (counted with parameters and constants,
+  tenth step: XLA compile 19.5 -> 16.8 s, mean of 6 pairs), the SCARA's program is
+  unchanged by them;
 * multi-output fusion (the commands): XLA shares the values itself, and a B = 128
   Monte-Carlo batch ran 9-30 % slower with the barriers, so they are left out: the
   commands' batched programs are the same StableHLO as without this module.
@@ -29,7 +40,7 @@ Measured (experiments/PERFORMANCE.md, issue 28, eighth and ninth steps):
 
 from __future__ import annotations
 
-from jaxvcs.jobs.xla_flags import multi_output_fusion_on
+from jaxvcs.core.xla_fusion import multi_output_fusion_on
 from jaxvcs.model.smallmat import materialize
 
 
