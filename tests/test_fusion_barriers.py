@@ -2,8 +2,8 @@
 frames along the chain, the stacked mass matrix, the law's basis, mu and Gram factor, a
 pose or planar task's terms and its orientation error are materialized unless the process
 compiles with multi-output fusion. Structure only: with and without them a loop gives the
-same Cf to rounding. And the barrier itself (jaxvcs.model.smallmat.materialize) holds for a single
-value, which XLA's simplifier once folded away."""
+same Cf to rounding. And the barrier itself (jaxvcs.model.smallmat.materialize) holds for
+a single value, which XLA's simplifier once folded away."""
 
 import os
 import re

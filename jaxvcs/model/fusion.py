@@ -23,7 +23,7 @@ The module is the model's, so that the physics' own functions can call it; the s
 reads is the core's (it was ``jaxvcs.control.fusion``, reading ``jaxvcs.jobs``, until
 issue 28's tenth step).
 
-Measured (experiments/PERFORMANCE.md, issue 28, eighth and ninth steps):
+Measured (experiments/PERFORMANCE.md, issue 28, eighth to tenth steps):
 
 * XLA's default flags (a user's own script, ``jax.jit(jax.jacfwd(jaxvcs.cost))``) and the
   compile-fast flags (tests, the reproduction): the Panda's pose loop's ``jax.jacfwd``
