@@ -144,7 +144,8 @@ def test_the_pose_error_is_computed_once_and_its_terms_are_the_same(monkeypatch)
         barrier = "jaxvcs_materialize" in str(jax.make_jaxpr(
             so3.right_jacobian_inverse_sf)(e))
         assert barrier is not mof
-        out[mof] = (_compiled_count(terms, args, "sine"), jax.jit(terms)(*args))
+        compiled = jax.jit(terms).lower(*args).compile()   # counted and run: one compile
+        out[mof] = (len(re.findall(r" sine\(", compiled.as_text())), compiled(*args))
     assert 2 * out[False][0] < out[True][0]       # the test can fail: the copies
     for a, b in zip(jax.tree_util.tree_leaves(out[False][1]),
                     jax.tree_util.tree_leaves(out[True][1])):
