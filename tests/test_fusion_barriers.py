@@ -89,9 +89,13 @@ def test_a_position_task_gives_the_same_cf_with_and_without_the_barriers(monkeyp
     np.testing.assert_allclose(cf_barriers, cf_plain, rtol=1e-13)
 
 
-def _compiled_count(f, args, op):
-    text = jax.jit(f).lower(*args).compile().as_text()
+def _count(text, op):
+    """How many `op` instructions a compiled module's text holds."""
     return len(re.findall(rf" {op}\(", text))
+
+
+def _compiled_count(f, args, op):
+    return _count(jax.jit(f).lower(*args).compile().as_text(), op)
 
 
 def test_one_materialized_value_is_computed_once():
@@ -145,7 +149,7 @@ def test_the_pose_error_is_computed_once_and_its_terms_are_the_same(monkeypatch)
             so3.right_jacobian_inverse_sf)(e))
         assert barrier is not mof
         compiled = jax.jit(terms).lower(*args).compile()   # counted and run: one compile
-        out[mof] = (len(re.findall(r" sine\(", compiled.as_text())), compiled(*args))
+        out[mof] = (_count(compiled.as_text(), "sine"), compiled(*args))
     assert 2 * out[False][0] < out[True][0]       # the test can fail: the copies
     for a, b in zip(jax.tree_util.tree_leaves(out[False][1]),
                     jax.tree_util.tree_leaves(out[True][1])):
