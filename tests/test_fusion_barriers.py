@@ -1,9 +1,10 @@
 """The fusion barriers that only XLA's default fusion needs (jaxvcs.model.fusion): the
-frames along the chain, the stacked mass matrix, the law's basis, mu and Gram factor, a
-pose or planar task's terms and its orientation error are materialized unless the process
-compiles with multi-output fusion. Structure only: with and without them a loop gives the
-same Cf to rounding. And the barrier itself (jaxvcs.model.smallmat.materialize) holds for
-a single value, which XLA's simplifier once folded away."""
+frames along the chain, the stacked mass matrix, a long chain's reflected-inertia factor,
+the law's basis, mu and Gram factor, a pose or planar task's terms and its orientation
+error are materialized unless the process compiles with multi-output fusion. Structure
+only: with and without them a loop gives the same Cf to rounding. The barrier itself
+(jaxvcs.model.smallmat.materialize) holds for a single value, which XLA's simplifier once
+folded away; an ETDRK4 stage reads its coefficients as one row of one table."""
 
 import os
 import re
@@ -154,3 +155,61 @@ def test_the_pose_error_is_computed_once_and_its_terms_are_the_same(monkeypatch)
     for a, b in zip(jax.tree_util.tree_leaves(out[False][1]),
                     jax.tree_util.tree_leaves(out[True][1])):
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
+
+
+def test_an_etdrk4_stage_reads_its_coefficients_as_one_row():
+    """Each ETDRK4 stage indexes one row of one table of coefficients (one dynamic slice
+    in the compiled step, where one per leaf and coefficient, each with its index clamp,
+    was copied into the kernels that read it: 35 for these seven stiff leaves), and the
+    step is the scheme of jaxvcs.sim.integrators.etdrk4_coefficients' docstring, written
+    out here stage by stage."""
+    from jaxvcs.sim.integrators import RK4_NODES, etdrk4, etdrk4_coefficients
+
+    lam = [-400.0 * (i + 1) for i in range(7)]
+    h, t0 = 2e-3, jnp.float64(0.25)
+
+    def f(x, t):   # coupled: every leaf's forcing reads all of them
+        total = sum(x)
+        return [l * v + jnp.sin(total + t) - 0.3 * v * v for l, v in zip(lam, x)], {}
+
+    x = [jnp.float64(0.05 * (i + 1)) for i in range(7)]
+    step = jax.jit(lambda x: etdrk4(f, x, t0, h, lam)[0])
+    assert _count(step.lower(x).compile().as_text(), "dynamic-slice") == 1
+
+    coef = [etdrk4_coefficients(jnp.float64(l), h) for l in lam]
+    nonlinear = lambda xs, t: [k - l * v for k, v, l in zip(f(xs, t)[0], xs, lam)]
+    n_stages = []
+    for j in range(4):
+        xs = [c[1][j] * v + c[2][j] * (n_stages[-1][i] if j else 0.0)
+              + c[3][j] * (n_stages[0][i] if j else 0.0)
+              for i, (v, c) in enumerate(zip(x, coef))]
+        n_stages.append(nonlinear(xs, t0 + RK4_NODES[j] * h))
+    want = [c[0] * v + sum(c[4][j] * n_stages[j][i] for j in range(4))
+            for i, (v, c) in enumerate(zip(x, coef))]
+    np.testing.assert_allclose(step(x), want, rtol=1e-14, atol=1e-16)
+
+
+def test_a_long_chain_factors_its_reflected_inertia_once():
+    """From CHAIN_BARRIER_MIN_LINKS joints the acceleration solve materializes its
+    Cholesky factor (XLA's default fusion only); the SCARA's 3 x 3 solve is traced as
+    before. Both solve (10)'s symmetric form: against numpy's solve."""
+    from jaxvcs.model.fusion import CHAIN_BARRIER_MIN_LINKS
+    from jaxvcs.model.motor import acceleration_solve_sf, motor_lists
+
+    for n, spec in ((3, "scara"), (7, os.path.join(EX, "robots", "panda.urdf"))):
+        m = motor_lists(load_robot(spec)[1])
+        rng = np.random.default_rng(n)
+        a = rng.normal(size=(n, n))
+        d = a @ a.T + n * np.eye(n)
+        ia, qd, bias = (rng.normal(size=n) for _ in range(3))
+        args = ([list(map(jnp.float64, row)) for row in d], list(map(jnp.float64, ia)),
+                list(map(jnp.float64, qd)), list(map(jnp.float64, bias)))
+        solve = lambda d, ia, qd, bias: acceleration_solve_sf(m, d, ia, qd, bias)
+        traced = str(jax.make_jaxpr(solve)(*args))
+        assert ("jaxvcs_materialize" in traced) is (n >= CHAIN_BARRIER_MIN_LINKS)
+        rm = float(m["r_max"])
+        lhs = rm * d + np.diag(np.asarray(m["jm_s"], float))   # jm_s = Jm r_max / r^2
+        rhs = (np.asarray(m["km_s"], float) * ia - np.asarray(m["bm_s"], float) * qd
+               - rm * bias)
+        np.testing.assert_allclose(jax.jit(solve)(*args), np.linalg.solve(lhs, rhs),
+                                   rtol=1e-12)

@@ -154,13 +154,15 @@ def mass_matrix_and_bias_sf(joint_types: tuple, inertials: list, rots: list, ori
     scalars. barrier: None, or a function applied to D before the bias forces are traced
     and then to them (the plant's :func:`jaxvcs.model.smallmat.materialize`: each is
     computed once, before its users). shared_barrier: None, or the barrier the stacked
-    mass matrix applies inside (:func:`jaxvcs.model.dynamics_arrays.mass_matrix_stacks`)."""
+    forms apply inside (:func:`jaxvcs.model.dynamics_arrays.mass_matrix_stacks`,
+    :func:`~jaxvcs.model.dynamics_arrays.rnea_stacks`)."""
     barrier = barrier or (lambda tree: tree)
     if stacked_form(dynamics, len(joint_types)):
         shape = array_shape(rots, origins, qd, gravity, inertials)
         links = link_stacks(inertials, rots, origins, shape)
         d = barrier(mass_matrix_stacks(joint_types, links, shared_barrier))
-        return d, barrier(rnea_stacks(joint_types, links, qd, [0.0] * len(qd), gravity))
+        return d, barrier(rnea_stacks(joint_types, links, qd, [0.0] * len(qd), gravity,
+                                         shared_barrier))
     d = barrier(mass_matrix_unrolled_sf(joint_types, inertials, rots, origins))
     return d, barrier(rnea_unrolled_sf(joint_types, inertials, rots, origins, qd,
                                        [0.0] * len(qd), gravity))

@@ -129,10 +129,12 @@ def rnea_arrays(joint_types: tuple, inertials: list, rots: list, origins: list, 
                        gravity)
 
 
-def rnea_stacks(joint_types: tuple, links: LinkStacks, qd: list, qdd: list, gravity: list
-                ) -> list:
+def rnea_stacks(joint_types: tuple, links: LinkStacks, qd: list, qdd: list, gravity: list,
+                barrier=None) -> list:
     """:func:`rnea_arrays` on link stacks already built (:func:`link_stacks`; their shape
-    S must broadcast qd, qdd and gravity)."""
+    S must broadcast qd, qdd and gravity). barrier: None, or a function applied to the
+    links' centre-of-mass forces, Euler terms and centres before the backward sums read
+    them (as in :func:`mass_matrix_stacks`)."""
     shape = links.shape
     st = lambda xs: _stack(xs, shape)
     z, o0, o1, r1, mass, com, inertia = links[:7]
@@ -160,6 +162,8 @@ def rnea_stacks(joint_types: tuple, links: LinkStacks, qd: list, qdd: list, grav
     wb, wdb = mtvec(r1, omega), mtvec(r1, alpha)                 # link axes
     euler = mvec(r1, vadd(mvec(inertia, wdb), vcross(wb, mvec(inertia, wb))))
     p_com = vadd(o1, c_off)
+    if barrier is not None:
+        f_com, euler, p_com = barrier((f_com, euler, p_com))
     force = [_rcumsum(c) for c in f_com]
     moment_base = [_rcumsum(c) for c in vadd(euler, vcross(p_com, f_com))]
     moment = vsub(moment_base, vcross(o0, force))                # about o_{i-1}

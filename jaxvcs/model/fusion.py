@@ -10,14 +10,20 @@ too, each where it is made:
 
 * each frame along a chain of :data:`CHAIN_BARRIER_MIN_LINKS` links or more, R_i and o_i
   (``jaxvcs.model.kinematics.rotations_sf``, ``origins_sf``, from
-  ``jaxvcs.sim.plant.kinematics_sf``), and the stacked mass matrix
-  before its entries are sliced out (``jaxvcs.model.dynamics_arrays.mass_matrix_stacks``);
-* the law's basis xi (``basis_robust.control_sf``), mu (``common.mu_vector_sf``) and its
-  Gram Cholesky factor (``nominal_voltage_sf``, ``jhat_inverse_sf``);
+  ``jaxvcs.sim.plant.kinematics_sf``), the stacked mass matrix
+  before its entries are sliced out (``jaxvcs.model.dynamics_arrays.mass_matrix_stacks``),
+  the links' forces before the stacked RNEA's backward sums (``rnea_stacks``), and on
+  such a chain the Cholesky factor of the reflected inertia
+  (``jaxvcs.model.motor.acceleration_solve_sf``);
+* the law's basis xi (``basis_robust.control_sf``), mu (``common.mu_vector_sf``), its
+  Gram Cholesky factor (``nominal_voltage_sf``, ``jhat_inverse_sf``) and the Gram solve
+  that Jhat^T reads (``nominal_voltage_sf``);
 * the task terms of a pose or planar task (``jaxvcs.sim.law_inputs.terms_sf``), and
   inside a pose task's terms the orientation error e (``jaxvcs.model.task_space.Pose``)
-  and the coefficient of its Jacobian inverses
-  (``jaxvcs.model.orientation.left_jacobian_inverse_sf``, ``right_...``).
+  and its Jacobian inverses with their coefficient
+  (``jaxvcs.model.orientation.left_jacobian_inverse_sf``, ``right_...``);
+* in each ETDRK4 stage (``jaxvcs.sim.integrators.etdrk4``) the stage's row of
+  coefficients, its input state and the right-hand side's value.
 
 The module is the model's, so that the physics' own functions can call it; the setting it
 reads is the core's (it was ``jaxvcs.control.fusion``, reading ``jaxvcs.jobs``, until

@@ -28,7 +28,8 @@ import numpy as np
 
 from jaxvcs.core.errors import InputError
 from jaxvcs.core.host_arrays import host_array
-from jaxvcs.model.smallmat import scho_solve_spd
+from jaxvcs.model.fusion import CHAIN_BARRIER_MIN_LINKS, materialize_for_default_fusion
+from jaxvcs.model.smallmat import scho_factor, scho_solve_factored, scho_solve_spd
 
 
 class Motors(NamedTuple):
@@ -167,4 +168,9 @@ def acceleration_solve_sf(m: dict, d: list, ia: list, qd: list, bias: list,
     rhs = joint_force_rhs_sf(m, ia, qd, bias)
     if tau_load is not None:
         rhs = [f - s * tl for f, s, tl in zip(rhs, m["s"], tau_load)]
-    return scho_solve_spd(reflected_inertia_sf(m, d), rhs)
+    a = reflected_inertia_sf(m, d)
+    # on a long chain the factor is computed once, before both substitutions read it
+    # (XLA's default fusion only, jaxvcs.model.fusion); the SCARA's 3 x 3 stays as it was
+    if len(a) < CHAIN_BARRIER_MIN_LINKS:
+        return scho_solve_spd(a, rhs)
+    return scho_solve_factored(materialize_for_default_fusion(scho_factor(a)), rhs)

@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from jaxvcs.core.loop_seed import seeded
+from jaxvcs.model.fusion import materialize_for_default_fusion
 
 
 def _axpy(a, x, y):
@@ -200,6 +202,24 @@ def _coefficients(leaves: list, lams: list, hh, stages: str) -> list:
     return coef
 
 
+def _stage_table(columns: list):
+    """(table, split): the per-stage arrays ``columns`` (each of shape (4,) + its own)
+    as one (4, K) table of their common dtype, and the function that splits one of its
+    rows back into the columns' per-stage values (static slices)."""
+    dtype = jnp.result_type(*columns)
+    shapes = [jnp.shape(c)[1:] for c in columns]
+    sizes = [int(np.prod(sh, dtype=int)) for sh in shapes]
+    table = jnp.concatenate([jnp.reshape(jnp.asarray(c, dtype), (4, -1)) for c in columns],
+                            axis=1)
+    offsets = np.cumsum([0] + sizes)
+
+    def split(row):
+        return [jnp.reshape(row[a:b], sh).astype(jnp.result_type(c))
+                for a, b, sh, c in zip(offsets[:-1], offsets[1:], shapes, columns)]
+
+    return table, split
+
+
 def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
     """Fourth-order exponential Runge-Kutta ("ETDRK4", Krogstad's stages by default; see
     :func:`etdrk4_coefficients`) for x' = lam x + N(x, t).
@@ -229,8 +249,17 @@ def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
     hh = jnp.asarray(dt, dtype)
     nodes = jnp.asarray(RK4_NODES, dtype)
     coef = _coefficients(leaves, lams, hh, stages)
+    # every stage's coefficients as one row of one (4, K) table: the stage reads its row
+    # once (one dynamic slice, materialized under XLA's default fusion), instead of one
+    # dynamic slice per leaf and coefficient, each copied with its index clamp into
+    # every kernel that reads it (issue 28: ~900 of the Panda's jacfwd instructions)
     rk_p = jnp.asarray((0.0, 0.5, 0.5, 1.0), dtype) * hh
     rk_w = jnp.asarray(RK4_WEIGHTS, dtype) * hh
+    columns = [nodes * hh, rk_p, rk_w]
+    for c in coef:
+        if c is not None:
+            columns.extend(c[1:])
+    table, split = _stage_table(columns)
 
     def nonlinear(k_leaves, x_leaves):
         return [k if c is None else k - ll * xl
@@ -245,17 +274,24 @@ def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
 
     def stage(i, carry):
         acc, n_prev, n_first, aux_first = carry
+        row = split(materialize_for_default_fusion(
+            jax.lax.dynamic_index_in_dim(table, i, keepdims=False)))
+        dt_i, rk_p_i, rk_w_i = row[:3]
+        stiff = iter(zip(*[iter(row[3:])] * 4))      # (e_i, p_i, q_i, w_i) per stiff leaf
+        ci = [None if c is None else next(stiff) for c in coef]
         xi = []
-        for v, np_, n0, c in zip(leaves, n_prev, n_first, coef):
+        for v, np_, n0, c in zip(leaves, n_prev, n_first, ci):
             if c is None:
-                xi.append(v + rk_p[i] * np_)
+                xi.append(v + rk_p_i * np_)
             else:
-                _, e, p, q, _ = c
-                xi.append(e[i] * v + p[i] * np_ + q[i] * n0)
-        k, aux = f(tree.unflatten(xi), t + nodes[i] * hh)
+                e, p, q, _ = c
+                xi.append(e * v + p * np_ + q * n0)
+        xi = materialize_for_default_fusion(xi)
+        k, aux = f(tree.unflatten(xi), t + dt_i)
+        k, aux = materialize_for_default_fusion((k, aux))
         n_i = nonlinear(tree.flatten_up_to(k), xi)
-        acc = [a + (rk_w[i] if c is None else c[4][i]) * n
-               for a, n, c in zip(acc, n_i, coef)]
+        acc = [a + (rk_w_i if c is None else c[3]) * n
+               for a, n, c in zip(acc, n_i, ci)]
         n_first = [jnp.where(i == 0, n, n0) for n, n0 in zip(n_i, n_first)]
         aux_first = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, a, b), aux,
                                            aux_first)

@@ -153,7 +153,10 @@ def nominal_voltage_sf(model: Model, x: list, kp, qd: list | None = None) -> lis
     x_err = vsub(model.xd, x)
     if len(model.jhat) != 3:   # both applications share one Gram and its factorization
         lower = materialize_for_default_fusion(scho_factor(_gram_other(model.jhat)))
-        inverse = lambda v: mtvec(model.jhat, scho_solve_factored(lower, v))
+        # the solve's m values are read by all n entries of Jhat^T y: computed once
+        # (XLA's default fusion only; issue 28, eleventh step)
+        inverse = lambda v: mtvec(model.jhat, materialize_for_default_fusion(
+            scho_solve_factored(lower, v)))
     else:
         inverse = lambda v: jhat_inverse_apply_sf(model.jhat, v)
     w = inverse(vadd(model.xd_dot, kp_apply_sf(kp, x_err)))
