@@ -29,7 +29,7 @@ The module is the model's, so that the physics' own functions can call it; the s
 reads is the core's (it was ``jaxvcs.control.fusion``, reading ``jaxvcs.jobs``, until
 issue 28's tenth step).
 
-Measured (experiments/PERFORMANCE.md, issue 28, eighth to tenth steps):
+Measured (experiments/PERFORMANCE.md, issue 28, eighth to eleventh steps):
 
 * XLA's default flags (a user's own script, ``jax.jit(jax.jacfwd(jaxvcs.cost))``) and the
   compile-fast flags (tests, the reproduction): the Panda's pose loop's ``jax.jacfwd``
@@ -38,7 +38,9 @@ Measured (experiments/PERFORMANCE.md, issue 28, eighth to tenth steps):
   25512 and 18378; compile time fell with the count; the pose error's barriers took
   the Panda's from 56138 to 50780 instructions (counted with parameters and constants,
   tenth step: XLA compile 19.5 -> 16.8 s, mean of 6 pairs), the SCARA's program is
-  unchanged by them;
+  unchanged by them; the eleventh step's (the ETDRK4 stage, the reflected-inertia
+  factor, the RNEA's link forces, the Jacobian inverses, the Gram solve) to 42181, the
+  SCARA's to 17675, with compile times within the spread of pairs;
 * multi-output fusion (the commands): XLA shares the values itself, and a B = 128
   Monte-Carlo batch ran 9-30 % slower with the barriers, so they are left out: the
   commands' batched programs are the same StableHLO as without this module.
