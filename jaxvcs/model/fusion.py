@@ -20,8 +20,9 @@ too, each where it is made:
   that Jhat^T reads (``nominal_voltage_sf``);
 * the task terms of a pose or planar task (``jaxvcs.sim.law_inputs.terms_sf``), and
   inside a pose task's terms the orientation error e (``jaxvcs.model.task_space.Pose``)
-  and its Jacobian inverses with their coefficient
-  (``jaxvcs.model.orientation.left_jacobian_inverse_sf``, ``right_...``);
+  and the coefficient of its Jacobian inverses
+  (``jaxvcs.model.orientation.left_jacobian_inverse_sf``, ``right_...``) and J_r^-1,
+  which every entry of the task Jacobian reads;
 * in each ETDRK4 stage (``jaxvcs.sim.integrators.etdrk4``) the stage's row of
   coefficients, its input state and the right-hand side's value.
 
@@ -39,8 +40,8 @@ Measured (experiments/PERFORMANCE.md, issue 28, eighth to eleventh steps):
   the Panda's from 56138 to 50780 instructions (counted with parameters and constants,
   tenth step: XLA compile 19.5 -> 16.8 s, mean of 6 pairs), the SCARA's program is
   unchanged by them; the eleventh step's (the ETDRK4 stage, the reflected-inertia
-  factor, the RNEA's link forces, the Jacobian inverses, the Gram solve) to 42181, the
-  SCARA's to 17675, with compile times within the spread of pairs;
+  factor, the RNEA's link forces, J_r^-1, the Gram solve) to 41820, the SCARA's to
+  17675, with compile times within the spread of pairs;
 * multi-output fusion (the commands): XLA shares the values itself, and a B = 128
   Monte-Carlo batch ran 9-30 % slower with the barriers, so they are left out: the
   commands' batched programs are the same StableHLO as without this module.

@@ -82,16 +82,15 @@ def _inv_jacobian_coeff(t2):
 
 def left_jacobian_inverse_sf(e: list) -> list:
     """J_l(e)^-1 = I - e^/2 + k e^ e^ (3x3 list): d/dt log(R) = J_l^-1 omega for
-    dR/dt = omega^ R (omega in the fixed frame, rad/s). Computed once, before the task
-    Jacobian's entries read it (XLA's default fusion only)."""
-    return materialize_for_default_fusion(
-        _combine(0.5, _inv_jacobian_coeff(vdot(e, e)), e, -1.0))
+    dR/dt = omega^ R (omega in the fixed frame, rad/s)."""
+    return _combine(0.5, _inv_jacobian_coeff(vdot(e, e)), e, -1.0)
 
 
 def right_jacobian_inverse_sf(e: list) -> list:
     """J_r(e)^-1 = I + e^/2 + k e^ e^ (3x3 list): d/dt log(R) = J_r^-1 omega_b for
     dR/dt = R omega_b^ (omega_b in the moving frame); J_r^-1 = J_l^-1 exp(e^). Computed
-    once, like :func:`left_jacobian_inverse_sf`."""
+    once, before every entry of a pose task's Jacobian reads it (XLA's default fusion
+    only; J_l^-1, read by the three entries of Xd_dot, made more kernels materialized)."""
     return materialize_for_default_fusion(
         _combine(0.5, _inv_jacobian_coeff(vdot(e, e)), e, 1.0))
 
