@@ -189,13 +189,14 @@ def test_an_etdrk4_stage_reads_its_coefficients_as_one_row():
     np.testing.assert_allclose(step(x), want, rtol=1e-14, atol=1e-16)
 
 
-def test_a_long_chain_factors_its_reflected_inertia_once():
+def test_a_long_chain_factors_its_reflected_inertia_once(monkeypatch):
     """From CHAIN_BARRIER_MIN_LINKS joints the acceleration solve materializes its
     Cholesky factor (XLA's default fusion only); the SCARA's 3 x 3 solve is traced as
     before. Both solve (10)'s symmetric form: against numpy's solve."""
     from jaxvcs.model.fusion import CHAIN_BARRIER_MIN_LINKS
     from jaxvcs.model.motor import acceleration_solve_sf, motor_lists
 
+    _flags(monkeypatch, False)
     for n, spec in ((3, "scara"), (7, os.path.join(EX, "robots", "panda.urdf"))):
         m = motor_lists(load_robot(spec)[1])
         rng = np.random.default_rng(n)

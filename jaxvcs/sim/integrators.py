@@ -252,7 +252,7 @@ def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
     # every stage's coefficients as one row of one (4, K) table: the stage reads its row
     # once (one dynamic slice, materialized under XLA's default fusion), instead of one
     # dynamic slice per leaf and coefficient, each copied with its index clamp into
-    # every kernel that reads it (issue 28: ~900 of the Panda's jacfwd instructions)
+    # every kernel that reads it (issue 28: ~800 of the Panda's jacfwd instructions)
     rk_p = jnp.asarray((0.0, 0.5, 0.5, 1.0), dtype) * hh
     rk_w = jnp.asarray(RK4_WEIGHTS, dtype) * hh
     columns = [nodes * hh, rk_p, rk_w]
