@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from jaxvcs.core.loop_seed import seeded
@@ -202,24 +201,6 @@ def _coefficients(leaves: list, lams: list, hh, stages: str) -> list:
     return coef
 
 
-def _stage_table(columns: list):
-    """(table, split): the per-stage arrays ``columns`` (each of shape (4,) + its own)
-    as one (4, K) table of their common dtype, and the function that splits one of its
-    rows back into the columns' per-stage values (static slices)."""
-    dtype = jnp.result_type(*columns)
-    shapes = [jnp.shape(c)[1:] for c in columns]
-    sizes = [int(np.prod(sh, dtype=int)) for sh in shapes]
-    table = jnp.concatenate([jnp.reshape(jnp.asarray(c, dtype), (4, -1)) for c in columns],
-                            axis=1)
-    offsets = np.cumsum([0] + sizes)
-
-    def split(row):
-        return [jnp.reshape(row[a:b], sh).astype(jnp.result_type(c))
-                for a, b, sh, c in zip(offsets[:-1], offsets[1:], shapes, columns)]
-
-    return table, split
-
-
 def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
     """Fourth-order exponential Runge-Kutta ("ETDRK4", Krogstad's stages by default; see
     :func:`etdrk4_coefficients`) for x' = lam x + N(x, t).
@@ -259,7 +240,9 @@ def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
     for c in coef:
         if c is not None:
             columns.extend(c[1:])
-    table, split = _stage_table(columns)
+    # ravel_pytree promotes the columns to one dtype; its unravel casts each value back
+    table = jnp.stack([ravel_pytree([col[j] for col in columns])[0] for j in range(4)])
+    split = ravel_pytree([col[0] for col in columns])[1]
 
     def nonlinear(k_leaves, x_leaves):
         return [k if c is None else k - ll * xl
