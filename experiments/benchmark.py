@@ -52,7 +52,8 @@ SECTIONS = ("stiff", "cli", "tune_compile", "conventional",   # issue 13 (--sect
             "plugin_speed",                                     # issue 21
             "drive_train",                                      # issue 23
             "sensitivity",                                      # issue 31
-            "compile_scaling")                                  # issue 28
+            "compile_scaling",                                  # issue 28
+            "startup")                                          # issue 28
 TARGETS = dict(batch_wall_s=5.0, runs_per_s=200.0, scipy_speedup=300.0, single_s=0.1,
                grad_ratio=4.0, compile_forward_s=10.0, compile_grad_s=20.0)
 
@@ -801,6 +802,40 @@ class _Bench:
         self.results["compile_scaling"] = dict(
             runs=runs, config=dict(controller="legendre", integrator="etdrk4", dt=3e-3,
                                    horizon=1.2, dtype="float64", compile_cache="off"))
+
+    def startup(self):
+        """What every command pays before its first program: the wall time of a fresh
+        Python process that imports numpy, ml_dtypes, jax, and of ``python -m jaxvcs
+        --version`` (best of 7 each, interleaved), against the bare interpreter measured
+        in the same run, with the versions that gave them (ml_dtypes 0.7.0 registers its
+        ufunc loops in 0.8 s on this machine against 0.1 s for 0.6.0, which is why
+        pyproject.toml leaves it out)."""
+        import subprocess
+        import sys
+        from importlib.metadata import version
+        self.log("start-up: fresh processes, best of 7, interleaved")
+        env = dict(os.environ, JAXVCS_COMPILE_CACHE="off")
+        env.pop("XLA_FLAGS", None)
+        cases = {"python -c pass": ["-c", "pass"],
+                 "import numpy": ["-c", "import numpy"],
+                 "import ml_dtypes": ["-c", "import ml_dtypes"],
+                 "import jax": ["-c", "import jax"],
+                 "jaxvcs --version": ["-m", "jaxvcs", "--version"]}
+        walls = {k: [] for k in cases}
+        for _ in range(7):
+            for name, argv in cases.items():
+                w0 = time.perf_counter()
+                subprocess.run([sys.executable, *argv], env=env, check=True,
+                               capture_output=True, timeout=120)
+                walls[name].append(time.perf_counter() - w0)
+        base = min(walls["python -c pass"])
+        rows = {k: dict(wall_s=min(v), vs_interpreter=min(v) / base) for k, v in walls.items()}
+        for k, r in rows.items():
+            self.log(f"  {k:18s} {r['wall_s']:6.3f} s ({r['vs_interpreter']:5.1f}x the bare "
+                     "interpreter)")
+        self.results["startup"] = dict(
+            rows=rows, versions={m: version(m) for m in ("numpy", "ml_dtypes", "jax",
+                                                          "jaxlib")})
 
     def tune_panda(self):
         """``jaxvcs tune`` on the Panda's pose task (7 DOF, URDF, m = 6) as a user runs it,

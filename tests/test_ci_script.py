@@ -123,3 +123,24 @@ def test_every_imported_package_is_a_declared_dependency():
             missing.append(f"{mod} (imported by {where}; distributions {sorted(dists)})")
     assert not missing, ("not installed by pyproject.toml's dependencies or test extra: "
                          + "; ".join(missing))
+
+
+def test_installed_versions_meet_pyproject_constraints():
+    """Each runtime dependency and test extra installed here meets pyproject.toml's version
+    bounds: the fresh venv .ci/run builds honours them, and a machine that drifted is
+    named. The case that made this test: ml_dtypes 0.7.0, left out because it adds ~0.7 s
+    to every process that imports JAX (pyproject.toml says why)."""
+    from packaging.requirements import Requirement   # matplotlib's dependency
+    tomllib = pytest.importorskip("tomllib")
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as f:
+        project = tomllib.load(f)["project"]
+    wrong = []
+    for text in project["dependencies"] + project["optional-dependencies"]["test"]:
+        req = Requirement(text)
+        if req.marker is not None and not req.marker.evaluate():
+            continue
+        have = md.version(req.name)
+        if not req.specifier.contains(have, prereleases=True):
+            wrong.append(f"{req.name} {have} (pyproject.toml: {req})")
+    assert not wrong, ("installed versions outside pyproject.toml's bounds (run pip install "
+                       "-e \".[test]\" again): " + "; ".join(wrong))
