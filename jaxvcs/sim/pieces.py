@@ -189,7 +189,7 @@ def _law_context(params, config):
     from jaxvcs.sim.prepare import prepare
     sc = params.scenario
     dtype = jnp.asarray(params.q0).dtype
-    q = jnp.asarray(np.asarray(params.q0) + np.asarray(sc.q0_offset), dtype)
+    q = (jnp.asarray(params.q0) + jnp.asarray(sc.q0_offset)).astype(dtype)
     n = q.shape[0]
     zeros = jnp.zeros(n, dtype)
     t = jnp.zeros((), dtype)
@@ -204,6 +204,14 @@ def _law_context(params, config):
         law_params = effective_params(config, params, to_sf(model, matrices=True),
                                       to_list(meas.x), t)
     return law_params, meas, model
+
+
+# The same inputs as one compiled program: run op by op, the plant's measurement and the
+# controller's model are ~60 one-op programs, each lowered and looked up in the compile
+# cache, ~0.6 s of every command that runs a plug-in law (experiments/PERFORMANCE.md,
+# twelfth step); jitted, one program. Our own code, so the check of the user's law below
+# still runs that law on concrete values, op by op, where its errors read as its own.
+_law_context_compiled = jax.jit(_law_context, static_argnums=1)
 
 
 def check_controller(params, config) -> None:
@@ -223,7 +231,7 @@ def check_controller(params, config) -> None:
                          "is abstract)")
     if cls.__module__.startswith("jaxvcs."):
         return   # a built-in law: tested in tests/, not re-checked on every run
-    law_params, meas, model = _law_context(params, config)
+    law_params, meas, model = _law_context_compiled(params, config)
     meas_sf, model_sf = to_sf(meas, matrices=True), to_sf(model, matrices=True)
     try:
         state = ctrl.init(config, params)
