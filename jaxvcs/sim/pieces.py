@@ -207,10 +207,11 @@ def _law_context(params, config):
 
 
 # The same inputs as one compiled program: run op by op, the plant's measurement and the
-# controller's model are ~60 one-op programs, each lowered and looked up in the compile
-# cache, ~0.6 s of every command that runs a plug-in law (experiments/PERFORMANCE.md,
-# twelfth step); jitted, one program. Our own code, so the check of the user's law below
-# still runs that law on concrete values, op by op, where its errors read as its own.
+# controller's model are ~53 one-op programs, each lowered and looked up in the compile
+# cache, 0.3-0.4 s of every warm command that runs a plug-in law (experiments/
+# PERFORMANCE.md, twelfth step); jitted, one program. Our own code, so the check of the
+# user's law below still runs that law on concrete values, op by op, where its errors
+# read as its own.
 _law_context_compiled = jax.jit(_law_context, static_argnums=1)
 
 
