@@ -135,8 +135,11 @@ def bare_reference(volts_name, q0):
 
 
 def reference(effects, values, volts, q0):
-    """solve_ivp (Radau, rtol 1e-10) of the drive train written out here, restarted at
-    every voltage change; states at the segment ends."""
+    """solve_ivp (LSODA, rtol 1e-13, atol 1e-16) of the drive train written out here,
+    restarted at every voltage change; states at the segment ends. Against Radau at the
+    same tolerances (measured: cogging / stick-slip LuGre within 4e-13 / 2e-12 of it)
+    this is tighter than the Radau at rtol 1e-10 used before (1e-12 / 5e-11) and ~10x
+    faster: the stiff motor mode makes Radau's Python-side Newton steps the cost."""
     prm = dict(OFF, **values)
     val = {k: np.broadcast_to(np.asarray(v, float), (3,)) for k, v in prm.items()}
     lugre, thermal = "lugre" in effects, "thermal" in effects
@@ -173,8 +176,8 @@ def reference(effects, values, volts, q0):
     y = np.concatenate([q0, np.zeros(6 + 3 * lugre + 3 * thermal)])
     rows = []
     for k, v in enumerate(volts):
-        sol = solve_ivp(rhs, (k * SEG, (k + 1) * SEG), y, method="Radau", rtol=1e-10,
-                        atol=1e-13, args=(np.asarray(v, float),))
+        sol = solve_ivp(rhs, (k * SEG, (k + 1) * SEG), y, method="LSODA", rtol=1e-13,
+                        atol=1e-16, args=(np.asarray(v, float),))
         assert sol.success, sol.message
         y = sol.y[:, -1]
         rows.append(y.copy())
