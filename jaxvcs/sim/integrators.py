@@ -241,8 +241,8 @@ def etdrk4(f, x, t, dt, lam, stages: str = "krogstad"):
         if c is not None:
             columns.extend(c[1:])
     # ravel_pytree promotes the columns to one dtype; its unravel casts each value back
-    table = jnp.stack([ravel_pytree([col[j] for col in columns])[0] for j in range(4)])
-    split = ravel_pytree([col[0] for col in columns])[1]
+    rows = [ravel_pytree([col[j] for col in columns]) for j in range(4)]
+    table, split = jnp.stack([row for row, _ in rows]), rows[0][1]
 
     def nonlinear(k_leaves, x_leaves):
         return [k if c is None else k - ll * xl
