@@ -46,14 +46,18 @@ def _norm(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def _declared():
-    """The distributions pyproject.toml's dependencies and test extra name, and every
-    distribution they require in turn (what pip installs for ``.[test]``)."""
+def _requirements() -> list[str]:
+    """pyproject.toml's runtime dependencies and test extra, as written there."""
     tomllib = pytest.importorskip("tomllib")    # Python >= 3.11 (the CI's)
     with open(os.path.join(ROOT, "pyproject.toml"), "rb") as f:
         project = tomllib.load(f)["project"]
-    todo = [_name(r) for r in project["dependencies"]
-            + project["optional-dependencies"]["test"]]
+    return project["dependencies"] + project["optional-dependencies"]["test"]
+
+
+def _declared():
+    """The distributions pyproject.toml's dependencies and test extra name, and every
+    distribution they require in turn (what pip installs for ``.[test]``)."""
+    todo = [_name(r) for r in _requirements()]
     seen = set()
     while todo:
         dist = _norm(todo.pop())
@@ -131,11 +135,8 @@ def test_installed_versions_meet_pyproject_constraints():
     named. The case that made this test: ml_dtypes 0.7.0, left out because it adds ~0.7 s
     to every process that imports JAX (pyproject.toml says why)."""
     from packaging.requirements import Requirement   # matplotlib's dependency
-    tomllib = pytest.importorskip("tomllib")
-    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as f:
-        project = tomllib.load(f)["project"]
     wrong = []
-    for text in project["dependencies"] + project["optional-dependencies"]["test"]:
+    for text in _requirements():
         req = Requirement(text)
         if req.marker is not None and not req.marker.evaluate():
             continue
