@@ -147,6 +147,49 @@ def test_task_inverse_kinematics_reaches_the_target(name, space):
     assert np.abs(np.asarray(task_error(robot, jnp.asarray(q), space, jnp.asarray(xd)))).max() < 1e-9
 
 
+@pytest.mark.parametrize("name,space", [("planar2", "planar_xz"), ("ur5e", "pose")])
+def test_newton_functions_are_the_task_error_and_jacobian(name, space):
+    """The Newton steps' pair (one program for X~ and J, the last q's result kept) gives
+    task_error and task_jacobian at every q it is asked, in any order."""
+    robot, _ = _robot(name)
+    q_ref, _ = _random_q(robot, 7)
+    xd = task_value(robot, jnp.asarray(q_ref), space)
+    err, jac = ts.resolve(space).newton_functions(robot, xd)
+    qs = [_random_q(robot, 30 + k)[0] for k in range(3)]
+    for q, other in zip(qs, qs[1:] + qs[:1]):
+        for fn, ref, at in ((err, task_error, q), (jac, task_jacobian, q),
+                            (jac, task_jacobian, other), (err, task_error, other)):
+            np.testing.assert_allclose(np.asarray(fn(at)),
+                                       np.asarray(ref(robot, jnp.asarray(at), space, xd)),
+                                       rtol=1e-13, atol=1e-14)
+
+
+def test_pose_inverse_kinematics_compiles_one_program():
+    """A pose start's Newton steps lower one program, the error and the Jacobian together
+    (before: the two apart, and under the commands' multi-output fusion the 7-joint
+    Jacobian alone compiled in 1.7 s and ran 8 ms a call). The robot in float32, a
+    program no other test of the run asks for."""
+    robot, _ = _robot("ur5e")
+    robot = jax.tree_util.tree_map(
+        lambda a: a.astype(jnp.float32) if jnp.issubdtype(jnp.result_type(a), jnp.floating)
+        else a, robot)
+    q_ref, _ = _random_q(robot, 5)
+    xd = np.asarray(task_value(robot, jnp.asarray(q_ref, jnp.float32), "pose"), float)
+    lowered = []
+
+    def listen(event, seconds, **kw):
+        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            lowered.append(kw.get("fun_name"))
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        q = ts.task_inverse_kinematics(robot, "pose", xd, q_ref + 0.1, tol=1e-4)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert lowered == ["jit(error_and_jacobian)"]
+    assert np.abs(np.asarray(task_error(robot, jnp.asarray(q, jnp.float32), "pose",
+                                        jnp.asarray(xd, jnp.float32)))).max() < 1e-4
+
+
 # ------------------------------------------------------------------------ trajectories
 
 def _fd(fn, t, h=1e-5):

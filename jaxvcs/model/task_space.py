@@ -136,29 +136,20 @@ class TaskSpace:
         raise NotImplementedError
 
     def newton_functions(self, robot: Robot, xd):
-        """(q -> X~, q -> task Jacobian) against xd as NumPy-in callables, jitted (for
-        Newton steps on concrete values)."""
+        """(q -> X~, q -> task Jacobian) against xd as NumPy-in callables, for Newton
+        steps on concrete values: one jitted program computes both
+        (:func:`error_and_jacobian`), and the second call at the same q reads the
+        first's result (a step reads both at one q)."""
         xd = jnp.asarray(xd)
-        err = jax.jit(task_error, static_argnums=2)
-        jac = jax.jit(task_jacobian, static_argnums=2)
-        return (lambda q: err(robot, jnp.asarray(q), self.name, xd),
-                lambda q: jac(robot, jnp.asarray(q), self.name, xd))
-
-    def path_functions(self, robot: Robot):
-        """None, or a function xd -> (q -> X~, q -> task Jacobian) against xd, for the
-        checks along a path (:func:`jaxvcs.sim.validation.validate_path`; build it once
-        per path), where a space has faster ones than :meth:`newton_functions`: their
-        values need not equal the start's bit for bit. None: the space's own (the
-        start's programs, compiled once)."""
-        return None
+        return _paired(lambda q: _error_and_jacobian_compiled(robot, jnp.asarray(q),
+                                                              self.name, xd))
 
     def inverse_kinematics(self, robot: Robot, xd, q_guess, tol: float | None = None,
-                           max_iter: int = 100, fns=None) -> np.ndarray:
+                           max_iter: int = 100) -> np.ndarray:
         """Joint position with zero task error against xd from q_guess (Newton steps,
-        least squares; concrete values). ValueError if it does not converge. fns: the
-        (error, Jacobian) pair to step with (:meth:`path_functions`); None: the space's
-        own."""
-        return _newton_inverse_kinematics(robot, self, xd, q_guess, tol, max_iter, fns)
+        least squares, with :meth:`newton_functions`; concrete values). ValueError if it
+        does not converge."""
+        return _newton_inverse_kinematics(robot, self, xd, q_guess, tol, max_iter)
 
     def coordinate_names(self) -> list[str]:
         """Names of the task coordinates, in the record's order."""
@@ -210,9 +201,7 @@ class Position(TaskSpace):
         return (lambda q: xd - fk(robot, jnp.asarray(q)),
                 lambda q: jac(robot, jnp.asarray(q)))
 
-    def inverse_kinematics(self, robot, xd, q_guess, tol=None, max_iter=100, fns=None):
-        if fns is not None:
-            return _newton_inverse_kinematics(robot, self, xd, q_guess, tol, max_iter, fns)
+    def inverse_kinematics(self, robot, xd, q_guess, tol=None, max_iter=100):
         return inverse_kinematics(robot, xd, q_guess, tol=tol, max_iter=max_iter)
 
     def coordinate_names(self):
@@ -308,19 +297,6 @@ class Pose(TaskSpace):
             e = so3.log_sf(mmul(so3.exp_sf(to_list(jnp.asarray(xd))[3:]), mtrans(rots[-1])))
             ang = mmul(so3.right_jacobian_inverse_sf(e), ang)
         return from_list(lin + ang, robot.dh.dtype)
-
-    def path_functions(self, robot):
-        # The Jacobian with the robot's tables as constants of the program: with them
-        # as arguments, under XLA:CPU's multi-output fusion (the commands' setting,
-        # jaxvcs.jobs.xla_flags) the 7-joint pose Jacobian is one loop fusion that ran
-        # ~10 ms a call (the Panda; ~120 calls in a path check: over 1 s of a warm
-        # montecarlo), with them folded in ~0.8 ms, the values equal to float32
-        # rounding (1 ulp measured), which a check does not see. The error is the
-        # start's program (fast either way).
-        err = jax.jit(task_error, static_argnums=2)
-        jac = jax.jit(lambda q, xd: task_jacobian(robot, q, self.name, xd))
-        return lambda xd: (lambda q: err(robot, q, self.name, xd),
-                           lambda q: jac(q, xd))
 
     def coordinate_names(self):
         return list(_XYZ) + ["rx", "ry", "rz"]
@@ -438,6 +414,34 @@ def task_jacobian(robot: Robot, q: jax.Array, space, xd: jax.Array | None = None
     return resolve(space).jacobian(robot, q, xd)
 
 
+def error_and_jacobian(robot: Robot, q: jax.Array, space, xd: jax.Array
+                       ) -> tuple[jax.Array, jax.Array]:
+    """(:func:`task_error`, :func:`task_jacobian`) at q against xd, as one function: the
+    pair a Newton step reads. Jitted as one program (the space static), the two share
+    the frames, and under the commands' multi-output fusion (jaxvcs.jobs.xla_flags) the
+    pair is also the fast program: measured on the Panda's pose task, float32, the
+    Jacobian alone compiled in 1.7 s and ran 8.2 ms a call (one loop fusion), the pair
+    0.9 s and 0.08 ms (experiments/PERFORMANCE.md, "issue 28, thirteenth step")."""
+    return task_error(robot, q, space, xd), task_jacobian(robot, q, space, xd)
+
+
+_error_and_jacobian_compiled = jax.jit(error_and_jacobian, static_argnums=2)
+
+
+def _paired(both):
+    """(q -> X~, q -> J) from one function q -> (X~, J) on concrete values: the last q's
+    pair is kept, so a Newton step's two reads at one q run the program once."""
+    last = [None, None]
+
+    def at(q):
+        a = np.asarray(q)
+        key = (a.dtype.str, a.shape, a.tobytes())
+        if last[0] != key:
+            last[0], last[1] = key, both(q)
+        return last[1]
+    return (lambda q: at(q)[0]), (lambda q: at(q)[1])
+
+
 def task_inverse_kinematics(robot: Robot, space, xd, q_guess, tol: float | None = None,
                             max_iter: int = 100) -> np.ndarray:
     """Joint position with zero task error X~ against xd, by Newton steps on X~ with the
@@ -446,15 +450,11 @@ def task_inverse_kinematics(robot: Robot, space, xd, q_guess, tol: float | None 
     return _newton_inverse_kinematics(robot, resolve(space), xd, q_guess, tol, max_iter)
 
 
-def _newton_inverse_kinematics(robot: Robot, space: TaskSpace, xd, q_guess, tol, max_iter,
-                               fns=None) -> np.ndarray:
+def _newton_inverse_kinematics(robot: Robot, space: TaskSpace, xd, q_guess, tol, max_iter
+                               ) -> np.ndarray:
     q = np.asarray(q_guess, float)
     xd = np.asarray(xd, float)
-    if fns is None:
-        err_fn = jax.jit(task_error, static_argnums=2)
-        jac_fn = jax.jit(task_jacobian, static_argnums=2)
-        fns = (lambda q: err_fn(robot, q, space.name, xd),
-               lambda q: jac_fn(robot, q, space.name, xd))
+    fns = space.newton_functions(robot, xd)
     if tol is None:
         tol = 50 * float(jnp.finfo(robot.dh.dtype).eps) * max(1.0, np.abs(xd).max())
     err = np.inf

@@ -141,23 +141,18 @@ def validate_path(params: Params, config: Config):
     q = np.asarray(params.q0, float)
     # the forward kinematics run in the robot's precision: 1e-9 m is out of float32's reach
     eps = float(jnp.finfo(params.robot.dh.dtype).eps)
-    # the space's functions for checks (equal to rounding, faster where a space has
-    # faster ones: jaxvcs.model.task_space.TaskSpace.path_functions)
-    path = space.path_functions(params.robot)
     for t in np.linspace(0.0, config.horizon, PATH_SAMPLES):
         x = np.asarray(params.task.evaluate(jnp.asarray(t))[0], float)
         _require(bool(np.all(np.isfinite(x))), "task", x, "the path must be finite")
         shown = f"Xd(t={t:.3f} s) = {x.round(4).tolist()} ({space.name} task)"
-        fns = None if path is None else path(x)
-        try:
+        try:   # the start's programs (TaskSpace.newton_functions), compiled once
             q = space.inverse_kinematics(params.robot, x, q,
-                                         tol=max(1e-9, 50 * eps) * max(1.0, np.abs(x).max()),
-                                         fns=fns)
+                                         tol=max(1e-9, 50 * eps) * max(1.0, np.abs(x).max()))
         except ValueError:
             raise InputError(f"task: {shown} is outside the workspace (inverse kinematics "
                              "from the previous path point does not reach it); move or "
                              "shrink the path") from None
-        _, jac = fns or space.newton_functions(params.robot, x)
+        _, jac = space.newton_functions(params.robot, x)
         smin = np.linalg.svd(np.asarray(jac(q)), compute_uv=False)[-1]
         if smin < MIN_SINGULAR_VALUE:
             raise InputError(f"task: {shown} passes near a singular Jacobian (smallest "
