@@ -224,3 +224,40 @@ def test_a_program_whose_output_cannot_be_serialized_compiles_the_plain_way(tmp_
     runs = [_run(folder, "named") for _ in range(2)]
     assert runs[0][0]["out"] == runs[1][0]["out"]
     assert _saved(folder, ".jaxexport") == [] and _saved(folder, ".xlaexec") == []
+
+
+def _paths_run(folder, out, devices=None):
+    """``jaxvcs montecarlo`` with a paths' re-run, as a user runs it, on cache ``folder``
+    (devices: a host device count for XLA_FLAGS; None: the command's own, one per core)."""
+    ex = os.path.join(ROOT, "examples")
+    env = dict(os.environ, PYTHONPATH=ROOT, JAXVCS_COMPILE_CACHE=folder)
+    if devices is not None:
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "")
+                            + f" --xla_force_host_platform_device_count={devices}").strip()
+    r = subprocess.run([sys.executable, "-m", "jaxvcs", "montecarlo",
+                        "--robot", os.path.join(ex, "robots", "planar2.urdf"),
+                        "--task", os.path.join(ex, "tasks", "planar2_circle.toml"),
+                        "--n", "4", "--horizon", "0.2", "--paths", "20", "--no-figure",
+                        "--out", out], capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    with open(out) as f:
+        return json.load(f)["paths"], [line for line in r.stderr.splitlines()
+                                       if "full record of its paths in" in line]
+
+
+@pytest.mark.slow
+def test_the_paths_program_is_saved_and_another_device_count_compiles_its_own(tmp_path):
+    """The paths' re-run (the full-record program of ``jaxvcs montecarlo``) is saved like
+    the batch's: the second run loads its executable and records the same paths. A run on
+    one host device on the same cache compiles its own and records them too (a saved
+    executable of it, loaded by a run on 2 devices, was once refused: 'expected args to
+    have 2 shards'; the executables are now keyed by the arguments' layout and loaded
+    onto their own devices, jaxvcs/jobs/compile_cache.py)."""
+    folder = str(tmp_path / "cache")
+    first, first_line = _paths_run(folder, str(tmp_path / "a.json"))
+    second, second_line = _paths_run(folder, str(tmp_path / "b.json"))
+    one, one_line = _paths_run(folder, str(tmp_path / "c.json"), devices=1)
+    assert "XLA" in first_line[0] and "the saved executable loaded" in second_line[0]
+    assert "the saved executable loaded" not in one_line[0]
+    assert second == first and one == first
+    assert first["controllers"]["legendre"]

@@ -244,6 +244,7 @@ def record_paths(setup: dict, results: dict, n_points: int) -> dict:
     controller (its compilation reported like the batch's)."""
     import jax
 
+    from jaxvcs.control import controllers
     from jaxvcs.jobs.compile_cache import first_call_reported
     from jaxvcs.studies import montecarlo_paths as mp
 
@@ -251,14 +252,21 @@ def record_paths(setup: dict, results: dict, n_points: int) -> dict:
     for name, r in results.items():
         run = setup["runs"][name]
         config = mp.full_config(run["config"])
-        # No key: the program is not saved by jaxvcs, only XLA's own cache serves it. A
-        # saved executable of this one-device program, loaded by a later run on several
-        # host devices, is refused by XLA ("expected args ... to have 2 shards").
-        program = first_call_reported(jax.jit(mp.record_fn(config)),
-                                      f"{name}, full record of its paths")
+        template = run["template"]
+        # Saved and reloaded like the batch's program (a warm run skips its tracing):
+        # the key names everything the program closes over, the config and the
+        # structure of Params (the task's class, the controller's state); a plug-in
+        # law's program is not saved (code). The saved executable is keyed by the
+        # arguments' layout and loaded onto the devices it was compiled for
+        # (compile_cache.compile_traced), so a run on another number of host devices
+        # compiles its own.
+        key = f"paths|{config!r}|{jax.tree_util.tree_structure(template)}"
+        program = first_call_reported(mp.record_fn(config),
+                                      f"{name}, full record of its paths", key=key,
+                                      code=(controllers.get(config.controller),))
         per_controller[name] = mp.controller_paths(
-            run["template"], setup["scenarios"], config, r.metrics["cf"], r.failed,
-            n_points, run=program)
+            template, setup["scenarios"], config, r.metrics["cf"], r.failed, n_points,
+            run=program)
     first = setup["runs"][setup["controllers"][0]]
     return mp.paths_record(first["template"].task, first["config"].horizon, per_controller,
                            dtype=setup["dtype"])
