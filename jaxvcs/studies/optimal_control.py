@@ -549,15 +549,26 @@ def solve_bound(params: Params, config: Config = Config(controller="none"), *,
     u = jnp.zeros(shape) if u0 is None else jnp.asarray(u0, jnp.float64)
     if u.shape != shape:
         raise ValueError(f"u0 has shape {u.shape}: expected {shape} (n_knots, n)")
-    f = bound_objective(params, config, knot_dt, feedback_gain,
-                        resistive_from=resistive_from)
     # One compiled program (value and gradient) and the L-BFGS recursion on the host:
     # optax.lbfgs's zoom line search, jitted with it, traces the reverse-mode rollout
     # several times (measured: 300 s of compilation for a 0.5 s horizon, against
     # ~0.3 s per iteration).
-    vg = jax.jit(jax.value_and_grad(f))
-    exact = jax.jit(lambda u: policy_rollout(u, params, config, knot_dt, feedback_gain,
-                                             resistive_from=resistive_from))
+    # Both programs take params as an argument, so that with the commands' compile cache
+    # on (jaxvcs.jobs.compile_cache) a later run loads them instead of tracing them again
+    # (the key names everything else they close over; a user's task class is not saved).
+    from jaxvcs.jobs.compile_cache import first_call_reported
+    key = (f"solve_bound|{config!r}|{float(knot_dt)!r}|{float(feedback_gain)!r}|"
+           f"{resistive_from!r}|{jax.tree_util.tree_structure(params)}")
+    vg_p = first_call_reported(
+        lambda u, e, p: jax.value_and_grad(bound_objective(
+            p, config, knot_dt, feedback_gain, resistive_from=resistive_from))(u, e),
+        "the bound's value and gradient", key=key + "|value_and_grad", code=(params,))
+    exact_p = first_call_reported(
+        lambda u, p: policy_rollout(u, p, config, knot_dt, feedback_gain,
+                                    resistive_from=resistive_from),
+        "the bound's rollout", key=key + "|rollout", code=(params,))
+    vg = lambda u, e: vg_p(u, e, params)
+    exact = lambda u: exact_p(u, params)
     t0 = time.perf_counter()
     start_cf = float(exact(jnp.zeros(shape)).cf_final)
     history: list = [] if head is None else list(head.history)
