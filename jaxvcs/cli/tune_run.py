@@ -229,9 +229,11 @@ def _baseline(args, setup, res) -> _Tuned:
     same training batch (--baseline; auto: CMA-ES, else random search with a warning)."""
     import jax.numpy as jnp
 
+    from jaxvcs.control import controllers as registry
     from jaxvcs.jobs.compile_cache import first_call_reported
     from tuning import baseline as bl
     from tuning.objective import make_evaluator
+    from tuning.tuner import fingerprint
 
     space, spec, settings = setup["space"], setup["spec"], setup["settings"]
     cfg_train, template, dtype = setup["configs"]["train"], setup["template"], setup["dtype"]
@@ -247,8 +249,14 @@ def _baseline(args, setup, res) -> _Tuned:
             print(f"jaxvcs tune: WARNING: {fallback}", file=sys.stderr, flush=True)
     if method != "none":
         evals = args.baseline_evals or res.iterations
+        # saved and reused by an identical later run, as the gradient's program is: the
+        # key hashes what the loss closes over (the Config, the objective and the
+        # template; the gains and the training batch are its arguments)
+        key = fingerprint(repr(cfg_train), repr(spec), template)
         ev = first_call_reported(make_evaluator(space, template, cfg_train, spec),
-                                 f"the baseline's loss, {args.train} scenarios")
+                                 f"the baseline's loss, {args.train} scenarios",
+                                 key=f"tune-baseline|{key}|{space.to_json()}",
+                                 code=(registry.get(cfg_train.controller), template, space))
         _log(args, f"baseline: {method}, {evals} evaluations x {args.train} scenarios "
                    f"(= the tuner's {res.iterations} x {args.train} rollouts)")
 
