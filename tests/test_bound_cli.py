@@ -27,12 +27,15 @@ def defaults(tmp_path_factory):
     folder = tmp_path_factory.mktemp("bound")
     out = str(folder / "bound.json")
     proc = _bound(folder, "--horizon", "0.1", "--out", out)
-    return proc, out
+    # the same command again on the run's compile cache (conftest.py), as a user runs it
+    # twice: its programs are loaded, not traced again
+    again = _bound(folder, "--horizon", "0.1", "--out", str(folder / "again.json"))
+    return proc, out, again
 
 
 @pytest.mark.slow
 def test_bound_at_its_defaults_short_horizon(defaults):
-    proc, out = defaults
+    proc, out, _ = defaults
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert os.path.exists(out) and os.path.exists(out[:-5] + ".png")
     with open(out) as f:
@@ -51,6 +54,21 @@ def test_bound_at_its_defaults_short_horizon(defaults):
         # a closed loop within |v| <= 40 V is one of the signals the bound minimises over
         assert c["cf"] >= cf * (1 - 1e-3)
     assert "Cf* =" in proc.stdout and "legendre      paper gains" in proc.stdout
+
+
+@pytest.mark.slow
+def test_a_second_bound_loads_its_saved_programs(defaults):
+    """The bound's value-and-gradient program and its rollout are saved by the first run
+    and loaded by the second (jaxvcs/jobs/compile_cache.py), which finds the same Cf*."""
+    proc, out, again = defaults
+    assert again.returncode == 0, again.stderr[-3000:]
+    for what in ("the bound's value and gradient", "the bound's rollout"):
+        lines = [line for line in again.stderr.splitlines()
+                 if line.startswith(f"compiled {what} in")]
+        assert lines and all("the saved executable loaded" in line for line in lines), \
+            again.stderr[-3000:]
+    with open(out) as f, open(os.path.join(os.path.dirname(out), "again.json")) as g:
+        assert json.load(g)["cf"] == json.load(f)["cf"]
 
 
 def _bound_here(tmp_path, monkeypatch, capsys, *options):
