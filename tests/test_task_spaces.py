@@ -167,14 +167,13 @@ def test_newton_functions_are_the_task_error_and_jacobian(name, space):
 def test_pose_inverse_kinematics_compiles_one_program():
     """A pose start's Newton steps lower one program, the error and the Jacobian together
     (before: the two apart, and under the commands' multi-output fusion the 7-joint
-    Jacobian alone compiled in 1.7 s and ran 8 ms a call). The robot in float32, a
-    program no other test of the run asks for."""
+    Jacobian alone compiled in 1.7 s and ran 8 ms a call). The robot under a name of its
+    own (a static field: a program no other test of the run has compiled)."""
+    import dataclasses
     robot, _ = _robot("ur5e")
-    robot = jax.tree_util.tree_map(
-        lambda a: a.astype(jnp.float32) if jnp.issubdtype(jnp.result_type(a), jnp.floating)
-        else a, robot)
+    robot = dataclasses.replace(robot, name="test_pose_inverse_kinematics_compiles_one")
     q_ref, _ = _random_q(robot, 5)
-    xd = np.asarray(task_value(robot, jnp.asarray(q_ref, jnp.float32), "pose"), float)
+    xd = np.asarray(task_value(robot, jnp.asarray(q_ref), "pose"))
     lowered = []
 
     def listen(event, seconds, **kw):
@@ -182,12 +181,12 @@ def test_pose_inverse_kinematics_compiles_one_program():
             lowered.append(kw.get("fun_name"))
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
-        q = ts.task_inverse_kinematics(robot, "pose", xd, q_ref + 0.1, tol=1e-4)
+        q = ts.task_inverse_kinematics(robot, "pose", xd, q_ref + 0.1)
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
     assert lowered == ["jit(error_and_jacobian)"]
-    assert np.abs(np.asarray(task_error(robot, jnp.asarray(q, jnp.float32), "pose",
-                                        jnp.asarray(xd, jnp.float32)))).max() < 1e-4
+    assert np.abs(np.asarray(task_error(robot, jnp.asarray(q), "pose",
+                                        jnp.asarray(xd)))).max() < 1e-9
 
 
 # ------------------------------------------------------------------------ trajectories
