@@ -7,7 +7,8 @@ In one run, on this machine:
 * a single 6 s rollout (float64, the paper's Legendre and conventional cases): run time;
 * batched Monte-Carlo throughput (``jit(vmap(rollout))``, the kernel of
   :func:`jaxvcs.studies.montecarlo.run_batch`) for B = 1, 64, 1024 robustness scenarios in float32
-  and float64: scenario-runs/s and scenario-steps/s;
+  and float64 (on a GPU also 4096, 16384 and 65536; ``--batch-sizes`` to choose:
+  :mod:`experiments.devices`): scenario-runs/s and scenario-steps/s;
 * the compile time of each program;
 * the gradient of the batch-mean Cf with respect to all gains (``jax.jacfwd``, and reverse
   mode with two-level checkpointing): run time as a ratio to the forward pass of the same
@@ -31,6 +32,10 @@ cannot be set per program): it lets one kernel compute the shared
 subexpressions of many outputs, the remedy for the scalar-form closed loop's duplicated
 work (experiments/PERFORMANCE.md). ``--devices N`` splits each batch over N host devices
 (``--xla_force_host_platform_device_count``), one per core.
+
+It runs on JAX's default backend: a GPU where JAX sees one, else the CPU. The results,
+each section's provenance and each batch row name the device that gave the figures
+(:func:`experiments.devices.device_record`).
 """
 
 from __future__ import annotations
@@ -109,6 +114,9 @@ def main(argv=None):
                     help="host devices to shard the batches over (default: the cores this "
                          "process may use; batches also run on one device)")
     ap.add_argument("--repeat", type=int, default=None, help="timed runs per config")
+    ap.add_argument("--batch-sizes", default=None, metavar="LIST",
+                    help="the Monte-Carlo batch sizes to time (comma-separated, at most "
+                         "65536; default 1,64,1024 on a CPU, up to 65536 on a GPU)")
     add_script_options(ap, "benchmark", "benchmark.json")
     ap.add_argument("--sections", default=None, metavar="LIST",
                     help="run only these of the sections (comma-separated: "
@@ -127,6 +135,12 @@ def main(argv=None):
                     help="only print the table of a finished run's JSON (and refresh its "
                          "table entry), running nothing")
     args = ap.parse_args(argv)
+    if args.batch_sizes is not None:
+        from experiments.devices import batch_sizes
+        try:
+            batch_sizes("cpu", given=args.batch_sizes)
+        except ValueError as e:
+            ap.error(str(e))
     if args.table:
         import json
         from jaxvcs.jobs.io import atomic_write_json
@@ -155,11 +169,14 @@ def main(argv=None):
 class _Bench:
     def __init__(self, args):
         import jax
+        from experiments.devices import device_record
         self.args = args
         self.quick = args.quick
         self.repeat = args.repeat or (2 if args.quick else 3)
+        self.device = device_record()
         self.results: dict = dict(targets=TARGETS, quick=self.quick, mof=not args.no_mof,
-                                  devices=len(jax.devices()), xla_flags=os.environ["XLA_FLAGS"])
+                                  devices=len(jax.devices()), device=self.device,
+                                  xla_flags=os.environ["XLA_FLAGS"])
         self.t_start = time.perf_counter()
 
     # ------------------------------------------------------------------ helpers
@@ -202,7 +219,7 @@ class _Bench:
             merged[name] = self.results[name]
             merged[name]["provenance"] = provenance(
                 command=f"python -m experiments.benchmark --sections {','.join(names)}",
-                seconds=time.perf_counter() - self.t_start)
+                seconds=time.perf_counter() - self.t_start, device=self.device)
         atomic_write_json(self.args.out, merged)
         self.log(f"wrote {self.args.out} ({', '.join(names)})")
 
@@ -796,6 +813,7 @@ class _Bench:
         # each labelled run keeps its own provenance: the section's (run_sections) names
         # only the latest run, and a before / after pair comes from two trees
         runs[label] = dict(rows=rows, montecarlo=mc, platform=jax.devices()[0].platform,
+                           device=self.device,
                            utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                            load_average_1min=dict(start=load_start, end=os.getloadavg()[0]),
                            command=" ".join(["python -m experiments.benchmark", *sys.argv[1:]]))
@@ -890,8 +908,9 @@ class _Bench:
         self.results["provenance"] = provenance(
             command="python -m experiments.benchmark" + (" --quick" if self.quick else "")
             + (" --no-mof" if self.args.no_mof else "")
-            + (f" --devices {self.args.devices}" if self.args.devices > 1 else ""),
-            seconds=time.perf_counter() - self.t_start)
+            + (f" --devices {self.args.devices}" if self.args.devices > 1 else "")
+            + (f" --batch-sizes {self.args.batch_sizes}" if self.args.batch_sizes else ""),
+            seconds=time.perf_counter() - self.t_start, device=self.device)
         atomic_write_json(self.args.out, self.results)
         self.log(f"wrote {self.args.out}")
 
@@ -942,10 +961,15 @@ class _Bench:
         from jaxvcs.sim.params import tree_astype
         from jaxvcs.studies.scenarios import sample_scenarios
 
-        self.log("batched Monte-Carlo throughput (robustness scenarios, Legendre)")
+        from experiments.devices import batch_sizes
+        sizes = batch_sizes(self.device["platform"], self.quick,
+                            getattr(self.args, "batch_sizes", None))
+        self.log(f"batched Monte-Carlo throughput (robustness scenarios, Legendre), B = "
+                 f"{', '.join(map(str, sizes))} on {self.device['count']} "
+                 f"{self.device['platform']} device(s) ({self.device['device_kind']})")
         cfg = jaxvcs.Config(controller="legendre", record="summary")
         n_ref = 64
-        all_sc = sample_scenarios("robustness", 1024, seed=0)
+        all_sc = sample_scenarios("robustness", max(max(sizes), n_ref), seed=0)
         # converged reference of the first n_ref scenarios (float64, step / 4)
         ref_cfg = cfg.replace(dt=cfg.dt / CONVERGED_FRACTION)
         tpl64 = jaxvcs.paper_params(cfg, dtype=jnp.float64)
@@ -953,11 +977,10 @@ class _Bench:
         g_ref = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_ref,)), tpl64.gains)
         ref = np.asarray(self._batch_fn(ref_cfg, 1)(tpl64, g_ref, sc_ref))
         rows = []
-        sizes = (1, 64, 1024)
         n_all = len(jax.devices())
         runs = [(dtype, B, n_dev) for dtype in (jnp.float32, jnp.float64) for B in sizes
                 for n_dev in sorted({1, n_all if B >= 64 and B % n_all == 0 else 1})
-                if not (self.quick and dtype == jnp.float64 and B == 1024)]
+                if not (self.quick and dtype == jnp.float64 and B >= 1024)]
         for dtype, B, n_dev in runs:
             tpl = jaxvcs.paper_params(cfg, dtype=dtype)
             sc = jax.tree_util.tree_map(jnp.asarray,
@@ -972,6 +995,8 @@ class _Bench:
             err = float(np.max(np.abs(cf[:k] / ref[:k] - 1)))
             name = f"{np.dtype(dtype).name} B={B}" + (f" x{n_dev}dev" if n_dev > 1 else "")
             row = dict(name=name, dtype=np.dtype(dtype).name, batch=B, devices=n_dev,
+                       platform=self.device["platform"],
+                       device_kind=self.device["device_kind"],
                        n_steps=cfg.n_steps, compile=ct, run=rt,
                        runs_per_s=B / rt["wall"], runs_per_cpu_s=B / rt["cpu"],
                        steps_per_s=B * cfg.n_steps / rt["wall"],

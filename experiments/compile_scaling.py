@@ -123,6 +123,7 @@ def measure(arm: str, space: str, kind: str, horizon: float,
                     resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                 finite=bool(np.all(np.isfinite(np.asarray(out)))), lapack_calls=lapack,
                 platform=jax.devices()[0].platform,
+                device_kind=str(getattr(jax.devices()[0], "device_kind", "")),
                 xla_flags=os.environ.get("XLA_FLAGS", ""),
                 compiler_options=dict(compiler_options or {}), value=_head(out))
 
