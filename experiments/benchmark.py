@@ -960,8 +960,8 @@ class _Bench:
         import jaxvcs
         from jaxvcs.sim.params import tree_astype
         from jaxvcs.studies.scenarios import sample_scenarios
-
         from experiments.devices import batch_sizes
+
         sizes = batch_sizes(self.device["platform"], self.quick,
                             getattr(self.args, "batch_sizes", None))
         self.log(f"batched Monte-Carlo throughput (robustness scenarios, Legendre), B = "
