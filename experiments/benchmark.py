@@ -962,8 +962,7 @@ class _Bench:
         from jaxvcs.studies.scenarios import sample_scenarios
         from experiments.devices import batch_sizes
 
-        sizes = batch_sizes(self.device["platform"], self.quick,
-                            getattr(self.args, "batch_sizes", None))
+        sizes = batch_sizes(self.device["platform"], self.quick, self.args.batch_sizes)
         self.log(f"batched Monte-Carlo throughput (robustness scenarios, Legendre), B = "
                  f"{', '.join(map(str, sizes))} on {self.device['count']} "
                  f"{self.device['platform']} device(s) ({self.device['device_kind']})")

@@ -117,13 +117,14 @@ def measure(arm: str, space: str, kind: str, horizon: float,
         jax.block_until_ready(comp(arg))
         runs.append(time.perf_counter() - t0)
     import numpy as np
+    from experiments.devices import device_record
+    device = device_record()
     return dict(arm=arm, space=space, program=kind, horizon=horizon, **info,
                 lower_s=t_lower, compile_s=t_compile, hlo_ops=hlo_ops(text),
                 run_s=min(runs), peak_rss_mb=resource.getrusage(
                     resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                 finite=bool(np.all(np.isfinite(np.asarray(out)))), lapack_calls=lapack,
-                platform=jax.devices()[0].platform,
-                device_kind=str(getattr(jax.devices()[0], "device_kind", "")),
+                platform=device["platform"], device_kind=device["device_kind"],
                 xla_flags=os.environ.get("XLA_FLAGS", ""),
                 compiler_options=dict(compiler_options or {}), value=_head(out))
 
